@@ -1,9 +1,12 @@
 //! `corridor`: the one binary. Parses the command line and hands over to the
 //! workspace crates; no logic lives here.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context as _;
 use clap::{Parser, Subcommand};
+use corridor_perception::metrics;
 
 /// Cooperative, delay-aware perception for hospital robots.
 #[derive(Debug, Parser)]
@@ -19,11 +22,40 @@ enum Command {
     Demo,
     /// List the gRPC services and methods of the corridor.v1 contract.
     Api,
+    /// Score any tracker's output against ground truth (precision, recall,
+    /// Avg. DE, CLEAR MOT, IDF1; agrees with py-motmetrics).
+    Metrics(MetricsArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct MetricsArgs {
+    /// Ground truth CSV: header `frame,id,x,y`, metres in the map frame.
+    #[arg(long)]
+    gt: PathBuf,
+    /// Tracker output CSV, same columns.
+    #[arg(long)]
+    hyp: PathBuf,
+    /// Matching gate in metres: farther pairs cannot match.
+    #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
+    gate: f64,
+    /// Also write the metrics as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command.unwrap_or(Command::Demo) {
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    Ok(match cli.command.unwrap_or(Command::Demo) {
         Command::Demo => {
             eprintln!(
                 "corridor demo: not built yet. The live demo (server + two edge agents over \
@@ -47,5 +79,24 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Command::Metrics(args) => {
+            run_metrics(&args)?;
+            ExitCode::SUCCESS
+        }
+    })
+}
+
+fn run_metrics(args: &MetricsArgs) -> anyhow::Result<()> {
+    let read = |path: &PathBuf| -> anyhow::Result<metrics::FrameTable> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        metrics::parse_frame_table(&text).with_context(|| format!("in {}", path.display()))
+    };
+    let summary = metrics::evaluate_tables(args.gate, &read(&args.gt)?, &read(&args.hyp)?)?;
+    print!("{}", metrics::render_summary(&summary, args.gate));
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&summary)? + "\n";
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
     }
+    Ok(())
 }

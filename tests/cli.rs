@@ -24,3 +24,76 @@ fn unknown_subcommand_is_a_usage_error() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("unrecognized subcommand"));
 }
+
+#[test]
+fn metrics_scores_csv_files_like_py_motmetrics() {
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/metrics");
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("m.json");
+    let out = corridor()
+        .arg("metrics")
+        .arg("--gt")
+        .arg(fixtures.join("crowd/gt.csv"))
+        .arg("--hyp")
+        .arg(fixtures.join("crowd/hyp.csv"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    let text = String::from_utf8(out.stdout).unwrap();
+    for label in [
+        "precision",
+        "recall",
+        "Avg. DE",
+        "MOTA",
+        "MOTP",
+        "IDF1",
+        "ID switches",
+        "FP",
+        "FN",
+    ] {
+        assert!(text.contains(label), "{label} missing:\n{text}");
+    }
+    let got: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let reference: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixtures.join("reference.json")).unwrap())
+            .unwrap();
+    let want = &reference["fixtures"]["crowd"];
+    for key in [
+        "precision",
+        "recall",
+        "avg_de_m",
+        "mota",
+        "motp_m",
+        "idf1",
+        "id_switches",
+        "fp",
+        "fn",
+    ] {
+        let (g, w) = (got[key].as_f64().unwrap(), want[key].as_f64().unwrap());
+        assert!((g - w).abs() < 1e-9, "{key}: {g} vs {w}");
+    }
+}
+
+#[test]
+fn metrics_reports_a_bad_file_with_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let gt = dir.path().join("gt.csv");
+    std::fs::write(&gt, "frame,id,x,y\n0,1,0,0\n1,1,inf,0\n").unwrap();
+    let out = corridor()
+        .args(["metrics", "--gt"])
+        .arg(&gt)
+        .arg("--hyp")
+        .arg(&gt)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("line 3: x `inf` is not a finite number"),
+        "{err}"
+    );
+    assert!(err.contains("gt.csv"), "{err}");
+}

@@ -8,3 +8,6 @@
 //!
 //! The modules follow the paper's pipeline (see `ARCHITECTURE.md`); they land
 //! issue by issue.
+
+pub mod assignment;
+pub mod metrics;

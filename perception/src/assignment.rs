@@ -1,0 +1,319 @@
+//! Linear assignment (the Hungarian method) for rectangular cost matrices with
+//! forbidden pairs.
+//!
+//! Every association step of corridor uses this one solver: metrics (ground
+//! truth ↔ hypotheses), camera boxes ↔ LiDAR clusters, tracks ↔ detections,
+//! and cross-node fusion.
+//!
+//! A pair is *forbidden* when its cost is not finite (NaN or ±∞): gated out.
+//! The result has the largest possible number of allowed pairs and, among
+//! those, the smallest total cost — the same objective as py-motmetrics'
+//! `linear_sum_assignment`, which replaces forbidden costs by a constant so
+//! large that using one is always worse than any allowed alternative.
+//!
+//! The algorithm is the O(n²·m) shortest-augmenting-path form of the
+//! Hungarian method with potentials (Kuhn–Munkres, as in Jonker–Volgenant).
+//! Forbidden pairs are given a finite cost above any allowed total before the
+//! search, so the inner loop never meets NaN or ∞ and always terminates.
+
+/// A dense cost matrix, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CostMatrix {
+    rows: usize,
+    cols: usize,
+    data: Vec<f64>,
+}
+
+impl CostMatrix {
+    /// A `rows × cols` matrix with every pair forbidden.
+    #[must_use]
+    pub fn forbidden(rows: usize, cols: usize) -> Self {
+        Self {
+            rows,
+            cols,
+            data: vec![f64::INFINITY; rows * cols],
+        }
+    }
+
+    /// A matrix from a function of (row, column).
+    pub fn from_fn(rows: usize, cols: usize, mut f: impl FnMut(usize, usize) -> f64) -> Self {
+        let mut data = Vec::with_capacity(rows * cols);
+        for r in 0..rows {
+            for c in 0..cols {
+                data.push(f(r, c));
+            }
+        }
+        Self { rows, cols, data }
+    }
+
+    /// A matrix from row-major values.
+    ///
+    /// # Panics
+    /// If `data.len() != rows * cols`.
+    #[must_use]
+    pub fn from_row_major(rows: usize, cols: usize, data: Vec<f64>) -> Self {
+        assert_eq!(data.len(), rows * cols, "cost matrix size mismatch");
+        Self { rows, cols, data }
+    }
+
+    #[must_use]
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    #[must_use]
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    #[must_use]
+    pub fn get(&self, row: usize, col: usize) -> f64 {
+        self.data[row * self.cols + col]
+    }
+
+    pub fn set(&mut self, row: usize, col: usize, cost: f64) {
+        self.data[row * self.cols + col] = cost;
+    }
+
+    /// Forbids every pair of `row`.
+    pub fn forbid_row(&mut self, row: usize) {
+        for c in 0..self.cols {
+            self.set(row, c, f64::INFINITY);
+        }
+    }
+
+    /// Forbids every pair of `col`.
+    pub fn forbid_col(&mut self, col: usize) {
+        for r in 0..self.rows {
+            self.set(r, col, f64::INFINITY);
+        }
+    }
+}
+
+/// One assigned pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pair {
+    pub row: usize,
+    pub col: usize,
+    pub cost: f64,
+}
+
+/// Solves the assignment problem; returns the allowed pairs sorted by row.
+///
+/// Rows and columns left out of the result are unassigned.
+#[must_use]
+pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
+    let (rows, cols) = (costs.rows, costs.cols);
+    if rows == 0 || cols == 0 {
+        return Vec::new();
+    }
+    if !costs.data.iter().any(|c| c.is_finite()) {
+        return Vec::new();
+    }
+    let max_abs = costs
+        .data
+        .iter()
+        .filter(|c| c.is_finite())
+        .fold(0.0_f64, |m, c| m.max(c.abs()));
+    // Using one forbidden pair must cost more than any change among allowed
+    // pairs can save: with r = min(rows, cols) pairs of cost in [-c, c],
+    // l > (2r - 1) c suffices.
+    let r = rows.min(cols) as f64;
+    let forbidden_cost = 2.0 * r * max_abs + 1.0;
+    let transposed = rows > cols;
+    let (n, m) = if transposed {
+        (cols, rows)
+    } else {
+        (rows, cols)
+    };
+    let cost = |i: usize, j: usize| -> f64 {
+        let c = if transposed {
+            costs.get(j, i)
+        } else {
+            costs.get(i, j)
+        };
+        if c.is_finite() { c } else { forbidden_cost }
+    };
+    let row_of_col = hungarian(n, m, cost);
+    let mut out = Vec::with_capacity(n);
+    for (j, i) in row_of_col.iter().enumerate() {
+        let Some(i) = *i else { continue };
+        let (row, col) = if transposed { (j, i) } else { (i, j) };
+        let c = costs.get(row, col);
+        if c.is_finite() {
+            out.push(Pair { row, col, cost: c });
+        }
+    }
+    out.sort_by_key(|p| p.row);
+    out
+}
+
+/// Min-cost assignment of every one of `n` rows to distinct columns among
+/// `m >= n`, with finite costs. Returns, per column, its row.
+fn hungarian(n: usize, m: usize, cost: impl Fn(usize, usize) -> f64) -> Vec<Option<usize>> {
+    debug_assert!(n <= m);
+    // 1-based internally; index 0 is the virtual start column.
+    let mut u = vec![0.0_f64; n + 1];
+    let mut v = vec![0.0_f64; m + 1];
+    let mut p = vec![0_usize; m + 1]; // p[j]: row matched to column j (0 = none)
+    let mut way = vec![0_usize; m + 1];
+    let mut minv = vec![0.0_f64; m + 1];
+    let mut used = vec![false; m + 1];
+    for i in 1..=n {
+        p[0] = i;
+        let mut j0 = 0_usize;
+        minv.fill(f64::INFINITY);
+        used.fill(false);
+        loop {
+            used[j0] = true;
+            let i0 = p[j0];
+            let mut delta = f64::INFINITY;
+            let mut j1 = 0_usize;
+            for j in 1..=m {
+                if used[j] {
+                    continue;
+                }
+                let cur = cost(i0 - 1, j - 1) - u[i0] - v[j];
+                if cur < minv[j] {
+                    minv[j] = cur;
+                    way[j] = j0;
+                }
+                if minv[j] < delta {
+                    delta = minv[j];
+                    j1 = j;
+                }
+            }
+            // All costs are finite, so some unused column always has a finite
+            // reduced cost: j1 != 0.
+            for j in 0..=m {
+                if used[j] {
+                    u[p[j]] += delta;
+                    v[j] -= delta;
+                } else {
+                    minv[j] -= delta;
+                }
+            }
+            j0 = j1;
+            if p[j0] == 0 {
+                break;
+            }
+        }
+        loop {
+            let j1 = way[j0];
+            p[j0] = p[j1];
+            j0 = j1;
+            if j0 == 0 {
+                break;
+            }
+        }
+    }
+    (1..=m)
+        .map(|j| if p[j] == 0 { None } else { Some(p[j] - 1) })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Exhaustive search: (number of allowed pairs, total cost) maximised
+    /// lexicographically as (more pairs, then less cost).
+    fn brute_force(c: &CostMatrix) -> (usize, f64) {
+        fn go(
+            c: &CostMatrix,
+            row: usize,
+            used: &mut Vec<bool>,
+            best: &mut (usize, f64),
+            acc: (usize, f64),
+        ) {
+            if row == c.rows() {
+                if acc.0 > best.0 || (acc.0 == best.0 && acc.1 < best.1) {
+                    *best = acc;
+                }
+                return;
+            }
+            go(c, row + 1, used, best, acc); // leave the row unassigned
+            for col in 0..c.cols() {
+                let v = c.get(row, col);
+                if !used[col] && v.is_finite() {
+                    used[col] = true;
+                    go(c, row + 1, used, best, (acc.0 + 1, acc.1 + v));
+                    used[col] = false;
+                }
+            }
+        }
+        let mut best = (0, 0.0);
+        go(c, 0, &mut vec![false; c.cols()], &mut best, (0, 0.0));
+        best
+    }
+
+    #[test]
+    fn square_textbook_case() {
+        let c = CostMatrix::from_row_major(3, 3, vec![4.0, 1.0, 3.0, 2.0, 0.0, 5.0, 3.0, 2.0, 2.0]);
+        let pairs = solve(&c);
+        let total: f64 = pairs.iter().map(|p| p.cost).sum();
+        assert_eq!(pairs.len(), 3);
+        assert!((total - 5.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn forbidden_pairs_are_never_returned_and_cardinality_comes_first() {
+        // Row 0 can only take column 0; row 1 prefers column 0 by far.
+        // Max cardinality forces row 1 onto column 1.
+        let nan = f64::NAN;
+        let c = CostMatrix::from_row_major(2, 2, vec![5.0, nan, 0.1, 9.0]);
+        let pairs = solve(&c);
+        assert_eq!(
+            pairs.iter().map(|p| (p.row, p.col)).collect::<Vec<_>>(),
+            [(0, 0), (1, 1)]
+        );
+        let all_forbidden = CostMatrix::forbidden(3, 4);
+        assert!(solve(&all_forbidden).is_empty());
+        assert!(solve(&CostMatrix::forbidden(0, 4)).is_empty());
+    }
+
+    #[test]
+    fn rectangular_both_ways() {
+        let wide = CostMatrix::from_row_major(2, 4, vec![9.0, 1.0, 9.0, 9.0, 9.0, 9.0, 9.0, 2.0]);
+        let p = solve(&wide);
+        assert_eq!(
+            p.iter().map(|p| (p.row, p.col)).collect::<Vec<_>>(),
+            [(0, 1), (1, 3)]
+        );
+        let tall = CostMatrix::from_fn(4, 2, |r, c| wide.get(c, r));
+        let p = solve(&tall);
+        assert_eq!(
+            p.iter().map(|p| (p.row, p.col)).collect::<Vec<_>>(),
+            [(1, 0), (3, 1)]
+        );
+    }
+
+    fn matrix() -> impl Strategy<Value = CostMatrix> {
+        (0_usize..6, 0_usize..6).prop_flat_map(|(r, c)| {
+            prop::collection::vec(
+                prop_oneof![3 => -10.0_f64..10.0, 1 => Just(f64::NAN), 1 => Just(f64::INFINITY)],
+                r * c,
+            )
+            .prop_map(move |d| CostMatrix::from_row_major(r, c, d))
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn optimal_against_brute_force(c in matrix()) {
+            let pairs = solve(&c);
+            let (best_n, best_cost) = brute_force(&c);
+            prop_assert_eq!(pairs.len(), best_n);
+            let total: f64 = pairs.iter().map(|p| p.cost).sum();
+            prop_assert!((total - best_cost).abs() < 1e-9, "{} vs {}", total, best_cost);
+            // a valid matching of allowed pairs
+            let mut rows = std::collections::HashSet::new();
+            let mut cols = std::collections::HashSet::new();
+            for p in &pairs {
+                prop_assert!(p.cost.is_finite());
+                prop_assert!(rows.insert(p.row) && cols.insert(p.col));
+            }
+        }
+    }
+}
