@@ -10,4 +10,6 @@
 //! issue by issue.
 
 pub mod assignment;
+pub mod camera;
+pub mod geometry;
 pub mod metrics;
