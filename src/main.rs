@@ -43,6 +43,18 @@ enum SimCommand {
     /// Write one simulated scan as a PCD file (fields x y z intensity ring,
     /// lidar frame).
     ExportPcd(ExportPcdArgs),
+    /// Draw one frame from above as SVG: floor plan, nodes, LiDAR returns,
+    /// ground truth.
+    Plot {
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Frame index.
+        #[arg(long, default_value_t = 0)]
+        frame: u64,
+        /// Output SVG file.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// Which scene to simulate.
@@ -243,6 +255,12 @@ fn run_sim(cmd: SimCommand) -> anyhow::Result<()> {
                 std::fs::read(&file).with_context(|| format!("reading {}", file.display()))?;
             let info = record::info(&bytes).with_context(|| format!("in {}", file.display()))?;
             print!("{info}");
+        }
+        SimCommand::Plot { scene, frame, out } => {
+            let renderer = renderer(&scene)?;
+            std::fs::write(&out, corridor_sim::plot::frame_svg(&renderer, frame))
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!("wrote {}", out.display());
         }
         SimCommand::ExportPcd(args) => {
             let renderer = renderer(&args.scene)?;

@@ -172,3 +172,27 @@ fn export_pcd_writes_one_scan_and_bad_requests_are_clear() {
     let bad = corridor().args(["sim", "info"]).arg(&pcd).output().unwrap();
     assert!(String::from_utf8_lossy(&bad.stderr).contains("not a readable MCAP recording"));
 }
+
+#[test]
+fn plot_draws_every_ground_truth_object() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("f.svg");
+    run_ok(&[
+        OsStr::new("sim"),
+        OsStr::new("plot"),
+        OsStr::new("--scenario"),
+        OsStr::new("three-people-bed"),
+        OsStr::new("--frame"),
+        OsStr::new("5"),
+        OsStr::new("--out"),
+        svg.as_os_str(),
+    ]);
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>"));
+    // 4 ground-truth boxes + 2 node markers
+    assert_eq!(text.matches("<polygon").count(), 4 + 2, "{}", &text[..200]);
+    assert!(
+        text.matches("<circle").count() > 1000,
+        "LiDAR returns drawn"
+    );
+}

@@ -17,6 +17,7 @@ pub mod detector;
 pub mod latency;
 pub mod lidar;
 pub mod pcd;
+pub mod plot;
 pub mod record;
 pub mod render;
 pub mod rng;

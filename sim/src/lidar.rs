@@ -556,3 +556,100 @@ mod tests {
         assert!(k > 3000);
     }
 }
+
+#[cfg(test)]
+mod fidelity {
+    //! The paper's failure modes must be possible in the simulated data.
+    use super::*;
+    use crate::render::{RenderOptions, Renderer};
+    use crate::scenario::{ScenarioSpec, Scene};
+
+    /// On the low rings that cut a walker's legs, the legs appear as separate
+    /// runs of returns (the scan-pattern clustering must re-join them).
+    #[test]
+    fn legs_split_into_two_segments_on_low_rings() {
+        let scene = Scene::build(
+            crate::site::Site::hospital_hall(),
+            ScenarioSpec::named("four-people", 3).unwrap(),
+        )
+        .unwrap();
+        let r = Renderer::new(scene, RenderOptions::default());
+        let to_map = r.rig(0).lidar_to_map;
+        let mut split = 0;
+        let mut seen = 0;
+        for k in (0..100).step_by(5) {
+            let nf = r.node_frame(0, k);
+            let mut runs: std::collections::BTreeMap<(u32, u16), Vec<u32>> = Default::default();
+            let res = r.rig(0).geometry.horizontal_resolution_rad;
+            for p in &nf.points {
+                let m = to_map.apply(Vec3::new(
+                    f64::from(p.x_m),
+                    f64::from(p.y_m),
+                    f64::from(p.z_m),
+                ));
+                if p.ground_truth_id != 0 && m.z < 0.35 {
+                    runs.entry((p.ground_truth_id, p.ring))
+                        .or_default()
+                        .push((f64::from(p.azimuth_rad) / res).round() as u32);
+                }
+            }
+            for cols in runs.values_mut() {
+                cols.sort_unstable();
+                if cols.len() < 3 {
+                    continue;
+                }
+                seen += 1;
+                if cols.windows(2).any(|w| w[1] - w[0] > 2) {
+                    split += 1;
+                }
+            }
+        }
+        assert!(seen > 10, "legs seen on {seen} ring cuts");
+        assert!(
+            split * 4 > seen,
+            "legs split in {split} of {seen} ring cuts"
+        );
+    }
+
+    /// People hide each other: some walkers lose most of the returns they
+    /// would give if they were alone in the hall.
+    #[test]
+    fn people_occlude_each_other() {
+        let scene = Scene::build(
+            crate::site::Site::hospital_hall(),
+            ScenarioSpec::named("nine-people", 1).unwrap(),
+        )
+        .unwrap();
+        let rig = LidarRig::new(&scene.site, &scene.site.nodes[0]);
+        let exact = LidarNoise {
+            range_sd_m: 0.0,
+            dropout: 0.0,
+        };
+        let mut hidden = std::collections::BTreeSet::new();
+        for k in (0..300).step_by(10) {
+            let t = f64::from(k) * 0.1;
+            let parts = scene.parts_at(t);
+            let all = rig.scan(&parts, &exact, &mut Rng::new(0));
+            for a in &scene.actors {
+                let alone: Vec<Part> = parts
+                    .iter()
+                    .copied()
+                    .filter(|p| p.actor_id == a.id)
+                    .collect();
+                let n_alone = rig
+                    .scan(&alone, &exact, &mut Rng::new(0))
+                    .iter()
+                    .filter(|p| p.ground_truth_id == a.id)
+                    .count();
+                let n_crowd = all.iter().filter(|p| p.ground_truth_id == a.id).count();
+                if n_alone > 50 && n_crowd * 2 < n_alone {
+                    hidden.insert(a.id);
+                }
+            }
+        }
+        assert!(
+            hidden.len() >= 2,
+            "people ever half hidden by others: {hidden:?}"
+        );
+    }
+}
