@@ -28,6 +28,65 @@ enum Command {
     /// The indoor scene simulator: record, inspect, export.
     #[command(subcommand)]
     Sim(SimCommand),
+    /// Evaluations on simulated ground truth (the paper's tables).
+    #[command(subcommand)]
+    Eval(EvalCommand),
+    /// Cluster one scan (PCD) and write a label per point, for checking
+    /// against other tools.
+    Cluster(ClusterArgs),
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ClusterMethodArg {
+    /// The paper's hierarchical clustering considering the scanning pattern.
+    Scanline,
+    /// DBSCAN (scikit-learn's conventions).
+    Dbscan,
+}
+
+#[derive(Debug, clap::Args)]
+struct ClusterArgs {
+    #[arg(long, value_enum, default_value = "scanline")]
+    method: ClusterMethodArg,
+    /// DBSCAN radius, metres.
+    #[arg(long, default_value_t = 0.3)]
+    eps: f64,
+    /// DBSCAN minimum neighbourhood size (the point itself included).
+    #[arg(long, default_value_t = 4)]
+    min_pts: usize,
+    /// LiDAR preset whose ring table the scan uses (helios32, vlp16, os64).
+    #[arg(long, default_value = "helios32")]
+    lidar: String,
+    /// Input scan: PCD with fields x y z (and ring, for scanline), lidar frame.
+    #[arg(long)]
+    input: PathBuf,
+    /// Output CSV: `index,label`, one line per input point, -1 = noise.
+    #[arg(long)]
+    labels: PathBuf,
+}
+
+#[derive(Debug, Subcommand)]
+enum EvalCommand {
+    /// Local perception per scenario, node and method (the paper's Table II).
+    Local {
+        /// A scenario name, or `all`.
+        #[arg(long, default_value = "all")]
+        scenario: String,
+        /// Frames per scenario.
+        #[arg(long, default_value_t = 300)]
+        frames: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Matching gate, metres.
+        #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
+        gate: f64,
+        /// Also write the rows as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -177,7 +236,129 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_sim(cmd)?;
             ExitCode::SUCCESS
         }
+        Command::Cluster(args) => {
+            run_cluster(&args)?;
+            ExitCode::SUCCESS
+        }
+        Command::Eval(EvalCommand::Local {
+            scenario,
+            frames,
+            seed,
+            gate,
+            json,
+            quiet,
+        }) => {
+            let scenarios: Vec<String> = if scenario == "all" {
+                corridor_sim::scenario::SCENARIOS
+                    .iter()
+                    .map(|s| (*s).to_owned())
+                    .collect()
+            } else {
+                vec![scenario]
+            };
+            let site = corridor_sim::site::Site::hospital_hall();
+            let total = (scenarios.len() * site.nodes.len()) as u64;
+            let bar = progress_bar(quiet, total, "scenario x node")?;
+            let rows = corridor_sim::eval::eval_local(
+                &site,
+                &scenarios,
+                frames,
+                seed,
+                gate,
+                |done, _| {
+                    bar.set_position(done as u64);
+                },
+            )?;
+            bar.finish_and_clear();
+            print!("{}", corridor_sim::eval::render_local_table(&rows));
+            if let Some(path) = json {
+                let text =
+                    serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))? + "\n";
+                std::fs::write(&path, text)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            ExitCode::SUCCESS
+        }
     })
+}
+
+fn run_cluster(args: &ClusterArgs) -> anyhow::Result<()> {
+    use corridor_perception::cluster::{
+        self, ClusterMethod, DbscanParams, ScanPatternParams, ScanPoint,
+    };
+    use corridor_perception::geometry::{LIDAR_PRESETS, LidarGeometry, Vec3};
+    let geometry = LidarGeometry::preset(&args.lidar).with_context(|| {
+        format!(
+            "unknown --lidar `{}` (one of {LIDAR_PRESETS:?})",
+            args.lidar
+        )
+    })?;
+    let bytes =
+        std::fs::read(&args.input).with_context(|| format!("reading {}", args.input.display()))?;
+    let pcd = corridor_sim::pcd::read_pcd(&bytes)
+        .with_context(|| format!("in {}", args.input.display()))?;
+    let method = match args.method {
+        ClusterMethodArg::Dbscan => {
+            anyhow::ensure!(
+                args.eps.is_finite() && args.eps > 0.0,
+                "--eps must be > 0, got {}",
+                args.eps
+            );
+            ClusterMethod::Dbscan(DbscanParams {
+                eps_m: args.eps,
+                min_pts: args.min_pts,
+            })
+        }
+        ClusterMethodArg::Scanline => {
+            anyhow::ensure!(
+                pcd.ring.is_some(),
+                "--method scanline needs a `ring` field in the PCD"
+            );
+            ClusterMethod::ScanPattern(ScanPatternParams::default())
+        }
+    };
+    let rings = pcd.ring.clone().unwrap_or_else(|| vec![0; pcd.xyz.len()]);
+    if let Some(bad) = rings.iter().find(|&&r| usize::from(r) >= geometry.rings()) {
+        anyhow::bail!(
+            "ring {bad} is out of range for {} ({} rings)",
+            geometry.model,
+            geometry.rings()
+        );
+    }
+    let points: Vec<ScanPoint> = pcd
+        .xyz
+        .iter()
+        .zip(&rings)
+        .map(|(p, &r)| ScanPoint::from_lidar_frame(Vec3::new(p[0], p[1], p[2]), r))
+        .collect();
+    if let Some(i) = points.iter().position(|p| !p.position.is_finite()) {
+        anyhow::bail!("point {i} has a non-finite coordinate");
+    }
+    let labels = method.run(&points, &geometry);
+    let mut text = String::with_capacity(labels.len() * 8);
+    for (i, l) in labels.iter().enumerate() {
+        use std::fmt::Write as _;
+        let _ = writeln!(text, "{i},{l}");
+    }
+    std::fs::write(&args.labels, text)
+        .with_context(|| format!("writing {}", args.labels.display()))?;
+    println!(
+        "{} points, {} clusters ({}), {} noise",
+        labels.len(),
+        cluster::cluster_count(&labels),
+        method.name(),
+        labels.iter().filter(|&&l| l < 0).count()
+    );
+    Ok(())
+}
+
+fn progress_bar(quiet: bool, len: u64, unit: &str) -> anyhow::Result<indicatif::ProgressBar> {
+    if quiet {
+        return Ok(indicatif::ProgressBar::hidden());
+    }
+    let template = format!("{{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit}, eta {{eta}}");
+    Ok(indicatif::ProgressBar::new(len)
+        .with_style(indicatif::ProgressStyle::with_template(&template)?.progress_chars("=> ")))
 }
 
 fn renderer(args: &SceneArgs) -> anyhow::Result<corridor_sim::render::Renderer> {
@@ -218,16 +399,7 @@ fn run_sim(cmd: SimCommand) -> anyhow::Result<()> {
             let renderer = renderer(&args.scene)?;
             let file = std::fs::File::create(&args.out)
                 .with_context(|| format!("creating {}", args.out.display()))?;
-            let bar = if args.quiet {
-                indicatif::ProgressBar::hidden()
-            } else {
-                indicatif::ProgressBar::new(args.frames).with_style(
-                    indicatif::ProgressStyle::with_template(
-                        "{msg} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
-                    )?
-                    .progress_chars("=> "),
-                )
-            };
+            let bar = progress_bar(args.quiet, args.frames, "frames")?;
             bar.set_message(format!("recording {}", renderer.scene.spec.name));
             let stats =
                 record::record(&renderer, args.frames, std::io::BufWriter::new(file), |k| {

@@ -97,3 +97,102 @@ fn metrics_reports_a_bad_file_with_its_line() {
     );
     assert!(err.contains("gt.csv"), "{err}");
 }
+
+#[test]
+fn cluster_dbscan_on_a_pcd_equals_scikit_learn() {
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dbscan");
+    let csv = std::fs::read_to_string(fixtures.join("points.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    let dir = tempfile::tempdir().unwrap();
+    let pcd = dir.path().join("scan.pcd");
+    let mut text = format!(
+        "VERSION 0.7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA ascii\n",
+        n = rows.len()
+    );
+    for r in &rows {
+        text.push_str(&r.replace(',', " "));
+        text.push('\n');
+    }
+    std::fs::write(&pcd, text).unwrap();
+    let labels = dir.path().join("labels.csv");
+    let out = corridor()
+        .args([
+            "cluster",
+            "--method",
+            "dbscan",
+            "--eps",
+            "0.3",
+            "--min-pts",
+            "4",
+            "--input",
+        ])
+        .arg(&pcd)
+        .arg("--labels")
+        .arg(&labels)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let got: Vec<i64> = std::fs::read_to_string(&labels)
+        .unwrap()
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            let (idx, label) = l.split_once(',').unwrap();
+            assert_eq!(idx.parse::<usize>().unwrap(), i);
+            label.parse().unwrap()
+        })
+        .collect();
+    let reference: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixtures.join("reference.json")).unwrap())
+            .unwrap();
+    let want: Vec<i64> = reference["configs"][0]["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_i64().unwrap())
+        .collect();
+    assert_eq!(reference["configs"][0]["min_pts"], 4);
+    assert_eq!(got, want);
+    // Scanline needs rings: a clear error.
+    let out = corridor()
+        .args(["cluster", "--input"])
+        .arg(&pcd)
+        .arg("--labels")
+        .arg(&labels)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs a `ring` field"));
+}
+
+#[test]
+fn cluster_scanline_runs_on_an_exported_scan() {
+    let dir = tempfile::tempdir().unwrap();
+    let pcd = dir.path().join("scan.pcd");
+    let labels = dir.path().join("labels.csv");
+    let out = corridor()
+        .args(["sim", "export-pcd", "--frame", "4", "--out"])
+        .arg(&pcd)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let out = corridor()
+        .args(["cluster", "--input"])
+        .arg(&pcd)
+        .arg("--labels")
+        .arg(&labels)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(summary.contains("clusters (scan-pattern)"), "{summary}");
+    let n = std::fs::read_to_string(&labels).unwrap().lines().count();
+    assert!(n > 50_000, "{n} labels");
+}

@@ -196,3 +196,57 @@ fn plot_draws_every_ground_truth_object() {
         "LiDAR returns drawn"
     );
 }
+
+#[test]
+fn eval_local_prints_table_two_and_writes_json_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("local.json");
+    let out = run_ok(&[
+        OsStr::new("eval"),
+        OsStr::new("local"),
+        OsStr::new("--scenario"),
+        OsStr::new("four-people"),
+        OsStr::new("--frames"),
+        OsStr::new("12"),
+        OsStr::new("--quiet"),
+        OsStr::new("--json"),
+        json.as_os_str(),
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    for m in ["dbscan1", "dbscan2", "scan-pattern"] {
+        assert_eq!(text.matches(m).count(), 2, "{m} once per node:\n{text}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2 * 3);
+    for r in rows {
+        for key in [
+            "scenario",
+            "node",
+            "method",
+            "precision",
+            "recall",
+            "avg_de_m",
+            "f1",
+        ] {
+            assert!(r.get(key).is_some(), "{key} missing in {r}");
+        }
+        let p = r["precision"].as_f64().unwrap();
+        let rec = r["recall"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&p) && (0.0..=1.0).contains(&rec));
+        // Every method finds most people in this easy scene.
+        assert!(rec > 0.3, "{r}");
+    }
+    // The scan-pattern method beats DBSCAN2 on F1 on both nodes.
+    for node in ["node-a", "node-b"] {
+        let f1 = |m: &str| {
+            rows.iter()
+                .find(|r| r["node"] == node && r["method"] == m)
+                .unwrap()["f1"]
+                .as_f64()
+                .unwrap()
+        };
+        assert!(f1("scan-pattern") > f1("dbscan2"), "{node}");
+    }
+}

@@ -11,5 +11,8 @@
 
 pub mod assignment;
 pub mod camera;
+pub mod cluster;
 pub mod geometry;
 pub mod metrics;
+pub mod pipeline;
+pub mod roi;

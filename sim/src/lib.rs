@@ -14,6 +14,7 @@
 
 pub mod actors;
 pub mod detector;
+pub mod eval;
 pub mod latency;
 pub mod lidar;
 pub mod pcd;
