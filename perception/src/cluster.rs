@@ -181,7 +181,7 @@ impl Default for ScanPatternParams {
     fn default() -> Self {
         Self {
             n_min: 4.0,
-            eps_custom: 3.0,
+            eps_custom: 1.25,
             max_ring_gap: 4,
             max_mean_distance_m: 1.2,
             min_cluster_points: 4,
@@ -258,8 +258,9 @@ fn arc_overlap(a_start: f64, a_width: f64, b_start: f64, b_width: f64) -> f64 {
 /// than between the mean points alone, so that short segments beside the end
 /// of a long one (a bed's head- or footboard beside its side) join it.
 ///
-/// Δθ is the local vertical resolution (the smaller ring spacing of the two
-/// rings: the Helios' spacing is not uniform). Each segment's azimuth
+/// Δθ is the mean ring spacing between the two segments' rings (the Helios'
+/// spacing is not uniform: adjacent rings on one surface still give d_norm ≈
+/// 1, rings two apart ≈ 2). Each segment's azimuth
 /// interval is widened by half a column on both sides, so that a single
 /// return covers one column.
 #[must_use]
@@ -284,7 +285,6 @@ pub fn scan_pattern(
     for (r, &ring) in order.iter().enumerate() {
         rank[ring] = r;
     }
-    let spacing: Vec<f64> = (0..rings).map(|r| geometry.ring_spacing_rad(r)).collect();
 
     // Step 1: segments per ring.
     let mut per_ring: Vec<Vec<u32>> = vec![Vec::new(); rings];
@@ -294,7 +294,7 @@ pub fn scan_pattern(
         }
     }
     let mut segments: Vec<Segment> = Vec::new();
-    let mut seg_spacing: Vec<f64> = Vec::new();
+    let mut seg_elevation: Vec<f64> = Vec::new();
     for (ring, idx) in per_ring.iter_mut().enumerate() {
         if idx.is_empty() {
             continue;
@@ -351,7 +351,7 @@ pub fn scan_pattern(
                 phi_start_rad: (first - dphi / 2.0).rem_euclid(std::f64::consts::TAU),
                 phi_width_rad: width + dphi,
             });
-            seg_spacing.push(spacing[ring]);
+            seg_elevation.push(geometry.ring_elevations_rad[ring]);
         }
     }
 
@@ -364,7 +364,10 @@ pub fn scan_pattern(
         .map(|s| s.extent_m)
         .fold(0.0, f64::max);
     // One cell spans the largest reach, so a query visits 27 cells.
-    let grid = Grid::new(&means, (params.max_mean_distance_m + 2.0 * max_extent).max(1e-3));
+    let grid = Grid::new(
+        &means,
+        (params.max_mean_distance_m + 2.0 * max_extent).max(1e-3),
+    );
     let mut parent: Vec<usize> = (0..segments.len()).collect();
     for (a, sa) in segments.iter().enumerate() {
         if !joinable(sa) {
@@ -386,7 +389,10 @@ pub fn scan_pattern(
             if d > params.max_mean_distance_m {
                 return;
             }
-            let dtheta = seg_spacing[a].min(seg_spacing[b]);
+            // mean ring spacing between the two rings: adjacent rings on one
+            // vertical surface give d_norm ≈ 1 even where spacing varies
+            let dtheta =
+                (seg_elevation[a] - seg_elevation[b]).abs() / sa.rank.abs_diff(sb.rank) as f64;
             let d_norm = d / (sa.range_m.min(sb.range_m) * dtheta);
             let inter = arc_overlap(
                 sa.phi_start_rad,
@@ -408,7 +414,9 @@ pub fn scan_pattern(
     }
 
     // Labels, numbered by first point index; small clusters are noise.
-    let roots: Vec<usize> = (0..segments.len()).map(|s| union_find_root(&mut parent, s)).collect();
+    let roots: Vec<usize> = (0..segments.len())
+        .map(|s| union_find_root(&mut parent, s))
+        .collect();
     let mut size = vec![0_usize; segments.len()];
     for (seg, &r) in segments.iter().zip(&roots) {
         size[r] += seg.points.len();

@@ -35,6 +35,49 @@ pub struct LocalConfig {
     /// farther from the sensor than the mean of the returns (about a
     /// person's half depth).
     pub surface_to_center_m: f64,
+    /// Clusters whose footprint centres are closer than this are pieces of
+    /// one upright object (a person's leg beside their body, a head above
+    /// it) and are merged; two people cannot stand closer. 0 disables.
+    pub stack_merge_m: f64,
+    pub large: LargeObjectModel,
+}
+
+/// Beds: low, long objects of known size, recognised by their returns and
+/// placed by their visible sides.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LargeObjectModel {
+    /// A candidate at least this long and at most `max_height_m` tall is a bed.
+    pub min_length_m: f64,
+    pub max_height_m: f64,
+    /// The bed's size: its centre lies half the width behind a visible long
+    /// side, half the length behind a visible end.
+    pub length_m: f64,
+    pub width_m: f64,
+    /// Visible extent from which a side (not an end) is seen.
+    pub side_min_length_m: f64,
+    /// A low, flat candidate at least this long and at most this thick is a
+    /// bed's end board seen end-on.
+    pub board_min_length_m: f64,
+    pub board_max_thickness_m: f64,
+    /// Low candidates within this margin of a bed's box are its pieces
+    /// (head- and footboard, castors) and are merged into it.
+    pub absorb_margin_m: f64,
+}
+
+impl Default for LargeObjectModel {
+    /// A hospital bed, 2.1 m × 1.0 m, at most 1.15 m tall.
+    fn default() -> Self {
+        Self {
+            min_length_m: 0.6,
+            max_height_m: 1.15,
+            length_m: 2.1,
+            width_m: 1.0,
+            side_min_length_m: 1.5,
+            board_min_length_m: 0.35,
+            board_max_thickness_m: 0.12,
+            absorb_margin_m: 0.25,
+        }
+    }
 }
 
 impl Default for LocalConfig {
@@ -43,6 +86,8 @@ impl Default for LocalConfig {
             cluster: ClusterMethod::ScanPattern(ScanPatternParams::default()),
             filter: CandidateFilter::default(),
             surface_to_center_m: 0.1,
+            stack_merge_m: 0.3,
+            large: LargeObjectModel::default(),
         }
     }
 }
@@ -110,12 +155,16 @@ impl LocalPipeline {
         }
         let sensor = self.lidar_to_map.translation.xy();
         let f = &self.config.filter;
-        let candidates = members
+        let members = merge_stacked(&map, members, self.config.stack_merge_m);
+        let raw: Vec<Candidate> = members
             .into_iter()
-            .filter(|m| m.len() >= f.min_points)
-            .filter_map(|m| summarise(&map, m, sensor, self.config.surface_to_center_m))
+            .filter_map(|m| summarise(&map, m, sensor, &self.config))
+            .collect();
+        let candidates = absorb_bed_pieces(raw, &map, sensor, &self.config)
+            .into_iter()
             .filter(|c| {
-                c.z_max_m - c.z_min_m >= f.min_height_m
+                c.points >= f.min_points
+                    && c.z_max_m - c.z_min_m >= f.min_height_m
                     && c.length_m.hypot(c.width_m) <= f.max_footprint_m
             })
             .collect();
@@ -129,12 +178,109 @@ impl LocalPipeline {
     }
 }
 
+/// Merges clusters whose footprint centres lie within `radius_m` of each
+/// other (union–find over cluster pairs).
+fn merge_stacked(map: &[Vec3], members: Vec<Vec<u32>>, radius_m: f64) -> Vec<Vec<u32>> {
+    if radius_m <= 0.0 || members.len() < 2 {
+        return members;
+    }
+    let centres: Vec<Vec2> = members
+        .iter()
+        .map(|m| {
+            let s = m
+                .iter()
+                .fold(Vec2::default(), |acc, &i| acc + map[i as usize].xy());
+            s * (1.0 / m.len().max(1) as f64)
+        })
+        .collect();
+    let mut parent: Vec<usize> = (0..members.len()).collect();
+    fn root(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    for a in 0..members.len() {
+        for b in a + 1..members.len() {
+            if centres[a].distance(centres[b]) < radius_m {
+                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                parent[ra.max(rb)] = ra.min(rb);
+            }
+        }
+    }
+    let mut out: Vec<Vec<u32>> = vec![Vec::new(); members.len()];
+    for (i, m) in members.into_iter().enumerate() {
+        let r = root(&mut parent, i);
+        out[r].extend(m);
+    }
+    out.retain(|m| !m.is_empty());
+    out
+}
+
+fn is_bed_like(c: &Candidate, large: &LargeObjectModel) -> bool {
+    bed_shape(c.length_m, c.width_m, c.z_max_m, large)
+}
+
+/// Low and long, or low and board-thin (a head- or footboard seen end-on).
+fn bed_shape(length_m: f64, width_m: f64, z_max_m: f64, large: &LargeObjectModel) -> bool {
+    z_max_m <= large.max_height_m
+        && (length_m >= large.min_length_m
+            || (length_m >= large.board_min_length_m && width_m <= large.board_max_thickness_m))
+}
+
+/// Merges low candidates lying within a bed's box into the bed.
+fn absorb_bed_pieces(
+    mut cands: Vec<Candidate>,
+    map: &[Vec3],
+    sensor: Vec2,
+    cfg: &LocalConfig,
+) -> Vec<Candidate> {
+    let large = &cfg.large;
+    let mut order: Vec<usize> = (0..cands.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(cands[i].points));
+    let mut absorbed = vec![false; cands.len()];
+    for &big in &order {
+        if absorbed[big] || !is_bed_like(&cands[big], large) {
+            continue;
+        }
+        let b = cands[big].clone();
+        let axis = Vec2::from_angle(b.yaw_rad);
+        let across = axis.perp();
+        let half = large.length_m / 2.0 + large.absorb_margin_m;
+        let mut merged = b.point_indices.clone();
+        for (i, c) in cands.iter().enumerate() {
+            if i == big || absorbed[i] || c.points > b.points || c.z_max_m > large.max_height_m {
+                continue;
+            }
+            let d = c.centroid - b.position;
+            if d.dot(axis).abs() <= half && d.dot(across).abs() <= half {
+                absorbed[i] = true;
+                merged.extend_from_slice(&c.point_indices);
+            }
+        }
+        if merged.len() != b.points
+            && let Some(m) = summarise(map, merged, sensor, cfg)
+        {
+            cands[big] = m;
+        }
+    }
+    cands
+        .into_iter()
+        .zip(absorbed)
+        .filter_map(|(c, a)| (!a).then_some(c))
+        .collect()
+}
+
 fn summarise(
     map: &[Vec3],
     members: Vec<u32>,
     sensor: Vec2,
-    surface_to_center_m: f64,
+    cfg: &LocalConfig,
 ) -> Option<Candidate> {
+    if members.is_empty() {
+        return None;
+    }
     let n = members.len() as f64;
     let mut c = Vec2::default();
     let (mut z0, mut z1) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -168,18 +314,39 @@ fn summarise(
         b0 = b0.min(d.dot(across));
         b1 = b1.max(d.dot(across));
     }
-    let away = (c - sensor).normalized();
     if !c.is_finite() {
         return None;
     }
+    let (length, width) = (a1 - a0, b1 - b0);
+    let large = &cfg.large;
+    let position = if bed_shape(length, width, z1, large) {
+        // A bed: the middle of the visible extent along its principal axis,
+        // and behind the visible face nearest the sensor by half the width
+        // (a long side seen) or half the length (an end seen).
+        let mid = c + axis * ((a0 + a1) / 2.0);
+        let toward = if (sensor - mid).dot(across) >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
+        let near_face = if toward > 0.0 { b1 } else { b0 };
+        let depth = if length >= large.side_min_length_m {
+            large.width_m
+        } else {
+            large.length_m
+        };
+        mid + across * (near_face - toward * depth / 2.0)
+    } else {
+        c + (c - sensor).normalized() * cfg.surface_to_center_m
+    };
     Some(Candidate {
-        position: c + away * surface_to_center_m,
+        position,
         centroid: c,
         z_min_m: z0,
         z_max_m: z1,
         yaw_rad: yaw,
-        length_m: a1 - a0,
-        width_m: b1 - b0,
+        length_m: length,
+        width_m: width,
         points: members.len(),
         point_indices: members,
     })

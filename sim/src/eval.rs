@@ -231,68 +231,259 @@ pub fn render_local_table(rows: &[LocalRow]) -> String {
 mod diagnose {
     use super::*;
 
+    /// Where recall and precision go.
     /// `cargo test -p corridor-sim --release diagnose -- --ignored --nocapture`
     #[test]
     #[ignore = "diagnostic printout"]
-    fn where_do_false_positives_come_from() {
-        for name in ["three-people-bed", "nine-people"] {
+    fn where_do_errors_come_from() {
+        for name in ["nine-people", "four-people", "three-people-bed"] {
             let site = Site::hospital_hall();
             let scene = Scene::build(site.clone(), ScenarioSpec::named(name, 1).unwrap()).unwrap();
             let renderer = Renderer::new(scene, RenderOptions::default());
             for n in 0..2 {
                 let rig = renderer.rig(n);
                 let roi = learn_roi(&site, rig, 10, 1).unwrap();
+                let eps: f64 = std::env::var("DIAG_EPS")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(3.0);
+                let params = ScanPatternParams {
+                    eps_custom: eps,
+                    ..ScanPatternParams::default()
+                };
                 let pipe = LocalPipeline {
                     geometry: rig.geometry.clone(),
                     lidar_to_map: rig.lidar_to_map,
                     roi: roi.clone(),
-                    config: LocalConfig::default(),
+                    config: LocalConfig {
+                        cluster: ClusterMethod::ScanPattern(params),
+                        ..LocalConfig::default()
+                    },
                 };
-                let (mut background, mut split, mut merged, mut total) = (0, 0, 0, 0);
-                let mut split_by_class = std::collections::BTreeMap::<String, usize>::new();
-                for k in (0..100).step_by(2) {
+                let mut split_parts = std::collections::BTreeMap::<String, usize>::new();
+                let mut tally = std::collections::BTreeMap::<&str, usize>::new();
+                for k in (0..150).step_by(3) {
                     let nf = renderer.node_frame(n, k);
                     let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
                     let out = pipe.process(&pts);
-                    let mut per_gt = std::collections::HashMap::<u32, usize>::new();
-                    for c in &out.candidates {
-                        total += 1;
-                        let mut votes = std::collections::HashMap::<u32, usize>::new();
-                        for &i in &c.point_indices {
-                            *votes
-                                .entry(nf.points[i as usize].ground_truth_id)
-                                .or_insert(0) += 1;
-                        }
-                        let (&top, &cnt) = votes.iter().max_by_key(|(_, c)| **c).unwrap();
-                        if top == 0 {
-                            background += 1;
-                        } else {
-                            *per_gt.entry(top).or_insert(0) += 1;
-                        }
-                        if votes.len() > 1 && votes.values().filter(|&&v| v * 5 > cnt).count() > 1 {
-                            merged += 1;
-                        }
-                    }
-                    for (id, c) in per_gt {
-                        if c > 1 {
-                            split += c - 1;
-                            let class = format!(
-                                "{:?}",
-                                renderer
-                                    .scene
-                                    .actors
+                    let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
+                    // majority owner of each candidate
+                    let owner: Vec<u32> = out
+                        .candidates
+                        .iter()
+                        .map(|c| {
+                            let mut votes = std::collections::HashMap::<u32, usize>::new();
+                            for &i in &c.point_indices {
+                                *votes
+                                    .entry(nf.points[i as usize].ground_truth_id)
+                                    .or_insert(0) += 1;
+                            }
+                            *votes.iter().max_by_key(|(_, v)| **v).unwrap().0
+                        })
+                        .collect();
+                    for g in &gt {
+                        let id = g.id as u32;
+                        let mine: Vec<usize> =
+                            (0..owner.len()).filter(|&i| owner[i] == id).collect();
+                        let key = if mine.is_empty() {
+                            let in_other = out.candidates.iter().any(|c| {
+                                c.point_indices
                                     .iter()
-                                    .find(|a| a.id == id)
-                                    .unwrap()
-                                    .class
-                            );
-                            *split_by_class.entry(class).or_insert(0) += c - 1;
+                                    .any(|&i| nf.points[i as usize].ground_truth_id == id)
+                            });
+                            if in_other {
+                                "gt merged into another"
+                            } else {
+                                "gt lost (filtered/noise)"
+                            }
+                        } else {
+                            let best = mine
+                                .iter()
+                                .map(|&i| {
+                                    out.candidates[i].position.distance(Vec2::new(g.x_m, g.y_m))
+                                })
+                                .fold(f64::INFINITY, f64::min);
+                            if mine.len() > 1 {
+                                // which heights do the extra pieces cover?
+                                let to_map = rig.lidar_to_map;
+                                for &c in &mine {
+                                    let zs: Vec<f64> = out.candidates[c]
+                                        .point_indices
+                                        .iter()
+                                        .map(|&i| {
+                                            let p = &nf.points[i as usize];
+                                            to_map
+                                                .apply(Vec3::new(
+                                                    f64::from(p.x_m),
+                                                    f64::from(p.y_m),
+                                                    f64::from(p.z_m),
+                                                ))
+                                                .z
+                                        })
+                                        .collect();
+                                    let lo = zs.iter().copied().fold(f64::INFINITY, f64::min);
+                                    let hi = zs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                                    *split_parts
+                                        .entry(format!("z{:.1}-{:.1}", lo, hi))
+                                        .or_insert(0) += 1;
+                                }
+                            }
+                            if best > 0.5 && std::env::var("DIAG_FAR").is_ok() {
+                                for &c in &mine {
+                                    let cc = &out.candidates[c];
+                                    let a = renderer
+                                        .ground_truth(k)
+                                        .into_iter()
+                                        .find(|a| u64::from(a.id) == g.id)
+                                        .unwrap();
+                                    println!(
+                                        "far {:?} gt ({:.2},{:.2}) yaw {:.2} | cand ({:.2},{:.2}) len {:.2} wid {:.2} z {:.2}-{:.2} yaw {:.2} pts {}",
+                                        a.class,
+                                        g.x_m,
+                                        g.y_m,
+                                        a.yaw_rad,
+                                        cc.position.x,
+                                        cc.position.y,
+                                        cc.length_m,
+                                        cc.width_m,
+                                        cc.z_min_m,
+                                        cc.z_max_m,
+                                        cc.yaw_rad,
+                                        cc.points
+                                    );
+                                }
+                            }
+                            if best > 0.5 {
+                                "gt candidate > 0.5 m"
+                            } else if mine.len() > 1 {
+                                "gt ok but split (extra FP)"
+                            } else {
+                                "gt ok"
+                            }
+                        };
+                        *tally.entry(key).or_insert(0) += 1;
+                    }
+                    for (i, &o) in owner.iter().enumerate() {
+                        if o == 0 {
+                            *tally.entry("fp background").or_insert(0) += 1;
+                        } else if !gt.iter().any(|g| g.id as u32 == o) {
+                            *tally.entry("fp of invisible gt").or_insert(0) += 1;
                         }
+                        let _ = i;
                     }
                 }
+                println!("{name} node {n}: {tally:?}");
+                let mut parts: Vec<_> = split_parts.into_iter().collect();
+                parts.sort_by_key(|(_, c)| std::cmp::Reverse(*c));
                 println!(
-                    "{name} node {n}: candidates {total}, background {background}, extra pieces {split} {split_by_class:?}, merged {merged}"
+                    "   split pieces by height: {:?}",
+                    &parts[..parts.len().min(12)]
                 );
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod sweep {
+    use super::*;
+
+    /// Precision/recall of the scan-pattern method over a parameter grid.
+    /// `cargo test -p corridor-sim --release sweep -- --ignored --nocapture`
+    #[test]
+    #[ignore = "parameter sweep printout"]
+    fn scan_pattern_parameter_sweep() {
+        let site = Site::hospital_hall();
+        let setups: Vec<(String, Renderer, Vec<Roi>)> =
+            ["nine-people", "four-people", "three-people-bed"]
+                .iter()
+                .map(|name| {
+                    let scene =
+                        Scene::build(site.clone(), ScenarioSpec::named(name, 1).unwrap()).unwrap();
+                    let r = Renderer::new(scene, RenderOptions::default());
+                    let rois = (0..2)
+                        .map(|n| learn_roi(&site, r.rig(n), 10, 1).unwrap())
+                        .collect();
+                    ((*name).to_owned(), r, rois)
+                })
+                .collect();
+        type Frames = Vec<(Vec<ScanPoint>, Vec<Labeled>)>;
+        let frames: Vec<Vec<Frames>> = setups
+            .iter()
+            .map(|(_, r, rois)| {
+                (0..2)
+                    .map(|n| {
+                        (0..120)
+                            .step_by(2)
+                            .map(|k| {
+                                let nf = r.node_frame(n, k);
+                                let gt = visible_ground_truth(r, &rois[n], r.rig(n), &nf.points, k);
+                                (nf.points.iter().map(scan_point).collect(), gt)
+                            })
+                            .collect()
+                    })
+                    .collect()
+            })
+            .collect();
+        let env = |k: &str, d: &str| std::env::var(k).unwrap_or_else(|_| d.to_owned());
+        let eps_list: Vec<f64> = env("SWEEP_EPS", "1.5,2.0,2.5,3.0")
+            .split(',')
+            .map(|x| x.parse().unwrap())
+            .collect();
+        let nmin_list: Vec<f64> = env("SWEEP_NMIN", "3,4,6")
+            .split(',')
+            .map(|x| x.parse().unwrap())
+            .collect();
+        for &eps in &eps_list {
+            for &n_min in &nmin_list {
+                let params = ScanPatternParams {
+                    eps_custom: eps,
+                    n_min,
+                    ..ScanPatternParams::default()
+                };
+                let mut line = format!("eps {eps:.2} nmin {n_min:.1}:");
+                for (si, (name, r, rois)) in setups.iter().enumerate() {
+                    for n in 0..2 {
+                        let pipe = LocalPipeline {
+                            geometry: r.rig(n).geometry.clone(),
+                            lidar_to_map: r.rig(n).lidar_to_map,
+                            roi: rois[n].clone(),
+                            config: LocalConfig {
+                                cluster: ClusterMethod::ScanPattern(params),
+                                stack_merge_m: std::env::var("SWEEP_STACK")
+                                    .ok()
+                                    .and_then(|v| v.parse().ok())
+                                    .unwrap_or(0.3),
+                                ..LocalConfig::default()
+                            },
+                        };
+                        let mut acc = MotAccumulator::new(0.5).unwrap();
+                        for (k, (pts, gt)) in frames[si][n].iter().enumerate() {
+                            let hyp: Vec<Labeled> = pipe
+                                .process(pts)
+                                .candidates
+                                .iter()
+                                .enumerate()
+                                .map(|(i, c)| Labeled {
+                                    id: k as u64 * 1000 + i as u64,
+                                    x_m: c.position.x,
+                                    y_m: c.position.y,
+                                })
+                                .collect();
+                            acc.update(k as u64, gt, &hyp).unwrap();
+                        }
+                        let s = acc.summary();
+                        line += &format!(
+                            " {}{} P{:.3} R{:.3} DE{:.3} |",
+                            &name[..4],
+                            n,
+                            s.precision,
+                            s.recall,
+                            s.avg_de_m
+                        );
+                    }
+                }
+                println!("{line}");
             }
         }
     }
