@@ -16,3 +16,4 @@ pub mod geometry;
 pub mod metrics;
 pub mod pipeline;
 pub mod roi;
+pub mod tracking;

@@ -218,6 +218,26 @@ fn merge_stacked(map: &[Vec3], members: Vec<Vec<u32>>, radius_m: f64) -> Vec<Vec
     out
 }
 
+impl Candidate {
+    /// The tracker's measurement: a bed if bed-shaped, a person otherwise
+    /// (until camera fusion names it).
+    #[must_use]
+    pub fn measurement(&self, large: &LargeObjectModel) -> crate::tracking::Measurement {
+        use crate::tracking::TrackClass;
+        crate::tracking::Measurement {
+            position: self.position,
+            class: if is_bed_like(self, large) {
+                TrackClass::Bed
+            } else {
+                TrackClass::Person
+            },
+            length_m: self.length_m,
+            width_m: self.width_m,
+            height_m: self.z_max_m,
+        }
+    }
+}
+
 fn is_bed_like(c: &Candidate, large: &LargeObjectModel) -> bool {
     bed_shape(c.length_m, c.width_m, c.z_max_m, large)
 }

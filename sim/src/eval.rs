@@ -6,6 +6,7 @@ use corridor_perception::geometry::{Vec2, Vec3};
 use corridor_perception::metrics::{Labeled, MotAccumulator};
 use corridor_perception::pipeline::{LocalConfig, LocalPipeline};
 use corridor_perception::roi::{HeightBand, Roi, RoiGrid};
+use corridor_perception::tracking::{Tracker, TrackerConfig};
 
 use crate::lidar::{LidarPoint, LidarRig};
 use crate::render::{RenderOptions, Renderer};
@@ -106,6 +107,8 @@ pub struct LocalRow {
     pub recall: f64,
     pub avg_de_m: f64,
     pub f1: f64,
+    pub mota: f64,
+    pub idf1: f64,
 }
 
 /// Runs every method on every node of each scenario for `frames` frames.
@@ -144,20 +147,29 @@ pub fn eval_local(
                 .iter()
                 .map(|_| MotAccumulator::new(gate_m).expect("valid gate"))
                 .collect();
+            let mut trackers: Vec<Tracker> = methods
+                .iter()
+                .map(|_| Tracker::new(TrackerConfig::default()))
+                .collect();
             for k in 0..frames {
                 let nf = renderer.node_frame(n, k);
                 let points: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
                 let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
-                for (pipe, acc) in pipelines.iter().zip(&mut accs) {
+                let time_s = renderer.time_s(k);
+                for ((pipe, acc), tracker) in pipelines.iter().zip(&mut accs).zip(&mut trackers) {
                     let out = pipe.process(&points);
-                    let hyp: Vec<Labeled> = out
+                    let meas: Vec<_> = out
                         .candidates
                         .iter()
-                        .enumerate()
-                        .map(|(i, c)| Labeled {
-                            id: k * 10_000 + i as u64,
-                            x_m: c.position.x,
-                            y_m: c.position.y,
+                        .map(|c| c.measurement(&pipe.config.large))
+                        .collect();
+                    tracker.step(time_s, &meas);
+                    let hyp: Vec<Labeled> = tracker
+                        .reported()
+                        .map(|t| Labeled {
+                            id: t.id,
+                            x_m: t.state[0],
+                            y_m: t.state[1],
                         })
                         .collect();
                     acc.update(k, &gt, &hyp).expect("ids unique and finite");
@@ -173,6 +185,8 @@ pub fn eval_local(
                     recall: s.recall,
                     avg_de_m: s.avg_de_m,
                     f1: s.f1,
+                    mota: s.mota,
+                    idf1: s.idf1,
                 });
             }
             done += 1;
@@ -214,14 +228,14 @@ fn visible_ground_truth(
 pub fn render_local_table(rows: &[LocalRow]) -> String {
     use std::fmt::Write as _;
     let mut s = format!(
-        "{:<18} {:<8} {:<13} {:>9} {:>9} {:>10} {:>7}\n",
-        "scenario", "node", "method", "precision", "recall", "Avg.DE m", "F1"
+        "{:<18} {:<8} {:<13} {:>9} {:>9} {:>10} {:>7} {:>7} {:>7}\n",
+        "scenario", "node", "method", "precision", "recall", "Avg.DE m", "F1", "MOTA", "IDF1"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<18} {:<8} {:<13} {:>9.4} {:>9.4} {:>10.4} {:>7.4}",
-            r.scenario, r.node, r.method, r.precision, r.recall, r.avg_de_m, r.f1
+            "{:<18} {:<8} {:<13} {:>9.4} {:>9.4} {:>10.4} {:>7.4} {:>7.4} {:>7.4}",
+            r.scenario, r.node, r.method, r.precision, r.recall, r.avg_de_m, r.f1, r.mota, r.idf1
         );
     }
     s

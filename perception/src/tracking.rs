@@ -1,0 +1,580 @@
+//! Class-aware multi-object tracking: an extended Kalman filter per track
+//! with a per-class motion model (CTRV for people, constant velocity for beds
+//! and robots), Mahalanobis-gated Hungarian association, and a tentative →
+//! confirmed → lost life cycle with stable ids and an existence probability.
+//!
+//! The state is the contract's `[x_m, y_m, yaw_rad, speed_mps,
+//! yaw_rate_radps]` in `map`; the covariance is 5×5 over it.
+
+use crate::assignment::{self, CostMatrix};
+use crate::geometry::{Vec2, wrap_angle};
+
+/// State dimension.
+pub const N: usize = 5;
+pub type State = [f64; N];
+pub type Cov = [[f64; N]; N];
+
+/// What a track is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum TrackClass {
+    Unknown,
+    Person,
+    Bed,
+    Robot,
+}
+
+/// Motion model and gates of one class.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClassModel {
+    /// Turning allowed (CTRV); otherwise constant velocity, yaw rate 0.
+    pub turns: bool,
+    /// Process noise: longitudinal acceleration, yaw acceleration (1 σ).
+    pub accel_sd_mps2: f64,
+    pub yaw_accel_sd_radps2: f64,
+    /// Measurement noise of a position, 1 σ per axis.
+    pub position_sd_m: f64,
+    /// Association gate: squared Mahalanobis distance (χ², 2 dof) and a hard
+    /// Euclidean bound.
+    pub gate_chi2: f64,
+    pub gate_m: f64,
+    /// Frames a track may go unseen before it is dropped.
+    pub max_misses: u32,
+    /// Highest plausible speed (states are clamped to it).
+    pub max_speed_mps: f64,
+}
+
+impl ClassModel {
+    #[must_use]
+    pub fn person() -> Self {
+        Self {
+            turns: true,
+            accel_sd_mps2: 2.0,
+            yaw_accel_sd_radps2: 3.0,
+            position_sd_m: 0.08,
+            gate_chi2: 13.8,
+            gate_m: 1.0,
+            max_misses: 6,
+            max_speed_mps: 3.0,
+        }
+    }
+
+    #[must_use]
+    pub fn bed() -> Self {
+        Self {
+            turns: false,
+            accel_sd_mps2: 0.8,
+            yaw_accel_sd_radps2: 0.5,
+            position_sd_m: 0.15,
+            gate_chi2: 13.8,
+            gate_m: 1.5,
+            max_misses: 10,
+            max_speed_mps: 2.0,
+        }
+    }
+}
+
+/// Tracker settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackerConfig {
+    pub person: ClassModel,
+    pub bed: ClassModel,
+    /// Hits before a tentative track is confirmed.
+    pub confirm_hits: u32,
+    /// A tentative track dropped after this many misses.
+    pub tentative_max_misses: u32,
+    /// Detection probability and clutter ratio of the existence update.
+    pub detection_probability: f64,
+    pub false_alarm_ratio: f64,
+    /// Confirmed tracks unseen for at most this many frames are still
+    /// reported (coasting through short occlusions).
+    pub report_max_misses: u32,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            person: ClassModel::person(),
+            bed: ClassModel::bed(),
+            confirm_hits: 3,
+            tentative_max_misses: 1,
+            detection_probability: 0.9,
+            false_alarm_ratio: 0.2,
+            report_max_misses: 2,
+        }
+    }
+}
+
+/// A detection handed to the tracker: a position, a class guess, a size.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    pub position: Vec2,
+    pub class: TrackClass,
+    pub length_m: f64,
+    pub width_m: f64,
+    pub height_m: f64,
+}
+
+/// Life-cycle stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Stage {
+    Tentative,
+    Confirmed,
+}
+
+/// One track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    pub id: u64,
+    pub class: TrackClass,
+    pub stage: Stage,
+    pub state: State,
+    pub covariance: Cov,
+    pub existence_probability: f64,
+    pub hits: u32,
+    pub misses: u32,
+    pub length_m: f64,
+    pub width_m: f64,
+    pub height_m: f64,
+    /// Where the first hit was, for the velocity of the second.
+    first_position: Vec2,
+}
+
+/// The tracker: call [`Tracker::step`] once per frame.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    pub config: TrackerConfig,
+    tracks: Vec<Track>,
+    next_id: u64,
+    last_time_s: Option<f64>,
+}
+
+fn model_of<'a>(cfg: &'a TrackerConfig, class: TrackClass) -> &'a ClassModel {
+    match class {
+        TrackClass::Bed | TrackClass::Robot => &cfg.bed,
+        TrackClass::Person | TrackClass::Unknown => &cfg.person,
+    }
+}
+
+/// Predicts a state and covariance by `dt_s` with a class model (the
+/// paper's CTRV for people; yaw rate held at 0 otherwise).
+#[must_use]
+pub fn predict(state: &State, cov: &Cov, dt_s: f64, model: &ClassModel) -> (State, Cov) {
+    let [x, y, yaw, v, w] = *state;
+    let w = if model.turns { w } else { 0.0 };
+    let (s, c) = yaw.sin_cos();
+    let next = [
+        x + v * c * dt_s,
+        y + v * s * dt_s,
+        wrap_angle(yaw + w * dt_s),
+        v,
+        w,
+    ];
+    let mut f = identity();
+    f[0][2] = -v * s * dt_s;
+    f[0][3] = c * dt_s;
+    f[1][2] = v * c * dt_s;
+    f[1][3] = s * dt_s;
+    if model.turns {
+        f[2][4] = dt_s;
+    } else {
+        f[4][4] = 0.0;
+    }
+    // noise enters as accelerations through G
+    let h = 0.5 * dt_s * dt_s;
+    let g = [
+        [h * c, 0.0],
+        [h * s, 0.0],
+        [0.0, h],
+        [dt_s, 0.0],
+        [0.0, dt_s],
+    ];
+    let qa = model.accel_sd_mps2.powi(2);
+    let qw = if model.turns {
+        model.yaw_accel_sd_radps2.powi(2)
+    } else {
+        0.0
+    };
+    let mut p = mul_t(&mul(&f, cov), &f);
+    for i in 0..N {
+        for j in 0..N {
+            p[i][j] += g[i][0] * qa * g[j][0] + g[i][1] * qw * g[j][1];
+        }
+    }
+    if !model.turns {
+        for i in 0..N {
+            p[4][i] = 0.0;
+            p[i][4] = 0.0;
+        }
+    }
+    (next, symmetrize(p))
+}
+
+fn identity() -> Cov {
+    let mut m = [[0.0; N]; N];
+    for (i, row) in m.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    m
+}
+
+fn mul(a: &Cov, b: &Cov) -> Cov {
+    let mut m = [[0.0; N]; N];
+    for i in 0..N {
+        for j in 0..N {
+            m[i][j] = (0..N).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    m
+}
+
+/// a · bᵀ
+fn mul_t(a: &Cov, b: &Cov) -> Cov {
+    let mut m = [[0.0; N]; N];
+    for i in 0..N {
+        for j in 0..N {
+            m[i][j] = (0..N).map(|k| a[i][k] * b[j][k]).sum();
+        }
+    }
+    m
+}
+
+fn symmetrize(mut p: Cov) -> Cov {
+    for i in 0..N {
+        for j in i + 1..N {
+            let v = 0.5 * (p[i][j] + p[j][i]);
+            p[i][j] = v;
+            p[j][i] = v;
+        }
+    }
+    p
+}
+
+/// Innovation of a position measurement: (residual, S⁻¹, squared
+/// Mahalanobis distance).
+fn innovation(
+    state: &State,
+    cov: &Cov,
+    z: Vec2,
+    r_m2: f64,
+) -> Option<([f64; 2], [[f64; 2]; 2], f64)> {
+    let res = [z.x - state[0], z.y - state[1]];
+    let s = [[cov[0][0] + r_m2, cov[0][1]], [cov[1][0], cov[1][1] + r_m2]];
+    let det = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+    if !(det.is_finite() && det > 1e-18) {
+        return None;
+    }
+    let inv = [
+        [s[1][1] / det, -s[0][1] / det],
+        [-s[1][0] / det, s[0][0] / det],
+    ];
+    let d2 = res[0] * (inv[0][0] * res[0] + inv[0][1] * res[1])
+        + res[1] * (inv[1][0] * res[0] + inv[1][1] * res[1]);
+    Some((res, inv, d2))
+}
+
+/// Kalman update with a position measurement (H = [I₂ 0]).
+fn update(state: &State, cov: &Cov, z: Vec2, r_m2: f64) -> Option<(State, Cov)> {
+    let (res, inv, _) = innovation(state, cov, z, r_m2)?;
+    // K = P Hᵀ S⁻¹ (5×2)
+    let mut k = [[0.0; 2]; N];
+    for (i, row) in k.iter_mut().enumerate() {
+        for (j, cell) in row.iter_mut().enumerate() {
+            *cell = cov[i][0] * inv[0][j] + cov[i][1] * inv[1][j];
+        }
+    }
+    let mut x = *state;
+    for i in 0..N {
+        x[i] += k[i][0] * res[0] + k[i][1] * res[1];
+    }
+    x[2] = wrap_angle(x[2]);
+    // P = (I − K H) P
+    let mut p = [[0.0; N]; N];
+    for i in 0..N {
+        for j in 0..N {
+            p[i][j] = cov[i][j] - k[i][0] * cov[0][j] - k[i][1] * cov[1][j];
+        }
+    }
+    Some((x, symmetrize(p)))
+}
+
+impl Tracker {
+    #[must_use]
+    pub fn new(config: TrackerConfig) -> Self {
+        Self {
+            config,
+            tracks: Vec::new(),
+            next_id: 1,
+            last_time_s: None,
+        }
+    }
+
+    /// All live tracks.
+    #[must_use]
+    pub fn tracks(&self) -> &[Track] {
+        &self.tracks
+    }
+
+    /// Confirmed tracks worth reporting now (updated or briefly coasting).
+    pub fn reported(&self) -> impl Iterator<Item = &Track> {
+        self.tracks
+            .iter()
+            .filter(|t| t.stage == Stage::Confirmed && t.misses <= self.config.report_max_misses)
+    }
+
+    /// Advances to `time_s` and incorporates this frame's measurements.
+    /// Non-finite measurements are ignored; time never runs backwards (an
+    /// older frame is treated as simultaneous with the last).
+    pub fn step(&mut self, time_s: f64, measurements: &[Measurement]) {
+        let dt = match self.last_time_s {
+            Some(t) if time_s.is_finite() => (time_s - t).clamp(0.0, 5.0),
+            _ => 0.0,
+        };
+        if time_s.is_finite() {
+            self.last_time_s = Some(self.last_time_s.map_or(time_s, |t| t.max(time_s)));
+        }
+        let cfg = self.config;
+        for t in &mut self.tracks {
+            let m = model_of(&cfg, t.class);
+            let (x, p) = predict(&t.state, &t.covariance, dt, m);
+            t.state = x;
+            t.covariance = p;
+        }
+        let meas: Vec<&Measurement> = measurements
+            .iter()
+            .filter(|m| m.position.is_finite())
+            .collect();
+
+        // Associate: confirmed tracks first (they are more certain), then the
+        // tentative ones with what is left.
+        let mut taken = vec![false; meas.len()];
+        let mut hit = vec![false; self.tracks.len()];
+        for stage in [Stage::Confirmed, Stage::Tentative] {
+            let rows: Vec<usize> = (0..self.tracks.len())
+                .filter(|&i| self.tracks[i].stage == stage)
+                .collect();
+            let cols: Vec<usize> = (0..meas.len()).filter(|&j| !taken[j]).collect();
+            let costs = CostMatrix::from_fn(rows.len(), cols.len(), |r, c| {
+                let t = &self.tracks[rows[r]];
+                let z = meas[cols[c]];
+                let m = model_of(&cfg, t.class);
+                if compatible(t.class, z.class)
+                    && Vec2::new(t.state[0], t.state[1]).distance(z.position) <= m.gate_m
+                {
+                    match innovation(&t.state, &t.covariance, z.position, m.position_sd_m.powi(2)) {
+                        Some((_, _, d2)) if d2 <= m.gate_chi2 => d2,
+                        _ => f64::INFINITY,
+                    }
+                } else {
+                    f64::INFINITY
+                }
+            });
+            for p in assignment::solve(&costs) {
+                let (ti, mi) = (rows[p.row], cols[p.col]);
+                taken[mi] = true;
+                hit[ti] = true;
+                self.absorb(ti, meas[mi], dt);
+            }
+        }
+        let pd = cfg.detection_probability;
+        for (t, &h) in self.tracks.iter_mut().zip(&hit) {
+            if !h {
+                t.misses += 1;
+                let p = t.existence_probability;
+                t.existence_probability = p * (1.0 - pd) / (p * (1.0 - pd) + (1.0 - p));
+            }
+        }
+        self.tracks.retain(|t| match t.stage {
+            Stage::Tentative => t.misses <= cfg.tentative_max_misses,
+            Stage::Confirmed => t.misses <= model_of(&cfg, t.class).max_misses,
+        });
+        for (j, m) in meas.iter().enumerate() {
+            if !taken[j] {
+                self.birth(m);
+            }
+        }
+    }
+
+    fn absorb(&mut self, ti: usize, z: &Measurement, dt: f64) {
+        let cfg = self.config;
+        let t = &mut self.tracks[ti];
+        let model = *model_of(&cfg, t.class);
+        let r = model.position_sd_m.powi(2);
+        if t.hits == 1 && dt > 0.0 {
+            // Second hit: velocity from the displacement.
+            let d = z.position - t.first_position;
+            let v = (d.norm() / dt).min(model.max_speed_mps);
+            t.state = [z.position.x, z.position.y, d.angle(), v, 0.0];
+            let mut p = [[0.0; N]; N];
+            p[0][0] = r;
+            p[1][1] = r;
+            p[2][2] = if v > 0.2 { 0.3 } else { 3.0 };
+            p[3][3] = 0.5;
+            p[4][4] = if model.turns { 0.5 } else { 0.0 };
+            t.covariance = p;
+        } else if let Some((x, p)) = update(&t.state, &t.covariance, z.position, r) {
+            t.state = x;
+            t.covariance = p;
+        }
+        t.state[3] = t.state[3].clamp(-model.max_speed_mps, model.max_speed_mps);
+        t.hits += 1;
+        t.misses = 0;
+        let a = 0.3;
+        t.length_m = (1.0 - a) * t.length_m + a * z.length_m;
+        t.width_m = (1.0 - a) * t.width_m + a * z.width_m;
+        t.height_m = (1.0 - a) * t.height_m + a * z.height_m;
+        let p = t.existence_probability;
+        let pd = cfg.detection_probability;
+        t.existence_probability = p * pd / (p * pd + (1.0 - p) * cfg.false_alarm_ratio);
+        if t.stage == Stage::Tentative && t.hits >= cfg.confirm_hits {
+            t.stage = Stage::Confirmed;
+        }
+        if t.class == TrackClass::Unknown && z.class != TrackClass::Unknown {
+            t.class = z.class;
+        }
+    }
+
+    fn birth(&mut self, z: &Measurement) {
+        let model = model_of(&self.config, z.class);
+        let r = model.position_sd_m.powi(2);
+        let mut p = [[0.0; N]; N];
+        p[0][0] = r;
+        p[1][1] = r;
+        p[2][2] = std::f64::consts::PI.powi(2);
+        p[3][3] = 1.0;
+        p[4][4] = if model.turns { 0.5 } else { 0.0 };
+        self.tracks.push(Track {
+            id: self.next_id,
+            class: z.class,
+            stage: if self.config.confirm_hits <= 1 {
+                Stage::Confirmed
+            } else {
+                Stage::Tentative
+            },
+            state: [z.position.x, z.position.y, 0.0, 0.0, 0.0],
+            covariance: p,
+            existence_probability: 0.5,
+            hits: 1,
+            misses: 0,
+            length_m: z.length_m,
+            width_m: z.width_m,
+            height_m: z.height_m,
+            first_position: z.position,
+        });
+        self.next_id += 1;
+    }
+}
+
+fn compatible(track: TrackClass, meas: TrackClass) -> bool {
+    track == meas || track == TrackClass::Unknown || meas == TrackClass::Unknown
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn person_at(x: f64, y: f64) -> Measurement {
+        Measurement {
+            position: Vec2::new(x, y),
+            class: TrackClass::Person,
+            length_m: 0.4,
+            width_m: 0.5,
+            height_m: 1.7,
+        }
+    }
+
+    #[test]
+    fn a_walker_gets_one_stable_id_and_its_velocity() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        for k in 0..30 {
+            let time = f64::from(k) * 0.1;
+            t.step(time, &[person_at(1.0 + 1.2 * time, 2.0)]);
+        }
+        let out: Vec<&Track> = t.reported().collect();
+        assert_eq!(out.len(), 1);
+        let s = out[0].state;
+        assert!((s[3] - 1.2).abs() < 0.1, "speed {}", s[3]);
+        assert!(s[2].abs() < 0.1, "heading {}", s[2]);
+        assert!((s[0] - (1.0 + 1.2 * 2.9)).abs() < 0.05);
+        assert_eq!(out[0].id, 1);
+        assert!(out[0].existence_probability > 0.95);
+    }
+
+    #[test]
+    fn two_crossing_walkers_keep_their_ids() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        let mut ids = std::collections::BTreeSet::new();
+        for k in 0..60 {
+            let time = f64::from(k) * 0.1;
+            // one walks +x, one walks -x, passing 0.7 m apart at t = 3 s
+            let a = person_at(1.2 * time, 0.35);
+            let b = person_at(7.2 - 1.2 * time, -0.35);
+            t.step(time, &[a, b]);
+            for tr in t.reported() {
+                ids.insert(tr.id);
+            }
+        }
+        assert_eq!(ids.len(), 2, "{ids:?}");
+        let a = t
+            .reported()
+            .find(|tr| tr.state[3] > 0.0 && tr.state[2].abs() < 0.5);
+        assert!(
+            a.is_some_and(|a| a.state[1] > 0.0),
+            "the +x walker stays on the +y side"
+        );
+    }
+
+    #[test]
+    fn a_one_frame_false_alarm_never_confirms_and_occlusions_are_bridged() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        t.step(0.0, &[person_at(5.0, 5.0)]);
+        t.step(0.1, &[]);
+        t.step(0.2, &[]);
+        assert!(t.tracks().is_empty());
+        for k in 0..20 {
+            let time = 1.0 + f64::from(k) * 0.1;
+            // hidden for frames 8..11
+            let m = if (8..11).contains(&k) {
+                vec![]
+            } else {
+                vec![person_at(time, 0.0)]
+            };
+            t.step(time, &m);
+        }
+        assert_eq!(t.reported().map(|tr| tr.id).collect::<Vec<_>>().len(), 1);
+    }
+
+    #[test]
+    fn bad_input_changes_nothing_it_should_not() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        t.step(0.0, &[person_at(f64::NAN, 0.0)]);
+        assert!(t.tracks().is_empty());
+        t.step(f64::NAN, &[person_at(1.0, 1.0)]);
+        t.step(-5.0, &[person_at(1.0, 1.0)]);
+        assert_eq!(t.tracks().len(), 1);
+    }
+
+    proptest! {
+        #[test]
+        fn prediction_keeps_covariance_symmetric_psd(
+            v in -3.0..3.0_f64, w in -2.0..2.0_f64, yaw in -3.0..3.0_f64, dt in 0.0..1.0_f64
+        ) {
+            let mut p = identity();
+            p[0][1] = 0.3;
+            p[1][0] = 0.3;
+            for model in [ClassModel::person(), ClassModel::bed()] {
+                let (x, q) = predict(&[1.0, 2.0, yaw, v, w], &p, dt, &model);
+                prop_assert!(x.iter().all(|v| v.is_finite()));
+                for i in 0..N {
+                    prop_assert!(q[i][i] >= -1e-12);
+                    for j in 0..N {
+                        prop_assert!((q[i][j] - q[j][i]).abs() < 1e-12);
+                    }
+                }
+                if !model.turns {
+                    prop_assert!(x[4].abs() < 1e-15);
+                }
+            }
+        }
+    }
+}
