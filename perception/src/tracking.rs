@@ -6,6 +6,9 @@
 //! The state is the contract's `[x_m, y_m, yaw_rad, speed_mps,
 //! yaw_rate_radps]` in `map`; the covariance is 5×5 over it.
 
+// Matrix code indexes rows and columns as the formulas do.
+#![allow(clippy::needless_range_loop)]
+
 use crate::assignment::{self, CostMatrix};
 use crate::geometry::{Vec2, wrap_angle};
 
@@ -148,7 +151,7 @@ pub struct Tracker {
     last_time_s: Option<f64>,
 }
 
-fn model_of<'a>(cfg: &'a TrackerConfig, class: TrackClass) -> &'a ClassModel {
+fn model_of(cfg: &TrackerConfig, class: TrackClass) -> &ClassModel {
     match class {
         TrackClass::Bed | TrackClass::Robot => &cfg.bed,
         TrackClass::Person | TrackClass::Unknown => &cfg.person,
