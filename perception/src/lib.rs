@@ -11,6 +11,7 @@
 
 pub mod assignment;
 pub mod camera;
+pub mod camera_fusion;
 pub mod cluster;
 pub mod geometry;
 pub mod metrics;

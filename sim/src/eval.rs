@@ -1,12 +1,14 @@
 //! Evaluations on simulated ground truth: the paper's Table II (local
 //! perception per scenario, node and method).
 
+use corridor_perception::camera_fusion::{self, BoxKind, Detection, FusionParams, PixelBox};
 use corridor_perception::cluster::{ClusterMethod, DbscanParams, ScanPatternParams, ScanPoint};
 use corridor_perception::geometry::{Vec2, Vec3};
 use corridor_perception::metrics::{Labeled, MotAccumulator};
+use corridor_perception::pipeline::Candidate;
 use corridor_perception::pipeline::{LocalConfig, LocalPipeline};
 use corridor_perception::roi::{HeightBand, Roi, RoiGrid};
-use corridor_perception::tracking::{Tracker, TrackerConfig};
+use corridor_perception::tracking::{TrackClass, Tracker, TrackerConfig};
 
 use crate::lidar::{LidarPoint, LidarRig};
 use crate::render::{RenderOptions, Renderer};
@@ -147,6 +149,7 @@ pub fn eval_local(
                 .iter()
                 .map(|_| MotAccumulator::new(gate_m).expect("valid gate"))
                 .collect();
+            let cameras = node.cameras();
             let mut trackers: Vec<Tracker> = methods
                 .iter()
                 .map(|_| Tracker::new(TrackerConfig::default()))
@@ -158,10 +161,18 @@ pub fn eval_local(
                 let time_s = renderer.time_s(k);
                 for ((pipe, acc), tracker) in pipelines.iter().zip(&mut accs).zip(&mut trackers) {
                     let out = pipe.process(&points);
+                    let classes = camera_classes(&cameras, &nf, &out.candidates);
                     let meas: Vec<_> = out
                         .candidates
                         .iter()
-                        .map(|c| c.measurement(&pipe.config.large))
+                        .zip(&classes)
+                        .map(|(c, class)| {
+                            let mut m = c.measurement(&pipe.config.large);
+                            if let Some(class) = class {
+                                m.class = *class;
+                            }
+                            m
+                        })
                         .collect();
                     tracker.step(time_s, &meas);
                     let hyp: Vec<Labeled> = tracker
@@ -194,6 +205,51 @@ pub fn eval_local(
         }
     }
     Ok(rows)
+}
+
+/// The class the node's cameras give each candidate (ground-contact fusion),
+/// `None` where no camera box matched it.
+#[must_use]
+pub fn camera_classes(
+    cameras: &[corridor_perception::camera::Camera],
+    frame: &crate::render::NodeFrame,
+    candidates: &[Candidate],
+) -> Vec<Option<TrackClass>> {
+    let params = FusionParams::default();
+    let mut best: Vec<Option<(TrackClass, f64)>> = vec![None; candidates.len()];
+    for (cam, cf) in cameras.iter().zip(&frame.cameras) {
+        let dets: Vec<Detection> = cf
+            .detections
+            .iter()
+            .map(|d| Detection {
+                kind: match d.class {
+                    crate::detector::BoxClass::Person => BoxKind::Person,
+                    crate::detector::BoxClass::Foot => BoxKind::Foot,
+                    crate::detector::BoxClass::Bed => BoxKind::Bed,
+                    crate::detector::BoxClass::Robot => BoxKind::Robot,
+                },
+                score: d.score,
+                bbox: PixelBox {
+                    x_min: d.box_px[0],
+                    y_min: d.box_px[1],
+                    x_max: d.box_px[2],
+                    y_max: d.box_px[3],
+                },
+            })
+            .collect();
+        let h = cam.projection_matrix();
+        let boxes = camera_fusion::ground_boxes(&h, &dets, &params);
+        for (slot, got) in best.iter_mut().zip(camera_fusion::classify_candidates(
+            cam, &boxes, candidates, &params,
+        )) {
+            if let Some((class, score)) = got
+                && slot.is_none_or(|(_, s)| score > s)
+            {
+                *slot = Some((class, score));
+            }
+        }
+    }
+    best.into_iter().map(|b| b.map(|(c, _)| c)).collect()
 }
 
 /// Ground-truth objects with at least [`MIN_VISIBLE_RETURNS`] returns in the
