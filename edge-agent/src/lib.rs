@@ -1,3 +1,7 @@
 //! The corridor sensor-node runtime: sensor sources, soft trigger, detector,
 //! local perception pipeline and the gRPC uplink to the center server.
-//! Lands with issues #4 and #6.
+//!
+//! Today: the [`detector`] (the ONNX YOLOv8 path). Sources, trigger, pipeline
+//! wiring and uplink land with issue #6.
+
+pub mod detector;

@@ -95,7 +95,8 @@ pub fn ground_position(h: &Projection, pixel: (f64, f64), z_w: f64) -> Option<Ve
 }
 
 /// What a detector reported, in the classes fusion uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum BoxKind {
     Person,
     Foot,
