@@ -34,6 +34,35 @@ enum Command {
     /// Cluster one scan (PCD) and write a label per point, for checking
     /// against other tools.
     Cluster(ClusterArgs),
+    /// Quick measurements with plots (criterion benches give the careful
+    /// numbers: see BENCHMARKS.md).
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// Clustering time vs points, scan-pattern vs DBSCAN, on a simulated scan.
+    Clustering {
+        /// Point counts to measure.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "10000,20000,40000,60000,90000,120000"
+        )]
+        points: Vec<usize>,
+        /// Runs per size (the median is reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+        /// Write the plot here (SVG).
+        #[arg(long)]
+        svg: Option<PathBuf>,
+        /// Write the timings here (JSON).
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -234,6 +263,41 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Sim(cmd) => {
             run_sim(cmd)?;
+            ExitCode::SUCCESS
+        }
+        Command::Bench(BenchCommand::Clustering {
+            points,
+            repeats,
+            svg,
+            json,
+            quiet,
+        }) => {
+            let bar = progress_bar(quiet, points.len() as u64, "sizes")?;
+            let t = corridor_sim::bench::clustering_timings(&points, repeats, |k| {
+                bar.set_position(k as u64)
+            });
+            bar.finish_and_clear();
+            println!(
+                "{:>8} {:>16} {:>12} {:>7}",
+                "points", "scan-pattern ms", "DBSCAN ms", "ratio"
+            );
+            for r in &t {
+                println!(
+                    "{:>8} {:>16.2} {:>12.2} {:>6.1}x",
+                    r.points,
+                    r.scan_pattern_ms,
+                    r.dbscan_ms,
+                    r.dbscan_ms / r.scan_pattern_ms
+                );
+            }
+            if let Some(path) = svg {
+                std::fs::write(&path, corridor_sim::bench::timings_svg(&t))
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&t)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
             ExitCode::SUCCESS
         }
         Command::Cluster(args) => {

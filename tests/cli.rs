@@ -196,3 +196,42 @@ fn cluster_scanline_runs_on_an_exported_scan() {
     let n = std::fs::read_to_string(&labels).unwrap().lines().count();
     assert!(n > 50_000, "{n} labels");
 }
+
+#[test]
+fn bench_clustering_writes_a_plot_and_timings() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("t.svg");
+    let json = dir.path().join("t.json");
+    let out = corridor()
+        .args([
+            "bench",
+            "clustering",
+            "--points",
+            "2000,4000",
+            "--repeats",
+            "1",
+            "--quiet",
+            "--svg",
+        ])
+        .arg(&svg)
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert_eq!(text.matches("<polyline").count(), 2);
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = t.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    assert_eq!(rows[1]["points"], 4000);
+    assert!(
+        rows[1]["scan_pattern_ms"].as_f64().unwrap() > 0.0
+            && rows[1]["dbscan_ms"].as_f64().unwrap() > 0.0
+    );
+}

@@ -13,6 +13,7 @@
 //! - [`rng`]: the portable seeded generator everything draws from.
 
 pub mod actors;
+pub mod bench;
 pub mod detector;
 pub mod eval;
 pub mod latency;
