@@ -56,7 +56,7 @@ impl ClassModel {
             position_sd_m: 0.08,
             gate_chi2: 13.8,
             gate_m: 1.0,
-            max_misses: 6,
+            max_misses: 15,
             max_speed_mps: 3.0,
         }
     }
