@@ -292,6 +292,64 @@ fn absorb_bed_pieces(
         .collect()
 }
 
+/// Centre of a bed of known size from its visible returns (relative to their
+/// mean), seen from `sensor` (relative too).
+///
+/// The orientation comes from L-shape fitting (the closeness criterion of
+/// Zhang et al., 2017: the rectangle whose edges the returns hug); a visible
+/// extent of more than the bed's width plus 0.2 m is its length, otherwise an
+/// end is seen. Along each axis the full size is laid out from the edge that
+/// faces the sensor.
+fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
+    let extents = |theta: f64| {
+        let (u, v) = (Vec2::from_angle(theta), Vec2::from_angle(theta).perp());
+        let mut e = [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for p in points {
+            let (a, b) = (p.dot(u), p.dot(v));
+            e = [e[0].min(a), e[1].max(a), e[2].min(b), e[3].max(b)];
+        }
+        (u, v, e)
+    };
+    let closeness = |theta: f64| {
+        let (u, v, e) = extents(theta);
+        points
+            .iter()
+            .map(|p| {
+                let (a, b) = (p.dot(u), p.dot(v));
+                let d = (a - e[0]).min(e[1] - a).min(b - e[2]).min(e[3] - b);
+                1.0 / d.max(0.02)
+            })
+            .sum::<f64>()
+    };
+    let best = (0..45)
+        .map(|k| f64::from(k) * std::f64::consts::FRAC_PI_2 / 45.0)
+        .max_by(|x, y| closeness(*x).total_cmp(&closeness(*y)))
+        .unwrap_or(0.0);
+    let (u, v, e) = extents(best);
+    let (ext_u, ext_v) = (e[1] - e[0], e[3] - e[2]);
+    let long_is_length = ext_u.max(ext_v) > large.width_m + 0.2;
+    let (dim_u, dim_v) = if (ext_u >= ext_v) == long_is_length {
+        (large.length_m, large.width_m)
+    } else {
+        (large.width_m, large.length_m)
+    };
+    let place = |lo: f64, hi: f64, s: f64, dim: f64| {
+        if hi - lo >= dim - 0.1 || (lo..=hi).contains(&s) {
+            (lo + hi) / 2.0
+        } else if s < lo {
+            lo + dim / 2.0
+        } else {
+            hi - dim / 2.0
+        }
+    };
+    u * place(e[0], e[1], sensor.dot(u), dim_u) + v * place(e[2], e[3], sensor.dot(v), dim_v)
+}
+
 fn summarise(
     map: &[Vec3],
     members: Vec<u32>,
@@ -340,22 +398,8 @@ fn summarise(
     let (length, width) = (a1 - a0, b1 - b0);
     let large = &cfg.large;
     let position = if bed_shape(length, width, z1, large) {
-        // A bed: the middle of the visible extent along its principal axis,
-        // and behind the visible face nearest the sensor by half the width
-        // (a long side seen) or half the length (an end seen).
-        let mid = c + axis * ((a0 + a1) / 2.0);
-        let toward = if (sensor - mid).dot(across) >= 0.0 {
-            1.0
-        } else {
-            -1.0
-        };
-        let near_face = if toward > 0.0 { b1 } else { b0 };
-        let depth = if length >= large.side_min_length_m {
-            large.width_m
-        } else {
-            large.length_m
-        };
-        mid + across * (near_face - toward * depth / 2.0)
+        let pts: Vec<Vec2> = members.iter().map(|&i| map[i as usize].xy() - c).collect();
+        c + fit_bed(&pts, sensor - c, large)
     } else {
         c + (c - sensor).normalized() * cfg.surface_to_center_m
     };
@@ -370,4 +414,54 @@ fn summarise(
         points: members.len(),
         point_indices: members,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Returns on the faces of a 2.1 × 1.0 bed centred at `c` with heading
+    /// `yaw` that a sensor at `s` sees (the faces turned towards it).
+    fn bed_returns(c: Vec2, yaw: f64, s: Vec2) -> Vec<Vec2> {
+        let f = Vec2::from_angle(yaw);
+        let l = f.perp();
+        let corners = [
+            c + f * 1.05 + l * 0.5,
+            c - f * 1.05 + l * 0.5,
+            c - f * 1.05 - l * 0.5,
+            c + f * 1.05 - l * 0.5,
+        ];
+        let mut out = Vec::new();
+        for k in 0..4 {
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            let mid = (a + b) * 0.5;
+            let outward = (mid - c).normalized();
+            if outward.dot(s - mid) > 0.0 {
+                for i in 0..=20 {
+                    out.push(a + (b - a) * (f64::from(i) / 20.0));
+                }
+            }
+        }
+        out
+    }
+
+    fn check(c: Vec2, yaw: f64, s: Vec2) {
+        let pts = bed_returns(c, yaw, s);
+        let mean = pts.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / pts.len() as f64);
+        let rel: Vec<Vec2> = pts.iter().map(|&p| p - mean).collect();
+        let got = mean + fit_bed(&rel, s - mean, &LargeObjectModel::default());
+        assert!(
+            got.distance(c) < 0.1,
+            "bed at {c:?} yaw {yaw} seen from {s:?}: estimated {got:?}"
+        );
+    }
+
+    #[test]
+    fn a_bed_is_placed_from_its_visible_side_end_or_corner() {
+        let c = Vec2::new(10.0, 2.0);
+        check(c, 0.0, Vec2::new(10.0, -6.0)); // a long side only
+        check(c, 0.0, Vec2::new(0.0, 2.0)); // an end only
+        check(c, 0.4, Vec2::new(2.0, -5.0)); // side and end (a corner)
+        check(c, 2.0, Vec2::new(16.0, 9.0));
+    }
 }

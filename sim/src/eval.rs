@@ -168,7 +168,12 @@ pub fn eval_local(
                         .zip(&classes)
                         .map(|(c, class)| {
                             let mut m = c.measurement(&pipe.config.large);
-                            if let Some(class) = class {
+                            // The camera names what the LiDAR shape leaves open; a
+                            // bed-shaped cluster stays a bed (a pusher's box often
+                            // matches it too).
+                            if let Some(class) = class
+                                && m.class != TrackClass::Bed
+                            {
                                 m.class = *class;
                             }
                             m
