@@ -460,6 +460,98 @@ mod diagnose {
 }
 
 #[cfg(test)]
+mod track_diagnose {
+    use super::*;
+
+    /// What the tracker's false positives are.
+    /// `cargo test -p corridor-sim --release track_diagnose -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn where_do_track_false_positives_come_from() {
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "three-people-bed".into());
+        let site = Site::hospital_hall();
+        let scene = Scene::build(site.clone(), ScenarioSpec::named(&name, 1).unwrap()).unwrap();
+        let renderer = Renderer::new(scene, RenderOptions::default());
+        for n in 0..2 {
+            let rig = renderer.rig(n);
+            let roi = learn_roi(&site, rig, 10, 1).unwrap();
+            let pipe = LocalPipeline {
+                geometry: rig.geometry.clone(),
+                lidar_to_map: rig.lidar_to_map,
+                roi: roi.clone(),
+                config: LocalConfig::default(),
+            };
+            let cameras = site.nodes[n].cameras();
+            let mut tracker = Tracker::new(TrackerConfig::default());
+            let mut tally = std::collections::BTreeMap::<String, usize>::new();
+            for k in 0..300 {
+                let nf = renderer.node_frame(n, k);
+                let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+                let out = pipe.process(&pts);
+                let classes = camera_classes(&cameras, &nf, &out.candidates);
+                let meas: Vec<_> = out
+                    .candidates
+                    .iter()
+                    .zip(&classes)
+                    .map(|(c, class)| {
+                        let mut m = c.measurement(&pipe.config.large);
+                        if let Some(class) = class
+                            && m.class != TrackClass::Bed
+                        {
+                            m.class = *class;
+                        }
+                        m
+                    })
+                    .collect();
+                tracker.step(renderer.time_s(k), &meas);
+                let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
+                let all = renderer.ground_truth(k);
+                for t in tracker.reported() {
+                    let p = Vec2::new(t.state[0], t.state[1]);
+                    let near_visible = gt
+                        .iter()
+                        .map(|g| p.distance(Vec2::new(g.x_m, g.y_m)))
+                        .fold(f64::INFINITY, f64::min);
+                    if near_visible <= 0.5 {
+                        continue;
+                    }
+                    let (nearest, d) = all
+                        .iter()
+                        .map(|a| (a, p.distance(a.position)))
+                        .min_by(|x, y| x.1.total_cmp(&y.1))
+                        .unwrap();
+                    let key = format!(
+                        "{:?} track near {:?} ({}) {} m, {}",
+                        t.class,
+                        nearest.class,
+                        if gt.iter().any(|g| g.id == u64::from(nearest.id)) {
+                            "visible"
+                        } else {
+                            "not visible"
+                        },
+                        if d < 0.5 {
+                            "<0.5"
+                        } else if d < 1.0 {
+                            "0.5-1"
+                        } else if d < 2.0 {
+                            "1-2"
+                        } else {
+                            ">2"
+                        },
+                        if t.misses > 0 { "coasting" } else { "updated" }
+                    );
+                    *tally.entry(key).or_insert(0) += 1;
+                }
+            }
+            println!("{name} node {n}:");
+            for (k, v) in &tally {
+                println!("   {v:5}  {k}");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
 mod sweep {
     use super::*;
 
