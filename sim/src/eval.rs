@@ -161,24 +161,7 @@ pub fn eval_local(
                 let time_s = renderer.time_s(k);
                 for ((pipe, acc), tracker) in pipelines.iter().zip(&mut accs).zip(&mut trackers) {
                     let out = pipe.process(&points);
-                    let classes = camera_classes(&cameras, &nf, &out.candidates);
-                    let meas: Vec<_> = out
-                        .candidates
-                        .iter()
-                        .zip(&classes)
-                        .map(|(c, class)| {
-                            let mut m = c.measurement(&pipe.config.large);
-                            // The camera names what the LiDAR shape leaves open; a
-                            // bed-shaped cluster stays a bed (a pusher's box often
-                            // matches it too).
-                            if let Some(class) = class
-                                && m.class != TrackClass::Bed
-                            {
-                                m.class = *class;
-                            }
-                            m
-                        })
-                        .collect();
+                    let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
                     tracker.step(time_s, &meas);
                     let hyp: Vec<Labeled> = tracker
                         .reported()
@@ -210,6 +193,32 @@ pub fn eval_local(
         }
     }
     Ok(rows)
+}
+
+/// The tracker's measurements of a frame's candidates: the LiDAR shape's
+/// class, named by the cameras where it leaves the class open (a bed-shaped
+/// cluster stays a bed: a pusher's box often matches it too).
+#[must_use]
+pub fn measurements(
+    cameras: &[corridor_perception::camera::Camera],
+    frame: &crate::render::NodeFrame,
+    candidates: &[Candidate],
+    large: &corridor_perception::pipeline::LargeObjectModel,
+) -> Vec<corridor_perception::tracking::Measurement> {
+    let classes = camera_classes(cameras, frame, candidates);
+    candidates
+        .iter()
+        .zip(classes)
+        .map(|(c, class)| {
+            let mut m = c.measurement(large);
+            if let Some(class) = class
+                && m.class != TrackClass::Bed
+            {
+                m.class = class;
+            }
+            m
+        })
+        .collect()
 }
 
 /// The class the node's cameras give each candidate (ground-contact fusion),
@@ -488,21 +497,7 @@ mod track_diagnose {
                 let nf = renderer.node_frame(n, k);
                 let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
                 let out = pipe.process(&pts);
-                let classes = camera_classes(&cameras, &nf, &out.candidates);
-                let meas: Vec<_> = out
-                    .candidates
-                    .iter()
-                    .zip(&classes)
-                    .map(|(c, class)| {
-                        let mut m = c.measurement(&pipe.config.large);
-                        if let Some(class) = class
-                            && m.class != TrackClass::Bed
-                        {
-                            m.class = *class;
-                        }
-                        m
-                    })
-                    .collect();
+                let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
                 tracker.step(renderer.time_s(k), &meas);
                 let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
                 let all = renderer.ground_truth(k);
