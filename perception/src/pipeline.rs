@@ -40,6 +40,9 @@ pub struct LocalConfig {
     /// it) and are merged; two people cannot stand closer. 0 disables.
     pub stack_merge_m: f64,
     pub large: LargeObjectModel,
+    /// Returns at least this high place an upright body (torso and head);
+    /// lower ones (legs, a bed in front) only when there are too few.
+    pub upper_body_min_z_m: f64,
 }
 
 /// Beds: low, long objects of known size, recognised by their returns and
@@ -88,6 +91,7 @@ impl Default for LocalConfig {
             surface_to_center_m: 0.1,
             stack_merge_m: 0.3,
             large: LargeObjectModel::default(),
+            upper_body_min_z_m: 1.0,
         }
     }
 }
@@ -401,7 +405,20 @@ fn summarise(
         let pts: Vec<Vec2> = members.iter().map(|&i| map[i as usize].xy() - c).collect();
         c + fit_bed(&pts, sensor - c, large)
     } else {
-        c + (c - sensor).normalized() * cfg.surface_to_center_m
+        // An upright body: its upper part (above anything a bed or a leg
+        // swing contributes) marks where it stands.
+        let upper: Vec<Vec2> = members
+            .iter()
+            .map(|&i| map[i as usize])
+            .filter(|p| p.z >= cfg.upper_body_min_z_m)
+            .map(|p| p.xy())
+            .collect();
+        let base = if upper.len() >= 3 {
+            upper.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / upper.len() as f64)
+        } else {
+            c
+        };
+        base + (base - sensor).normalized() * cfg.surface_to_center_m
     };
     Some(Candidate {
         position,
