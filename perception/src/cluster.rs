@@ -355,62 +355,87 @@ pub fn scan_pattern(
         }
     }
 
-    // Step 2: join segments across rings.
-    let means: Vec<Vec3> = segments.iter().map(|s| s.mean).collect();
+    // Step 2: join segments across rings. Candidates of segment a are the
+    // segments on the next `max_ring_gap` rings (in elevation order) whose
+    // azimuth interval comes within the angle that `max_mean_distance_m`
+    // subtends at a's nearest representative point: every pair that can pass
+    // the distance pre-check, found by binary search per ring.
     let joinable = |s: &Segment| s.extent_m <= params.max_segment_extent_m;
-    let max_extent = segments
-        .iter()
-        .filter(|s| joinable(s))
-        .map(|s| s.extent_m)
-        .fold(0.0, f64::max);
-    // One cell spans the largest reach, so a query visits 27 cells.
-    let grid = Grid::new(
-        &means,
-        (params.max_mean_distance_m + 2.0 * max_extent).max(1e-3),
-    );
+    let ranks = segments.iter().map(|s| s.rank + 1).max().unwrap_or(0);
+    let mut by_rank: Vec<Vec<(f64, usize)>> = vec![Vec::new(); ranks];
+    let mut max_width = vec![0.0_f64; ranks];
+    for (i, sg) in segments.iter().enumerate() {
+        if joinable(sg) {
+            by_rank[sg.rank].push((sg.phi_start_rad, i));
+            max_width[sg.rank] = max_width[sg.rank].max(sg.phi_width_rad);
+        }
+    }
+    for v in &mut by_rank {
+        v.sort_by(|x, y| x.0.total_cmp(&y.0));
+    }
     let mut parent: Vec<usize> = (0..segments.len()).collect();
+    let tau = std::f64::consts::TAU;
     for (a, sa) in segments.iter().enumerate() {
         if !joinable(sa) {
             continue;
         }
-        let reach = params.max_mean_distance_m + sa.extent_m + max_extent;
-        grid.for_each_within(&means, sa.mean, reach, |b| {
-            if b <= a {
-                return;
-            }
-            let sb = &segments[b];
-            if !joinable(sb)
-                || sa.rank.abs_diff(sb.rank) > params.max_ring_gap
-                || sa.rank == sb.rank
-            {
-                return;
-            }
-            let d = representative_distance(sa, sb);
-            if d > params.max_mean_distance_m {
-                return;
-            }
-            // mean ring spacing between the two rings: adjacent rings on one
-            // vertical surface give d_norm ≈ 1 even where spacing varies
-            let dtheta =
-                (seg_elevation[a] - seg_elevation[b]).abs() / sa.rank.abs_diff(sb.rank) as f64;
-            let d_norm = d / (sa.range_m.min(sb.range_m) * dtheta);
-            let inter = arc_overlap(
-                sa.phi_start_rad,
-                sa.phi_width_rad,
-                sb.phi_start_rad,
-                sb.phi_width_rad,
-            );
-            let phi_norm = 1.0 - inter / sa.phi_width_rad.min(sb.phi_width_rad);
-            if d_norm + phi_norm < params.eps_custom {
-                let (ra, rb) = (
-                    union_find_root(&mut parent, a),
-                    union_find_root(&mut parent, b),
-                );
-                if ra != rb {
-                    parent[ra.max(rb)] = ra.min(rb);
+        let near = [sa.ends[0], sa.mean, sa.ends[1]]
+            .iter()
+            .map(|p| p.x.hypot(p.y))
+            .fold(f64::INFINITY, f64::min);
+        let d = params.max_mean_distance_m;
+        let delta = if near > d {
+            (d / near).asin()
+        } else {
+            std::f64::consts::PI
+        };
+        let lo = sa.phi_start_rad - delta;
+        let hi = sa.phi_start_rad + sa.phi_width_rad + delta;
+        for r in sa.rank + 1..=(sa.rank + params.max_ring_gap).min(ranks.saturating_sub(1)) {
+            let list = &by_rank[r];
+            // b overlaps [lo, hi] (mod 2π) iff start_b ∈ [lo − width_b, hi];
+            // search each 2π shift of that window.
+            for shift in [-tau, 0.0, tau] {
+                let (wlo, whi) = (lo - max_width[r] - shift, hi - shift);
+                let first = list.partition_point(|e| e.0 < wlo);
+                for &(start_b, b) in &list[first..] {
+                    if start_b > whi {
+                        break;
+                    }
+                    let sb = &segments[b];
+                    if start_b + shift + sb.phi_width_rad < lo {
+                        continue;
+                    }
+                    let (a, b) = (a.min(b), a.max(b));
+                    let (sa, sb) = (&segments[a], &segments[b]);
+                    let d = representative_distance(sa, sb);
+                    if d > params.max_mean_distance_m {
+                        continue;
+                    }
+                    // mean ring spacing between the two rings: adjacent rings on one
+                    // vertical surface give d_norm ≈ 1 even where spacing varies
+                    let dtheta = (seg_elevation[a] - seg_elevation[b]).abs()
+                        / sa.rank.abs_diff(sb.rank) as f64;
+                    let d_norm = d / (sa.range_m.min(sb.range_m) * dtheta);
+                    let inter = arc_overlap(
+                        sa.phi_start_rad,
+                        sa.phi_width_rad,
+                        sb.phi_start_rad,
+                        sb.phi_width_rad,
+                    );
+                    let phi_norm = 1.0 - inter / sa.phi_width_rad.min(sb.phi_width_rad);
+                    if d_norm + phi_norm < params.eps_custom {
+                        let (ra, rb) = (
+                            union_find_root(&mut parent, a),
+                            union_find_root(&mut parent, b),
+                        );
+                        if ra != rb {
+                            parent[ra.max(rb)] = ra.min(rb);
+                        }
+                    }
                 }
             }
-        });
+        }
     }
 
     // Labels, numbered by first point index; small clusters are noise.
