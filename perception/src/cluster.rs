@@ -92,14 +92,14 @@ impl Grid {
         &self.entries[lo..hi]
     }
 
-    /// Calls `f` with every point index within `r` of `p` (inclusive).
-    fn for_each_within(&self, points: &[Vec3], p: Vec3, r: f64, mut f: impl FnMut(usize)) {
+    /// Calls `f` with every point index within one cell size of `p`
+    /// (inclusive): the 27 cells around it hold them all.
+    fn for_each_within(&self, points: &[Vec3], p: Vec3, mut f: impl FnMut(usize)) {
         let (kx, ky, kz) = Self::key(p, self.cell_m);
-        let r2 = r * r;
-        let reach = (r / self.cell_m).ceil().clamp(1.0, 64.0) as i32;
-        for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                for dz in -reach..=reach {
+        let r2 = self.cell_m * self.cell_m;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
                     for &(_, j) in self.cell((kx + dx, ky + dy, kz + dz)) {
                         let q = points[j as usize];
                         let d = q - p;
@@ -125,7 +125,7 @@ pub fn dbscan(points: &[Vec3], params: DbscanParams) -> Vec<i32> {
     let mut neighbours: Vec<Vec<u32>> = Vec::with_capacity(n);
     for &p in points {
         let mut v = Vec::new();
-        grid.for_each_within(points, p, params.eps_m, |j| v.push(j as u32));
+        grid.for_each_within(points, p, |j| v.push(j as u32));
         neighbours.push(v);
     }
     let core: Vec<bool> = neighbours
