@@ -63,6 +63,26 @@ enum BenchCommand {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Time an ONNX YOLOv8-layout detector on one camera-sized image
+    /// (letterbox, inference, decode + NMS). Needs ORT_DYLIB_PATH.
+    Detector {
+        /// The model (`scripts/crosscheck/make_yolo_onnx.py` builds one).
+        #[arg(long)]
+        model: PathBuf,
+        /// Detections to time (after two warm-up runs).
+        #[arg(long, default_value_t = 50)]
+        runs: usize,
+        /// Camera image size, pixels.
+        #[arg(long, default_value_t = 1280)]
+        width: u32,
+        #[arg(long, default_value_t = 720)]
+        height: u32,
+        /// Write the timings here (JSON).
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -296,6 +316,34 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             if let Some(path) = json {
                 std::fs::write(&path, serde_json::to_string_pretty(&t)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Bench(BenchCommand::Detector {
+            model,
+            runs,
+            width,
+            height,
+            json,
+            quiet,
+        }) => {
+            use corridor_edge_agent::detector::{DetectorBench, Image, OnnxYolo, YoloConfig};
+            let mut det = OnnxYolo::load(None, &model, YoloConfig::default())?;
+            // A grey frame with one bright red "person" block.
+            let mut image = Image::new(width, height);
+            for (i, px) in image.rgb.chunks_exact_mut(3).enumerate() {
+                let (x, y) = (i as u32 % width, i as u32 / width);
+                let inside = (width / 3..width / 3 + width / 8).contains(&x)
+                    && (height / 3..height / 3 + height / 4).contains(&y);
+                px.copy_from_slice(if inside { &[255, 0, 0] } else { &[90, 90, 90] });
+            }
+            let bar = progress_bar(quiet, runs as u64, "detections")?;
+            let b = DetectorBench::measure(&mut det, &image, runs, |k| bar.set_position(k as u64))?;
+            bar.finish_and_clear();
+            print!("{}", b.render());
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&b)? + "\n")
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             ExitCode::SUCCESS

@@ -30,10 +30,6 @@ impl Image {
             rgb: vec![0; width as usize * height as usize * 3],
         }
     }
-
-    fn get(&self, x: usize, y: usize, c: usize) -> f32 {
-        f32::from(self.rgb[(y * self.width as usize + x) * 3 + c])
-    }
 }
 
 /// Why detection failed.
@@ -132,19 +128,34 @@ pub fn letterbox(
     );
     let (px, py) = ((width - nw) / 2, (height - nh) / 2);
     let mut out = vec![f32::from(pad) / 255.0; 3 * width * height];
+    // Source columns and weights, once per image rather than once per row.
+    let columns: Vec<(usize, usize, f32)> = (0..nw)
+        .map(|x| {
+            let sx = ((x as f32 + 0.5) / scale - 0.5).clamp(0.0, (iw - 1) as f32);
+            let x0 = sx.floor() as usize;
+            (3 * x0, 3 * (x0 + 1).min(iw - 1), sx - sx.floor())
+        })
+        .collect();
+    let plane = width * height;
+    let (r_plane, rest) = out.split_at_mut(plane);
+    let (g_plane, b_plane) = rest.split_at_mut(plane);
     for y in 0..nh {
         let sy = ((y as f32 + 0.5) / scale - 0.5).clamp(0.0, (ih - 1) as f32);
         let (y0, fy) = (sy.floor() as usize, sy - sy.floor());
         let y1 = (y0 + 1).min(ih - 1);
-        for x in 0..nw {
-            let sx = ((x as f32 + 0.5) / scale - 0.5).clamp(0.0, (iw - 1) as f32);
-            let (x0, fx) = (sx.floor() as usize, sx - sx.floor());
-            let x1 = (x0 + 1).min(iw - 1);
-            for c in 0..3 {
-                let v = (image.get(x0, y0, c) * (1.0 - fx) + image.get(x1, y0, c) * fx)
-                    * (1.0 - fy)
-                    + (image.get(x0, y1, c) * (1.0 - fx) + image.get(x1, y1, c) * fx) * fy;
-                out[c * width * height + (y + py) * width + (x + px)] = v / 255.0;
+        let row0 = &image.rgb[y0 * iw * 3..(y0 + 1) * iw * 3];
+        let row1 = &image.rgb[y1 * iw * 3..(y1 + 1) * iw * 3];
+        let at = (y + py) * width + px;
+        let planes = [
+            &mut r_plane[at..at + nw],
+            &mut g_plane[at..at + nw],
+            &mut b_plane[at..at + nw],
+        ];
+        for (c, dst) in planes.into_iter().enumerate() {
+            for (d, &(a, b, fx)) in dst.iter_mut().zip(&columns) {
+                let top = f32::from(row0[a + c]) * (1.0 - fx) + f32::from(row0[b + c]) * fx;
+                let bottom = f32::from(row1[a + c]) * (1.0 - fx) + f32::from(row1[b + c]) * fx;
+                *d = (top * (1.0 - fy) + bottom * fy) * (1.0 / 255.0);
             }
         }
     }
@@ -357,17 +368,144 @@ impl OnnxYolo {
     }
 }
 
-impl Detector for OnnxYolo {
-    fn detect(&mut self, image: &Image) -> Result<Vec<Detection>, DetectorError> {
+/// Where the time of one [`OnnxYolo`] detection went.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DetectTimings {
+    /// Resize, pad and normalise into the input tensor.
+    pub letterbox_s: f64,
+    /// ONNX Runtime's `run`.
+    pub inference_s: f64,
+    /// Head decoding and NMS.
+    pub decode_s: f64,
+}
+
+impl OnnxYolo {
+    /// [`Detector::detect`], with the time of each phase.
+    ///
+    /// # Errors
+    /// As [`Detector::detect`].
+    pub fn detect_timed(
+        &mut self,
+        image: &Image,
+    ) -> Result<(Vec<Detection>, DetectTimings), DetectorError> {
+        let t0 = std::time::Instant::now();
         let (w, h) = (self.input_width, self.input_height);
         let (data, lb) = letterbox(image, w, h, self.config.pad_value)?;
         let tensor = ort::value::Tensor::from_array(([1_usize, 3, h, w], data.into_boxed_slice()))?;
+        let t1 = std::time::Instant::now();
         let outputs = self
             .session
             .run(ort::inputs![self.input_name.as_str() => tensor])?;
+        let t2 = std::time::Instant::now();
         let (shape, values) = outputs[0].try_extract_tensor::<f32>()?;
         let shape: Vec<i64> = shape.iter().copied().collect();
-        decode(values, &shape, lb, image, &self.config)
+        let found = decode(values, &shape, lb, image, &self.config)?;
+        let t3 = std::time::Instant::now();
+        Ok((
+            found,
+            DetectTimings {
+                letterbox_s: (t1 - t0).as_secs_f64(),
+                inference_s: (t2 - t1).as_secs_f64(),
+                decode_s: (t3 - t2).as_secs_f64(),
+            },
+        ))
+    }
+}
+
+/// Median and p99 of each phase over repeated detections of one image.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DetectorBench {
+    pub runs: usize,
+    pub image_width: u32,
+    pub image_height: u32,
+    pub input_width: usize,
+    pub input_height: usize,
+    pub letterbox_ms: [f64; 2],
+    pub inference_ms: [f64; 2],
+    pub decode_ms: [f64; 2],
+    pub total_ms: [f64; 2],
+    pub detections: usize,
+}
+
+impl DetectorBench {
+    /// Times `runs` detections of `image` after two warm-up runs.
+    ///
+    /// # Errors
+    /// When a detection fails.
+    pub fn measure(
+        det: &mut OnnxYolo,
+        image: &Image,
+        runs: usize,
+        mut progress: impl FnMut(usize),
+    ) -> Result<Self, DetectorError> {
+        for _ in 0..2 {
+            det.detect_timed(image)?;
+        }
+        let mut phases: [Vec<f64>; 4] = Default::default();
+        let mut detections = 0;
+        for k in 0..runs.max(1) {
+            let (found, t) = det.detect_timed(image)?;
+            detections = found.len();
+            let total = t.letterbox_s + t.inference_s + t.decode_s;
+            for (v, x) in phases
+                .iter_mut()
+                .zip([t.letterbox_s, t.inference_s, t.decode_s, total])
+            {
+                v.push(x * 1e3);
+            }
+            progress(k + 1);
+        }
+        let stats = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+            [at(0.5), at(0.99)]
+        };
+        let [a, b, c, d] = &mut phases;
+        let (input_width, input_height) = det.input_size();
+        Ok(Self {
+            runs: runs.max(1),
+            image_width: image.width,
+            image_height: image.height,
+            input_width,
+            input_height,
+            letterbox_ms: stats(a),
+            inference_ms: stats(b),
+            decode_ms: stats(c),
+            total_ms: stats(d),
+            detections,
+        })
+    }
+
+    /// A small table: phase, median, p99.
+    #[must_use]
+    pub fn render(&self) -> String {
+        let mut out = format!(
+            "{} runs, {}x{} image -> {}x{} input, {} detections\n{:<10} {:>10} {:>10}\n",
+            self.runs,
+            self.image_width,
+            self.image_height,
+            self.input_width,
+            self.input_height,
+            self.detections,
+            "phase",
+            "median ms",
+            "p99 ms"
+        );
+        for (name, [m, p]) in [
+            ("letterbox", self.letterbox_ms),
+            ("inference", self.inference_ms),
+            ("decode+nms", self.decode_ms),
+            ("total", self.total_ms),
+        ] {
+            out += &format!("{name:<10} {m:>10.2} {p:>10.2}\n");
+        }
+        out
+    }
+}
+
+impl Detector for OnnxYolo {
+    fn detect(&mut self, image: &Image) -> Result<Vec<Detection>, DetectorError> {
+        self.detect_timed(image).map(|(found, _)| found)
     }
 }
 

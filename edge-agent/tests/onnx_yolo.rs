@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use corridor_edge_agent::detector::{Detector, Image, OnnxYolo, YoloConfig};
+use corridor_edge_agent::detector::{Detector, DetectorBench, Image, OnnxYolo, YoloConfig};
 use corridor_perception::camera_fusion::BoxKind;
 
 fn tools() -> Option<(PathBuf, PathBuf)> {
@@ -121,4 +121,19 @@ fn a_model_that_is_not_an_image_detector_is_refused() {
     std::fs::write(&bogus, b"not a model").unwrap();
     let err = OnnxYolo::load(Some(&ort), &bogus, YoloConfig::default()).unwrap_err();
     assert!(err.to_string().contains("bogus.onnx"), "{err}");
+}
+
+#[test]
+fn the_timing_harness_runs_real_detections() {
+    let Some((python, ort)) = tools() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let model = make_model(&python, dir.path());
+    let mut det = OnnxYolo::load(Some(&ort), &model, YoloConfig::default()).expect("session");
+    let mut img = Image::new(128, 96);
+    paint(&mut img, 80..96, 32..48, 0, 255);
+    let mut seen = 0;
+    let b = DetectorBench::measure(&mut det, &img, 5, |k| seen = k).unwrap();
+    assert_eq!((b.runs, seen, b.detections), (5, 5, 1));
+    assert!(b.total_ms[0] >= b.inference_ms[0] && b.total_ms[1] >= b.total_ms[0]);
+    assert!(b.render().contains("decode+nms"));
 }

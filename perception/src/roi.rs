@@ -3,8 +3,8 @@
 //! A node is static, so a binary bird's-eye grid in the `map` frame marks the
 //! cells where objects can be; returns elsewhere (walls, pillars, furniture)
 //! are dropped, and a height band drops the floor and the ceiling. The grid
-//! is either loaded as a ROS `map_server` map (PGM + YAML) or learned from
-//! frames of the empty scene. Filtering costs O(points).
+//! is either loaded as a ROS `map_server` map (PGM or PNG image + YAML) or
+//! learned from frames of the empty scene. Filtering costs O(points).
 
 use crate::geometry::{Vec2, Vec3};
 
@@ -42,6 +42,8 @@ pub struct RoiGrid {
 pub enum RoiError {
     #[error("PGM: {0}")]
     Pgm(String),
+    #[error("PNG: {0}")]
+    Png(String),
     #[error("map YAML: {0}")]
     Yaml(String),
     #[error("grid: {0}")]
@@ -151,22 +153,30 @@ impl RoiGrid {
         Ok(grid)
     }
 
-    /// From a ROS `map_server` map: the PGM image and its YAML. Free cells
-    /// (occupancy below `free_thresh`) may hold objects; occupied and unknown
-    /// cells are background. Image row 0 is the top (largest y).
+    /// From a ROS `map_server` map: the image (PGM P2/P5, or PNG of any
+    /// colour type and depth, told apart by their first bytes) and its YAML.
+    /// Free cells (occupancy below `free_thresh`) may hold objects; occupied
+    /// and unknown cells are background. As in `map_server`, a colour pixel's
+    /// value is the mean of its colour channels, and a fully transparent
+    /// pixel is unknown. Image row 0 is the top (largest y).
     ///
     /// # Errors
-    /// On a malformed PGM or YAML.
-    pub fn from_map_server(pgm: &[u8], yaml: &str) -> Result<Self, RoiError> {
+    /// On a malformed image or YAML.
+    pub fn from_map_server(image: &[u8], yaml: &str) -> Result<Self, RoiError> {
         let meta = MapYaml::parse(yaml)?;
-        let img = Pgm::parse(pgm)?;
+        let img = if image.starts_with(PNG_SIGNATURE) {
+            Gray::from_png(image)?
+        } else {
+            Pgm::parse(image)?
+        };
         let mut keep = vec![false; img.width * img.height];
         for row in 0..img.height {
             for col in 0..img.width {
-                let v = f64::from(img.pixels[row * img.width + col]) / f64::from(img.max_value);
+                let i = row * img.width + col;
+                let v = f64::from(img.pixels[i]) / f64::from(img.max_value);
                 let occupancy = if meta.negate { v } else { 1.0 - v };
                 let y = img.height - 1 - row;
-                keep[y * img.width + col] = occupancy < meta.free_thresh;
+                keep[y * img.width + col] = !img.transparent[i] && occupancy < meta.free_thresh;
             }
         }
         Ok(Self {
@@ -195,7 +205,31 @@ impl RoiGrid {
         out
     }
 
-    /// The YAML that goes with [`Self::to_pgm`].
+    /// The grid as an 8-bit grayscale PNG, same values as [`Self::to_pgm`].
+    #[must_use]
+    pub fn to_png(&self) -> Vec<u8> {
+        let mut pixels = Vec::with_capacity(self.width * self.height);
+        for row in 0..self.height {
+            let y = self.height - 1 - row;
+            pixels.extend(
+                self.keep[y * self.width..(y + 1) * self.width]
+                    .iter()
+                    .map(|&k| if k { 254 } else { 0 }),
+            );
+        }
+        let mut out = Vec::new();
+        let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        // Writing into a Vec cannot fail and the sizes agree by construction.
+        let written = enc
+            .write_header()
+            .and_then(|mut w| w.write_image_data(&pixels));
+        debug_assert!(written.is_ok(), "{written:?}");
+        out
+    }
+
+    /// The YAML that goes with [`Self::to_pgm`] or [`Self::to_png`].
     #[must_use]
     pub fn to_yaml(&self, image: &str) -> String {
         format!(
@@ -220,15 +254,85 @@ impl Roi {
     }
 }
 
-struct Pgm {
+/// The `image:` entry of a `map_server` YAML (the image's path, relative to
+/// the YAML's folder unless absolute).
+#[must_use]
+pub fn map_server_image(yaml: &str) -> Option<String> {
+    yaml.lines().find_map(|line| {
+        let (k, v) = line.split('#').next()?.split_once(':')?;
+        let v = v.trim().trim_matches(['"', '\'']);
+        (k.trim() == "image" && !v.is_empty()).then(|| v.to_owned())
+    })
+}
+
+const PNG_SIGNATURE: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+/// A decoded single-channel map image.
+struct Gray {
     width: usize,
     height: usize,
     max_value: u16,
     pixels: Vec<u16>,
+    /// Fully transparent pixels (PNG alpha 0): unknown space.
+    transparent: Vec<bool>,
 }
 
+impl Gray {
+    fn from_png(bytes: &[u8]) -> Result<Self, RoiError> {
+        let err = |e: png::DecodingError| RoiError::Png(e.to_string());
+        let mut decoder = png::Decoder::new_with_limits(
+            std::io::Cursor::new(bytes),
+            png::Limits {
+                bytes: MAX_MAP_PIXELS * 4,
+            },
+        );
+        decoder.set_transformations(png::Transformations::normalize_to_color8());
+        let mut reader = decoder.read_info().map_err(err)?;
+        let size = reader
+            .output_buffer_size()
+            .ok_or_else(|| RoiError::Png("image too large".into()))?;
+        let mut buf = vec![0; size];
+        let info = reader.next_frame(&mut buf).map_err(err)?;
+        let (width, height) = (info.width as usize, info.height as usize);
+        if width == 0 || height == 0 || width * height > MAX_MAP_PIXELS {
+            return Err(RoiError::Png("size must be 1..1e8 pixels".into()));
+        }
+        let (colour, alpha) = match info.color_type {
+            png::ColorType::Grayscale => (1, false),
+            png::ColorType::GrayscaleAlpha => (1, true),
+            png::ColorType::Rgb => (3, false),
+            png::ColorType::Rgba => (3, true),
+            png::ColorType::Indexed => {
+                return Err(RoiError::Png("palette left unexpanded".into()));
+            }
+        };
+        let channels = colour + usize::from(alpha);
+        let mut pixels = Vec::with_capacity(width * height);
+        let mut transparent = Vec::with_capacity(width * height);
+        for row in buf.chunks_exact(info.line_size).take(height) {
+            for px in row[..width * channels].chunks_exact(channels) {
+                let sum: u16 = px[..colour].iter().map(|&c| u16::from(c)).sum();
+                pixels.push(sum / colour as u16);
+                transparent.push(alpha && px[colour] == 0);
+            }
+        }
+        Ok(Self {
+            width,
+            height,
+            max_value: 255,
+            pixels,
+            transparent,
+        })
+    }
+}
+
+/// The largest map image accepted (pixels).
+const MAX_MAP_PIXELS: usize = 100_000_000;
+
+struct Pgm;
+
 impl Pgm {
-    fn parse(bytes: &[u8]) -> Result<Self, RoiError> {
+    fn parse(bytes: &[u8]) -> Result<Gray, RoiError> {
         let err = |m: &str| RoiError::Pgm(m.to_owned());
         let mut pos = 0;
         let mut token = || -> Result<String, RoiError> {
@@ -261,7 +365,7 @@ impl Pgm {
         let width = num(token()?)?;
         let height = num(token()?)?;
         let max_value = num(token()?)?;
-        if width == 0 || height == 0 || width * height > 100_000_000 {
+        if width == 0 || height == 0 || width.saturating_mul(height) > MAX_MAP_PIXELS {
             return Err(err("size must be 1..1e8 pixels"));
         }
         if !(1..=65535).contains(&max_value) {
@@ -298,11 +402,12 @@ impl Pgm {
             }
             other => return Err(RoiError::Pgm(format!("`{other}` is not a PGM (P2 or P5)"))),
         };
-        Ok(Self {
+        Ok(Gray {
             width,
             height,
             max_value: max_value as u16,
             pixels,
+            transparent: vec![false; n],
         })
     }
 }
@@ -442,9 +547,46 @@ mod tests {
             "PGM: truncated pixel data"
         );
         assert_eq!(e(p2, "origin: [0,0,0]"), "map YAML: missing resolution");
+        assert!(
+            e(b"\x89PNG\r\n\x1a\nxx", "resolution: 1\norigin: [0,0,0]").starts_with("PNG: "),
+            "a truncated PNG is a PNG error"
+        );
         assert_eq!(
             e(p2, "resolution: nan\norigin: [0,0,0]"),
             "map YAML: resolution `nan` is not a finite number"
         );
+    }
+
+    #[test]
+    fn png_maps_grayscale_and_colour_with_transparency() {
+        let frames: Vec<&[Vec3]> = vec![&[]];
+        let mut g = RoiGrid::learn(
+            frames,
+            Vec2::new(0.0, 0.0),
+            Vec2::new(2.0, 1.5),
+            0.5,
+            HeightBand::default(),
+            0.5,
+            0,
+        )
+        .unwrap();
+        g.keep[2] = false;
+        g.keep[5] = false;
+        let yaml = g.to_yaml("roi.png");
+        assert_eq!(map_server_image(&yaml).as_deref(), Some("roi.png"));
+        assert_eq!(RoiGrid::from_map_server(&g.to_png(), &yaml).unwrap(), g);
+
+        // A 2x1 RGBA map as GIMP would save it: white free, red (mean 85:
+        // occupied) and a transparent white pixel (unknown).
+        let mut bytes = Vec::new();
+        let mut enc = png::Encoder::new(&mut bytes, 3, 1);
+        enc.set_color(png::ColorType::Rgba);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().unwrap();
+        w.write_image_data(&[255, 255, 255, 255, 255, 0, 0, 255, 255, 255, 255, 0])
+            .unwrap();
+        w.finish().unwrap();
+        let m = RoiGrid::from_map_server(&bytes, "resolution: 1\norigin: [0, 0, 0]").unwrap();
+        assert_eq!(m.keep, vec![true, false, false]);
     }
 }
