@@ -136,6 +136,33 @@ enum EvalCommand {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Cross-node fusion under network delay, baseline vs delay-aware (the
+    /// paper's Table III).
+    Delay {
+        /// A scenario name, or `all`.
+        #[arg(long, default_value = "all")]
+        scenario: String,
+        /// Mean one-way delays to evaluate, ms.
+        #[arg(long, value_delimiter = ',', default_value = "50,100,150")]
+        delay_ms: Vec<f64>,
+        /// Standard deviation of the delay, ms.
+        #[arg(long, default_value_t = 8.0)]
+        sd_ms: f64,
+        /// Frames per scenario.
+        #[arg(long, default_value_t = 300)]
+        frames: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Matching gate, metres.
+        #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
+        gate: f64,
+        /// Also write the rows as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -360,14 +387,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
             quiet,
         }) => {
-            let scenarios: Vec<String> = if scenario == "all" {
-                corridor_sim::scenario::SCENARIOS
-                    .iter()
-                    .map(|s| (*s).to_owned())
-                    .collect()
-            } else {
-                vec![scenario]
-            };
+            let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
             let total = (scenarios.len() * site.nodes.len()) as u64;
             let bar = progress_bar(quiet, total, "scenario x node")?;
@@ -391,7 +411,60 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             ExitCode::SUCCESS
         }
+        Command::Eval(EvalCommand::Delay {
+            scenario,
+            delay_ms,
+            sd_ms,
+            frames,
+            seed,
+            gate,
+            json,
+            quiet,
+        }) => {
+            anyhow::ensure!(
+                delay_ms
+                    .iter()
+                    .chain([&sd_ms])
+                    .all(|d| d.is_finite() && *d >= 0.0),
+                "delays must be finite and >= 0 ms"
+            );
+            let eval = corridor_sim::eval_delay::DelayEval {
+                scenarios: scenario_names(scenario),
+                delays_ms: delay_ms,
+                sd_ms,
+                frames,
+                seed,
+                gate_m: gate,
+                fusion: corridor_perception::fusion::FusionConfig::default(),
+            };
+            let site = corridor_sim::site::Site::hospital_hall();
+            let bar = progress_bar(quiet, eval.scenarios.len() as u64, "scenarios")?;
+            let rows = corridor_sim::eval_delay::eval_delay(&site, &eval, |done, _| {
+                bar.set_position(done as u64);
+            })?;
+            bar.finish_and_clear();
+            print!("{}", corridor_sim::eval_delay::render_delay_table(&rows));
+            if let Some(path) = json {
+                let text =
+                    serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))? + "\n";
+                std::fs::write(&path, text)
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            ExitCode::SUCCESS
+        }
     })
+}
+
+/// `all` or one scenario name.
+fn scenario_names(scenario: String) -> Vec<String> {
+    if scenario == "all" {
+        corridor_sim::scenario::SCENARIOS
+            .iter()
+            .map(|s| (*s).to_owned())
+            .collect()
+    } else {
+        vec![scenario]
+    }
 }
 
 fn run_cluster(args: &ClusterArgs) -> anyhow::Result<()> {

@@ -13,6 +13,7 @@ pub mod assignment;
 pub mod camera;
 pub mod camera_fusion;
 pub mod cluster;
+pub mod fusion;
 pub mod geometry;
 pub mod metrics;
 pub mod pipeline;

@@ -212,7 +212,29 @@ pub fn predict(state: &State, cov: &Cov, dt_s: f64, model: &ClassModel) -> (Stat
     (next, symmetrize(p))
 }
 
-fn identity() -> Cov {
+/// The same motion with a non-negative speed: `(yaw, -v)` and `(yaw + π, v)`
+/// describe one movement, and estimates from different filters must agree on
+/// the form before they are compared or fused.
+#[must_use]
+pub fn canonical(state: &State, cov: &Cov) -> (State, Cov) {
+    if state[3] >= 0.0 {
+        return (*state, *cov);
+    }
+    let mut x = *state;
+    x[2] = wrap_angle(x[2] + std::f64::consts::PI);
+    x[3] = -x[3];
+    // J P J with J = diag(1, 1, 1, -1, 1)
+    let mut p = *cov;
+    for i in 0..N {
+        if i != 3 {
+            p[3][i] = -p[3][i];
+            p[i][3] = -p[i][3];
+        }
+    }
+    (x, p)
+}
+
+pub(crate) fn identity() -> Cov {
     let mut m = [[0.0; N]; N];
     for (i, row) in m.iter_mut().enumerate() {
         row[i] = 1.0;
@@ -220,7 +242,7 @@ fn identity() -> Cov {
     m
 }
 
-fn mul(a: &Cov, b: &Cov) -> Cov {
+pub(crate) fn mul(a: &Cov, b: &Cov) -> Cov {
     let mut m = [[0.0; N]; N];
     for i in 0..N {
         for j in 0..N {
@@ -231,7 +253,7 @@ fn mul(a: &Cov, b: &Cov) -> Cov {
 }
 
 /// a · bᵀ
-fn mul_t(a: &Cov, b: &Cov) -> Cov {
+pub(crate) fn mul_t(a: &Cov, b: &Cov) -> Cov {
     let mut m = [[0.0; N]; N];
     for i in 0..N {
         for j in 0..N {
@@ -241,7 +263,7 @@ fn mul_t(a: &Cov, b: &Cov) -> Cov {
     m
 }
 
-fn symmetrize(mut p: Cov) -> Cov {
+pub(crate) fn symmetrize(mut p: Cov) -> Cov {
     for i in 0..N {
         for j in i + 1..N {
             let v = 0.5 * (p[i][j] + p[j][i]);
@@ -419,6 +441,7 @@ impl Tracker {
             t.covariance = p;
         }
         t.state[3] = t.state[3].clamp(-model.max_speed_mps, model.max_speed_mps);
+        (t.state, t.covariance) = canonical(&t.state, &t.covariance);
         t.hits += 1;
         t.misses = 0;
         let a = 0.3;
@@ -467,7 +490,9 @@ impl Tracker {
     }
 }
 
-fn compatible(track: TrackClass, meas: TrackClass) -> bool {
+/// Whether two class guesses may be the same object (`Unknown` fits any).
+#[must_use]
+pub fn compatible(track: TrackClass, meas: TrackClass) -> bool {
     track == meas || track == TrackClass::Unknown || meas == TrackClass::Unknown
 }
 

@@ -268,7 +268,7 @@ pub fn camera_classes(
 
 /// Ground-truth objects with at least [`MIN_VISIBLE_RETURNS`] returns in the
 /// node's ROI.
-fn visible_ground_truth(
+pub(crate) fn visible_ground_truth(
     renderer: &Renderer,
     roi: &Roi,
     rig: &LidarRig,

@@ -16,6 +16,7 @@ pub mod actors;
 pub mod bench;
 pub mod detector;
 pub mod eval;
+pub mod eval_delay;
 pub mod latency;
 pub mod lidar;
 pub mod pcd;

@@ -1,0 +1,935 @@
+//! Delay-aware cross-node fusion at the center (the paper's second
+//! contribution).
+//!
+//! Each node sends lists of tracked objects stamped with their capture time.
+//! A [`Fuser`] keeps the newest list of every node; [`Fuser::fuse`] builds the
+//! world at one instant:
+//!
+//! 1. every object of every fresh list is **predicted from its capture time
+//!    to the fusion instant** with its class motion model (CTRV for people,
+//!    constant velocity for beds and robots), covariance included
+//!    ([`Compensation::DelayAware`]); the paper's baseline uses the lists as
+//!    they are ([`Compensation::Baseline`]);
+//! 2. objects of different nodes are **associated** by Hungarian assignment
+//!    on the squared Mahalanobis distance of their positions, gated (χ², 2
+//!    dof, and a Euclidean bound); only pairs near each other are compared
+//!    (a grid over the floor), and association runs per connected group, so
+//!    a cycle costs about O(objects);
+//! 3. associated objects are **fused by covariance intersection**, which is
+//!    consistent whatever the (unknown) correlation between the nodes'
+//!    estimates: their filters saw the same person move;
+//! 4. fused objects get **global ids** that outlive nodes' local ids: an
+//!    object keeps the global id of the node tracks it is made of (so a person
+//!    handed from one node to the next keeps one id), and an object none of
+//!    whose node tracks is known yet is matched by position against recently
+//!    seen global tracks before a new id is drawn.
+//!
+//! The center keeps no filter of its own: the nodes' trackers have already
+//! smoothed each object over time, and a cycle re-fuses the newest lists. A
+//! list that arrives late is therefore used exactly like a timely one, only
+//! predicted over a longer interval; a list older than one already held for
+//! its node is superseded and dropped ([`Offer::Superseded`]). Times are
+//! integer nanoseconds of the center's clock (the caller corrects node
+//! clocks).
+
+// Matrix code indexes rows and columns as the formulas do.
+#![allow(clippy::needless_range_loop)]
+
+use std::collections::HashMap;
+
+use crate::assignment::{self, CostMatrix};
+use crate::geometry::{Vec2, wrap_angle};
+use crate::tracking::{self, ClassModel, Cov, N, State, TrackClass, compatible};
+
+/// A node, as the caller numbers them.
+pub type NodeKey = u32;
+
+/// One tracked object of a node's list, in `map`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeObject {
+    /// The node's own track id (stable while the node tracks it).
+    pub local_id: u64,
+    pub class: TrackClass,
+    /// `[x_m, y_m, yaw_rad, speed_mps, yaw_rate_radps]` at capture time.
+    pub state: State,
+    pub covariance: Cov,
+    pub existence_probability: f64,
+    pub length_m: f64,
+    pub width_m: f64,
+    pub height_m: f64,
+}
+
+impl NodeObject {
+    fn is_finite(&self) -> bool {
+        self.state.iter().all(|v| v.is_finite())
+            && self.covariance.iter().flatten().all(|v| v.is_finite())
+            && self.existence_probability.is_finite()
+            && self.length_m.is_finite()
+            && self.width_m.is_finite()
+            && self.height_m.is_finite()
+    }
+}
+
+/// A node's list: what it tracked at one capture instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeList {
+    pub node: NodeKey,
+    /// Capture instant in the center's clock, ns.
+    pub capture_ns: i64,
+    pub objects: Vec<NodeObject>,
+}
+
+/// Whether lists are predicted to the fusion instant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Compensation {
+    /// Predict every object from its capture time (this work).
+    DelayAware,
+    /// Use lists as received (the paper's baseline).
+    Baseline,
+}
+
+impl Compensation {
+    /// The name used on the command line and in reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::DelayAware => "delay-aware",
+            Self::Baseline => "baseline",
+        }
+    }
+}
+
+/// Fusion settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FusionConfig {
+    pub compensation: Compensation,
+    /// Motion models for prediction (people; beds and robots).
+    pub person: ClassModel,
+    pub bed: ClassModel,
+    /// Association gate: squared Mahalanobis distance of two positions (χ²,
+    /// 2 dof: 13.8 = 99.9 %) and a hard Euclidean bound, metres.
+    pub gate_chi2: f64,
+    pub gate_m: f64,
+    /// A node whose newest list is older than this is stale: left out.
+    pub stale_after_s: f64,
+    /// Predictions are capped at this interval (a list this old is stale
+    /// anyway).
+    pub max_prediction_s: f64,
+    /// A global track unseen for this long loses its id for good.
+    pub coast_s: f64,
+    /// Floor on each position standard deviation (keeps gates and
+    /// intersections well conditioned), metres.
+    pub min_position_sd_m: f64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            compensation: Compensation::DelayAware,
+            person: ClassModel::person(),
+            bed: ClassModel::bed(),
+            gate_chi2: 13.8,
+            gate_m: 1.0,
+            stale_after_s: 1.0,
+            max_prediction_s: 1.0,
+            coast_s: 2.0,
+            min_position_sd_m: 0.03,
+        }
+    }
+}
+
+impl FusionConfig {
+    fn model(&self, class: TrackClass) -> &ClassModel {
+        match class {
+            TrackClass::Bed | TrackClass::Robot => &self.bed,
+            TrackClass::Person | TrackClass::Unknown => &self.person,
+        }
+    }
+
+    /// Checks the values; names the first bad one.
+    ///
+    /// # Errors
+    /// A non-finite or non-positive gate, age or floor.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("gate_chi2", self.gate_chi2),
+            ("gate_m", self.gate_m),
+            ("stale_after_s", self.stale_after_s),
+            ("max_prediction_s", self.max_prediction_s),
+            ("coast_s", self.coast_s),
+            ("min_position_sd_m", self.min_position_sd_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "fusion.{name} must be a finite number > 0, not {v}"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One object of the fused world state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldObject {
+    /// Global id: stable across nodes and over time.
+    pub id: u64,
+    pub class: TrackClass,
+    /// At the fusion instant.
+    pub state: State,
+    pub covariance: Cov,
+    pub existence_probability: f64,
+    pub length_m: f64,
+    pub width_m: f64,
+    pub height_m: f64,
+    /// The node tracks it was fused from: (node, local id).
+    pub sources: Vec<(NodeKey, u64)>,
+    /// When this global id was first given, ns.
+    pub first_seen_ns: i64,
+}
+
+impl WorldObject {
+    /// The object predicted by `dt_s` with its class model (used to answer a
+    /// snapshot for a time other than the fusion instant).
+    #[must_use]
+    pub fn predicted(&self, dt_s: f64, config: &FusionConfig) -> Self {
+        let (state, covariance) = tracking::predict(
+            &self.state,
+            &self.covariance,
+            dt_s,
+            config.model(self.class),
+        );
+        Self {
+            state,
+            covariance,
+            ..self.clone()
+        }
+    }
+
+    #[must_use]
+    pub fn position(&self) -> Vec2 {
+        Vec2::new(self.state[0], self.state[1])
+    }
+}
+
+/// What became of an offered list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Offer {
+    /// Held as the node's newest list.
+    Accepted,
+    /// Not newer than the list already held for that node: dropped.
+    Superseded,
+}
+
+/// Counters of one fusion cycle.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CycleStats {
+    /// Nodes whose list was used.
+    pub fresh_nodes: usize,
+    /// Nodes left out as stale.
+    pub stale_nodes: usize,
+    /// Node objects in, world objects out.
+    pub objects_in: usize,
+    pub objects_out: usize,
+}
+
+#[derive(Debug, Clone)]
+struct GlobalTrack {
+    object: WorldObject,
+    last_seen_ns: i64,
+}
+
+/// The center's fusion state: newest list per node, global tracks.
+#[derive(Debug, Clone)]
+pub struct Fuser {
+    pub config: FusionConfig,
+    latest: HashMap<NodeKey, NodeList>,
+    tracks: Vec<GlobalTrack>,
+    by_source: HashMap<(NodeKey, u64), u64>,
+    next_id: u64,
+    world: Vec<WorldObject>,
+    /// Objects dropped on offer for non-finite values.
+    pub dropped_objects: u64,
+}
+
+/// A predicted node object, ready to associate.
+#[derive(Debug, Clone)]
+struct Item {
+    node: NodeKey,
+    object: NodeObject,
+}
+
+/// Objects being fused into one.
+#[derive(Debug, Clone)]
+struct Group {
+    class: TrackClass,
+    state: State,
+    covariance: Cov,
+    miss_all: f64,
+    dims: [f64; 3],
+    members: usize,
+    sources: Vec<(NodeKey, u64)>,
+}
+
+impl Fuser {
+    #[must_use]
+    pub fn new(config: FusionConfig) -> Self {
+        Self {
+            config,
+            latest: HashMap::new(),
+            tracks: Vec::new(),
+            by_source: HashMap::new(),
+            next_id: 1,
+            world: Vec::new(),
+            dropped_objects: 0,
+        }
+    }
+
+    /// Offers a node's list. Objects with non-finite values are dropped (and
+    /// counted); a list not newer than the node's current one is superseded.
+    pub fn offer(&mut self, mut list: NodeList) -> Offer {
+        if self
+            .latest
+            .get(&list.node)
+            .is_some_and(|l| l.capture_ns >= list.capture_ns)
+        {
+            return Offer::Superseded;
+        }
+        let before = list.objects.len();
+        list.objects.retain(NodeObject::is_finite);
+        for o in &mut list.objects {
+            (o.state, o.covariance) = tracking::canonical(&o.state, &o.covariance);
+        }
+        self.dropped_objects += (before - list.objects.len()) as u64;
+        self.latest.insert(list.node, list);
+        Offer::Accepted
+    }
+
+    /// Forgets a node's list (it disconnected or was removed).
+    pub fn forget(&mut self, node: NodeKey) {
+        self.latest.remove(&node);
+    }
+
+    /// Capture time of the newest list held for `node`.
+    #[must_use]
+    pub fn latest_capture_ns(&self, node: NodeKey) -> Option<i64> {
+        self.latest.get(&node).map(|l| l.capture_ns)
+    }
+
+    /// The world of the last [`Self::fuse`].
+    #[must_use]
+    pub fn world(&self) -> &[WorldObject] {
+        &self.world
+    }
+
+    /// Fuses the newest lists at `t_ns` and assigns global ids. Call with
+    /// non-decreasing instants.
+    pub fn fuse(&mut self, t_ns: i64) -> CycleStats {
+        let cfg = self.config;
+        let mut stats = CycleStats::default();
+        let stale_ns = (cfg.stale_after_s * 1e9) as i64;
+        let mut nodes: Vec<&NodeList> = self.latest.values().collect();
+        nodes.sort_by_key(|l| l.node);
+        let mut items = Vec::new();
+        for list in nodes {
+            if t_ns.saturating_sub(list.capture_ns) > stale_ns {
+                stats.stale_nodes += 1;
+                continue;
+            }
+            stats.fresh_nodes += 1;
+            let dt_s = match cfg.compensation {
+                Compensation::DelayAware => (t_ns.saturating_sub(list.capture_ns) as f64 * 1e-9)
+                    .clamp(-cfg.max_prediction_s, cfg.max_prediction_s),
+                Compensation::Baseline => 0.0,
+            };
+            for o in &list.objects {
+                let (state, covariance) =
+                    tracking::predict(&o.state, &o.covariance, dt_s, cfg.model(o.class));
+                let mut object = o.clone();
+                object.state = state;
+                object.covariance = floor_position(covariance, cfg.min_position_sd_m);
+                items.push(Item {
+                    node: list.node,
+                    object,
+                });
+            }
+        }
+        stats.objects_in = items.len();
+        let groups = associate(&items, &cfg);
+        self.assign_ids(groups, t_ns);
+        stats.objects_out = self.world.len();
+        stats
+    }
+
+    fn assign_ids(&mut self, groups: Vec<Group>, t_ns: i64) {
+        let cfg = self.config;
+        // 1. Claims through the node tracks a group is made of: most votes
+        //    first, each id once.
+        let mut claims: Vec<(usize, u64, usize)> = Vec::new(); // (votes, id, group)
+        for (g, group) in groups.iter().enumerate() {
+            let mut votes: HashMap<u64, usize> = HashMap::new();
+            for s in &group.sources {
+                if let Some(&id) = self.by_source.get(s) {
+                    *votes.entry(id).or_insert(0) += 1;
+                }
+            }
+            claims.extend(votes.into_iter().map(|(id, v)| (v, id, g)));
+        }
+        claims.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut id_of: Vec<Option<u64>> = vec![None; groups.len()];
+        let mut taken: std::collections::HashSet<u64> = std::collections::HashSet::new();
+        for (_, id, g) in claims {
+            if id_of[g].is_none() && !taken.contains(&id) {
+                id_of[g] = Some(id);
+                taken.insert(id);
+            }
+        }
+        // 2. Unclaimed groups against unclaimed, recently seen tracks, by
+        //    position.
+        let free_groups: Vec<usize> = (0..groups.len()).filter(|&g| id_of[g].is_none()).collect();
+        let free_tracks: Vec<usize> = (0..self.tracks.len())
+            .filter(|&i| !taken.contains(&self.tracks[i].object.id))
+            .collect();
+        if !free_groups.is_empty() && !free_tracks.is_empty() {
+            let predicted: Vec<WorldObject> = free_tracks
+                .iter()
+                .map(|&i| {
+                    let t = &self.tracks[i];
+                    let dt = ((t_ns - t.last_seen_ns) as f64 * 1e-9).clamp(0.0, cfg.coast_s);
+                    t.object.predicted(dt, &cfg)
+                })
+                .collect();
+            let costs = CostMatrix::from_fn(free_groups.len(), free_tracks.len(), |r, c| {
+                let g = &groups[free_groups[r]];
+                let t = &predicted[c];
+                if !compatible(g.class, t.class) {
+                    return f64::INFINITY;
+                }
+                gated_distance(&g.state, &g.covariance, &t.state, &t.covariance, &cfg)
+                    .unwrap_or(f64::INFINITY)
+            });
+            for p in assignment::solve(&costs) {
+                let id = self.tracks[free_tracks[p.col]].object.id;
+                id_of[free_groups[p.row]] = Some(id);
+                taken.insert(id);
+            }
+        }
+        // 3. New ids for the rest; the world and the tracks are rebuilt.
+        let first_seen: HashMap<u64, i64> = self
+            .tracks
+            .iter()
+            .map(|t| (t.object.id, t.object.first_seen_ns))
+            .collect();
+        let mut world = Vec::with_capacity(groups.len());
+        for (group, id) in groups.into_iter().zip(id_of) {
+            let id = id.unwrap_or_else(|| {
+                let id = self.next_id;
+                self.next_id += 1;
+                id
+            });
+            world.push(WorldObject {
+                id,
+                class: group.class,
+                state: group.state,
+                covariance: group.covariance,
+                existence_probability: 1.0 - group.miss_all,
+                length_m: group.dims[0],
+                width_m: group.dims[1],
+                height_m: group.dims[2],
+                sources: group.sources,
+                first_seen_ns: first_seen.get(&id).copied().unwrap_or(t_ns),
+            });
+        }
+        world.sort_by_key(|o| o.id);
+        let coast_ns = (cfg.coast_s * 1e9) as i64;
+        let mut tracks: Vec<GlobalTrack> = world
+            .iter()
+            .map(|o| GlobalTrack {
+                object: o.clone(),
+                last_seen_ns: t_ns,
+            })
+            .collect();
+        tracks.extend(
+            self.tracks
+                .drain(..)
+                .filter(|t| !taken.contains(&t.object.id) && t_ns - t.last_seen_ns <= coast_ns),
+        );
+        self.by_source = tracks
+            .iter()
+            .flat_map(|t| t.object.sources.iter().map(move |&s| (s, t.object.id)))
+            .collect();
+        self.tracks = tracks;
+        self.world = world;
+    }
+}
+
+fn floor_position(mut p: Cov, min_sd_m: f64) -> Cov {
+    let floor = min_sd_m * min_sd_m;
+    p[0][0] = p[0][0].max(floor);
+    p[1][1] = p[1][1].max(floor);
+    p
+}
+
+/// Squared Mahalanobis distance of two positions if inside the gates.
+fn gated_distance(a: &State, pa: &Cov, b: &State, pb: &Cov, cfg: &FusionConfig) -> Option<f64> {
+    let r = [b[0] - a[0], b[1] - a[1]];
+    if r[0].hypot(r[1]) > cfg.gate_m {
+        return None;
+    }
+    let s = [
+        [pa[0][0] + pb[0][0], pa[0][1] + pb[0][1]],
+        [pa[1][0] + pb[1][0], pa[1][1] + pb[1][1]],
+    ];
+    let det = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+    if !(det.is_finite() && det > 1e-18) {
+        return None;
+    }
+    let d2 =
+        (r[0] * (s[1][1] * r[0] - s[0][1] * r[1]) + r[1] * (s[0][0] * r[1] - s[1][0] * r[0])) / det;
+    (d2 <= cfg.gate_chi2).then_some(d2)
+}
+
+/// Groups the items: pairs within the gates (different nodes) form connected
+/// components; inside one, nodes join in key order, each by Hungarian
+/// assignment to the groups built so far.
+fn associate(items: &[Item], cfg: &FusionConfig) -> Vec<Group> {
+    let n = items.len();
+    // Candidate pairs through a floor grid with cells of the Euclidean gate.
+    let cell = |p: f64| (p / cfg.gate_m).floor() as i64;
+    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    for (i, it) in items.iter().enumerate() {
+        grid.entry((cell(it.object.state[0]), cell(it.object.state[1])))
+            .or_default()
+            .push(i);
+    }
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for (i, it) in items.iter().enumerate() {
+        let (cx, cy) = (cell(it.object.state[0]), cell(it.object.state[1]));
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                let Some(bucket) = grid.get(&(cx + dx, cy + dy)) else {
+                    continue;
+                };
+                for &j in bucket {
+                    if j <= i || items[j].node == it.node {
+                        continue;
+                    }
+                    let (a, b) = (&it.object, &items[j].object);
+                    if compatible(a.class, b.class)
+                        && gated_distance(&a.state, &a.covariance, &b.state, &b.covariance, cfg)
+                            .is_some()
+                    {
+                        let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                        if ri != rj {
+                            parent[ri.max(rj)] = ri.min(rj);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut components: HashMap<usize, Vec<usize>> = HashMap::new();
+    for i in 0..n {
+        let r = find(&mut parent, i);
+        components.entry(r).or_default().push(i);
+    }
+    let mut roots: Vec<usize> = components.keys().copied().collect();
+    roots.sort_unstable();
+    let mut out = Vec::with_capacity(n);
+    for root in roots {
+        let members = &components[&root];
+        if let [only] = members[..] {
+            out.push(Group::of(&items[only]));
+            continue;
+        }
+        // Items are in node order already (nodes were visited sorted).
+        let mut groups: Vec<Group> = Vec::new();
+        let mut k = 0;
+        while k < members.len() {
+            let node = items[members[k]].node;
+            let mut end = k;
+            while end < members.len() && items[members[end]].node == node {
+                end += 1;
+            }
+            let batch = &members[k..end];
+            let costs = CostMatrix::from_fn(groups.len(), batch.len(), |r, c| {
+                let g = &groups[r];
+                let o = &items[batch[c]].object;
+                if !compatible(g.class, o.class) {
+                    return f64::INFINITY;
+                }
+                gated_distance(&g.state, &g.covariance, &o.state, &o.covariance, cfg)
+                    .unwrap_or(f64::INFINITY)
+            });
+            let mut used = vec![false; batch.len()];
+            for p in assignment::solve(&costs) {
+                used[p.col] = true;
+                groups[p.row].absorb(&items[batch[p.col]]);
+            }
+            for (c, &i) in batch.iter().enumerate() {
+                if !used[c] {
+                    groups.push(Group::of(&items[i]));
+                }
+            }
+            k = end;
+        }
+        out.extend(groups);
+    }
+    out
+}
+
+impl Group {
+    fn of(it: &Item) -> Self {
+        let o = &it.object;
+        Self {
+            class: o.class,
+            state: o.state,
+            covariance: o.covariance,
+            miss_all: 1.0 - o.existence_probability.clamp(0.0, 1.0),
+            dims: [o.length_m, o.width_m, o.height_m],
+            members: 1,
+            sources: vec![(it.node, o.local_id)],
+        }
+    }
+
+    fn absorb(&mut self, it: &Item) {
+        let o = &it.object;
+        let mut b = o.state;
+        b[2] = self.state[2] + wrap_angle(b[2] - self.state[2]);
+        if let Some((x, p)) =
+            covariance_intersection(&self.state, &self.covariance, &b, &o.covariance)
+        {
+            self.state = x;
+            self.state[2] = wrap_angle(self.state[2]);
+            self.covariance = p;
+        }
+        if self.class == TrackClass::Unknown {
+            self.class = o.class;
+        }
+        self.miss_all *= 1.0 - o.existence_probability.clamp(0.0, 1.0);
+        let m = self.members as f64;
+        for (d, v) in self
+            .dims
+            .iter_mut()
+            .zip([o.length_m, o.width_m, o.height_m])
+        {
+            *d = (*d * m + v) / (m + 1.0);
+        }
+        self.members += 1;
+        self.sources.push((it.node, o.local_id));
+    }
+}
+
+/// Covariance intersection of two estimates of one state, the weight chosen
+/// from the positions' uncertainty (fast CI: ω = tr Pb / (tr Pa + tr Pb) over
+/// the position block). `None` if a matrix is singular.
+fn covariance_intersection(a: &State, pa: &Cov, b: &State, pb: &Cov) -> Option<(State, Cov)> {
+    let (ta, tb) = (pa[0][0] + pa[1][1], pb[0][0] + pb[1][1]);
+    let w = if ta + tb > 0.0 { tb / (ta + tb) } else { 0.5 };
+    let ia = invert(&regularize(pa))?;
+    let ib = invert(&regularize(pb))?;
+    let mut info = [[0.0; N]; N];
+    for i in 0..N {
+        for j in 0..N {
+            info[i][j] = w * ia[i][j] + (1.0 - w) * ib[i][j];
+        }
+    }
+    let p = tracking::symmetrize(invert(&info)?);
+    let mut y = [0.0; N];
+    for i in 0..N {
+        y[i] = (0..N)
+            .map(|j| w * ia[i][j] * a[j] + (1.0 - w) * ib[i][j] * b[j])
+            .sum();
+    }
+    let mut x = [0.0; N];
+    for i in 0..N {
+        x[i] = (0..N).map(|j| p[i][j] * y[j]).sum();
+    }
+    x.iter().all(|v| v.is_finite()).then_some((x, p))
+}
+
+/// Adds a tiny diagonal so that blocks held at zero (a bed's yaw rate) do
+/// not make the matrix singular.
+fn regularize(p: &Cov) -> Cov {
+    let mut q = *p;
+    for i in 0..N {
+        q[i][i] += 1e-9;
+    }
+    q
+}
+
+/// Gauss–Jordan inverse with partial pivoting.
+fn invert(m: &Cov) -> Option<Cov> {
+    let mut a = *m;
+    let mut inv = tracking::identity();
+    for col in 0..N {
+        let pivot = (col..N).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[pivot][col].abs().is_nan() || a[pivot][col].abs() <= 1e-15 {
+            return None;
+        }
+        a.swap(col, pivot);
+        inv.swap(col, pivot);
+        let d = a[col][col];
+        for j in 0..N {
+            a[col][j] /= d;
+            inv[col][j] /= d;
+        }
+        for i in 0..N {
+            if i != col {
+                let f = a[i][col];
+                if f != 0.0 {
+                    for j in 0..N {
+                        a[i][j] -= f * a[col][j];
+                        inv[i][j] -= f * inv[col][j];
+                    }
+                }
+            }
+        }
+    }
+    Some(inv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: i64 = 1_000_000;
+
+    fn person(local_id: u64, x: f64, y: f64, speed: f64, sd: f64) -> NodeObject {
+        let mut p = [[0.0; N]; N];
+        p[0][0] = sd * sd;
+        p[1][1] = sd * sd;
+        p[2][2] = 0.05;
+        p[3][3] = 0.04;
+        p[4][4] = 0.05;
+        NodeObject {
+            local_id,
+            class: TrackClass::Person,
+            state: [x, y, 0.0, speed, 0.0],
+            covariance: p,
+            existence_probability: 0.9,
+            length_m: 0.4,
+            width_m: 0.5,
+            height_m: 1.7,
+        }
+    }
+
+    fn list(node: NodeKey, capture_ns: i64, objects: Vec<NodeObject>) -> NodeList {
+        NodeList {
+            node,
+            capture_ns,
+            objects,
+        }
+    }
+
+    #[test]
+    fn a_list_captured_150_ms_ago_is_predicted_to_now() {
+        for (mode, expect_x) in [
+            (Compensation::DelayAware, 2.15),
+            (Compensation::Baseline, 2.0),
+        ] {
+            let mut f = Fuser::new(FusionConfig {
+                compensation: mode,
+                ..FusionConfig::default()
+            });
+            assert_eq!(
+                f.offer(list(1, 0, vec![person(7, 2.0, 1.0, 1.0, 0.05)])),
+                Offer::Accepted
+            );
+            let stats = f.fuse(150 * MS);
+            assert_eq!((stats.fresh_nodes, stats.objects_out), (1, 1));
+            let o = &f.world()[0];
+            assert!(
+                (o.state[0] - expect_x).abs() < 1e-9,
+                "{mode:?}: {}",
+                o.state[0]
+            );
+            if mode == Compensation::DelayAware {
+                assert!(
+                    o.covariance[0][0] > 0.05 * 0.05,
+                    "prediction grows the covariance"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn two_nodes_seeing_one_person_give_one_object_and_a_tighter_estimate() {
+        let mut f = Fuser::new(FusionConfig::default());
+        f.offer(list(1, 0, vec![person(3, 5.00, 1.00, 1.0, 0.10)]));
+        f.offer(list(2, -50 * MS, vec![person(9, 4.92, 1.04, 1.0, 0.05)]));
+        // and a second person only node 2 sees
+        f.fuse(100 * MS);
+        assert_eq!(f.world().len(), 1);
+        let o = &f.world()[0];
+        assert_eq!(o.sources, vec![(1, 3), (2, 9)]);
+        // node 1: 5.10, node 2 (150 ms old): 4.92 + 0.15 = 5.07, weighted to the tighter one
+        assert!(
+            o.state[0] > 5.07 - 1e-9 && o.state[0] < 5.10,
+            "{}",
+            o.state[0]
+        );
+        assert!((o.existence_probability - 0.99).abs() < 1e-12);
+        // CI never claims more than the best input knew... but not less either
+        assert!(o.covariance[0][0] <= 0.10f64.powi(2) + 1e-6);
+    }
+
+    #[test]
+    fn nearby_people_of_one_node_are_never_merged_and_far_ones_never_associate() {
+        let mut f = Fuser::new(FusionConfig::default());
+        f.offer(list(
+            1,
+            0,
+            vec![
+                person(1, 0.0, 0.0, 0.0, 0.05),
+                person(2, 0.3, 0.0, 0.0, 0.05),
+            ],
+        ));
+        f.offer(list(
+            2,
+            0,
+            vec![
+                person(1, 0.02, 0.0, 0.0, 0.05),
+                person(2, 3.0, 0.0, 0.0, 0.05),
+            ],
+        ));
+        f.fuse(0);
+        let w = f.world();
+        assert_eq!(w.len(), 3, "{w:#?}");
+        assert!(w.iter().any(|o| o.sources == vec![(1, 1), (2, 1)]));
+    }
+
+    #[test]
+    fn a_person_handed_from_node_to_node_keeps_one_global_id() {
+        let mut f = Fuser::new(FusionConfig::default());
+        let mut ids = std::collections::BTreeSet::new();
+        for k in 0..40_i64 {
+            let t = k * 100 * MS;
+            let x = 1.0 * k as f64 * 0.1;
+            if k < 25 {
+                f.offer(list(1, t, vec![person(11, x, 0.0, 1.0, 0.05)]));
+            } else {
+                f.forget(1);
+            }
+            if k >= 15 {
+                // node 2's own ids: a switch at k = 32 (local id 5 -> 6)
+                let local = if k < 32 { 5 } else { 6 };
+                f.offer(list(2, t, vec![person(local, x + 0.03, 0.02, 1.0, 0.05)]));
+            }
+            f.fuse(t);
+            assert_eq!(f.world().len(), 1, "k = {k}");
+            ids.insert(f.world()[0].id);
+        }
+        assert_eq!(ids.len(), 1, "{ids:?}");
+    }
+
+    #[test]
+    fn stale_nodes_age_out_and_older_lists_are_superseded() {
+        let mut f = Fuser::new(FusionConfig::default());
+        f.offer(list(1, 0, vec![person(1, 0.0, 0.0, 0.0, 0.05)]));
+        assert_eq!(f.offer(list(1, 0, vec![])), Offer::Superseded);
+        assert_eq!(f.offer(list(1, -MS, vec![])), Offer::Superseded);
+        assert_eq!(f.fuse(900 * MS).stale_nodes, 0);
+        let s = f.fuse(1_100 * MS);
+        assert_eq!((s.stale_nodes, s.objects_out), (1, 0));
+        assert_eq!(f.latest_capture_ns(1), Some(0));
+    }
+
+    #[test]
+    fn a_late_list_is_used_with_its_own_age() {
+        // Node 2's list is 300 ms old when node 1's is 100 ms old: both are
+        // predicted to the same instant and fuse into one object.
+        let mut f = Fuser::new(FusionConfig::default());
+        f.offer(list(1, 200 * MS, vec![person(1, 1.2, 0.0, 1.0, 0.05)]));
+        f.offer(list(2, 0, vec![person(4, 1.0, 0.0, 1.0, 0.05)]));
+        f.fuse(300 * MS);
+        assert_eq!(f.world().len(), 1);
+        assert!((f.world()[0].state[0] - 1.3).abs() < 1e-6);
+        // In the baseline, the same two lists are 0.2 m apart: still one
+        // object here, but placed where the person was, not where they are.
+        let mut b = Fuser::new(FusionConfig {
+            compensation: Compensation::Baseline,
+            ..FusionConfig::default()
+        });
+        b.offer(list(1, 200 * MS, vec![person(1, 1.2, 0.0, 1.0, 0.05)]));
+        b.offer(list(2, 0, vec![person(4, 1.0, 0.0, 1.0, 0.05)]));
+        b.fuse(300 * MS);
+        assert!(b.world()[0].state[0] < 1.21);
+    }
+
+    #[test]
+    fn non_finite_objects_are_dropped_and_counted() {
+        let mut f = Fuser::new(FusionConfig::default());
+        let mut bad = person(2, f64::NAN, 0.0, 0.0, 0.05);
+        bad.covariance[3][3] = f64::INFINITY;
+        f.offer(list(1, 0, vec![person(1, 0.0, 0.0, 0.0, 0.05), bad]));
+        f.fuse(0);
+        assert_eq!((f.world().len(), f.dropped_objects), (1, 1));
+    }
+
+    #[test]
+    fn beds_and_people_do_not_fuse_and_beds_keep_zero_yaw_rate() {
+        let mut f = Fuser::new(FusionConfig::default());
+        let mut bed = person(1, 0.0, 0.0, 0.5, 0.1);
+        bed.class = TrackClass::Bed;
+        bed.covariance[4][4] = 0.0;
+        let mut bed2 = bed.clone();
+        bed2.local_id = 8;
+        bed2.state[0] = 0.05;
+        f.offer(list(1, 0, vec![bed]));
+        f.offer(list(2, 0, vec![bed2, person(2, 0.1, 0.0, 0.5, 0.1)]));
+        f.fuse(100 * MS);
+        let w = f.world();
+        assert_eq!(w.len(), 2);
+        let b = w.iter().find(|o| o.class == TrackClass::Bed).unwrap();
+        assert_eq!(b.sources.len(), 2);
+        assert!(b.state.iter().all(|v| v.is_finite()) && b.state[4].abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_same_motion_with_opposite_speed_signs_fuses_cleanly() {
+        let mut f = Fuser::new(FusionConfig::default());
+        let a = person(1, 2.0, 0.0, 1.0, 0.05);
+        let mut b = person(2, 2.0, 0.0, -1.0, 0.05);
+        b.state[2] = std::f64::consts::PI;
+        f.offer(list(1, 0, vec![a]));
+        f.offer(list(2, 0, vec![b]));
+        f.fuse(100 * MS);
+        let o = &f.world()[0];
+        assert_eq!(o.sources.len(), 2);
+        assert!(
+            (o.state[0] - 2.1).abs() < 1e-6 && o.state[2].abs() < 1e-6,
+            "{:?}",
+            o.state
+        );
+        assert!((o.state[3] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn invert_is_an_inverse() {
+        let mut m = tracking::identity();
+        m[0][1] = 0.3;
+        m[1][0] = 0.3;
+        m[2][4] = -0.2;
+        m[4][2] = -0.2;
+        m[3][3] = 4.0;
+        let inv = invert(&m).unwrap();
+        let id = tracking::mul(&m, &inv);
+        for i in 0..N {
+            for j in 0..N {
+                let e = if i == j { 1.0 } else { 0.0 };
+                assert!((id[i][j] - e).abs() < 1e-12);
+            }
+        }
+        assert!(invert(&[[0.0; N]; N]).is_none());
+    }
+}

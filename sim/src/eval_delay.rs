@@ -1,0 +1,392 @@
+//! The paper's Table III: two nodes run local perception on a simulated
+//! scene, each list crosses a simulated network (Gaussian delay per
+//! message), and the center fuses at every frame instant on a simulated
+//! clock, with and without delay compensation; both are scored against the
+//! ground truth of that instant.
+//!
+//! Everything runs on the simulated clock, deterministically and faster than
+//! real time. Local perception runs once per scenario; every delay and both
+//! methods see the same node lists and, per delay, the same message delays.
+
+use std::collections::HashMap;
+
+use corridor_perception::fusion::{Compensation, Fuser, FusionConfig, NodeList, NodeObject};
+use corridor_perception::metrics::{Labeled, MotAccumulator};
+use corridor_perception::pipeline::LocalPipeline;
+use corridor_perception::tracking::{Tracker, TrackerConfig};
+
+use crate::eval::{learn_roi, measurements, scan_point, table2_methods, visible_ground_truth};
+use crate::latency::LatencyModel;
+use crate::render::{RenderOptions, Renderer};
+use crate::rng::Rng;
+use crate::scenario::{ScenarioError, ScenarioSpec, Scene};
+use crate::site::Site;
+
+/// One row of Table III.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DelayRow {
+    pub scenario: String,
+    pub delay_ms: f64,
+    pub sd_ms: f64,
+    pub method: String,
+    pub precision: f64,
+    pub recall: f64,
+    pub avg_de_m: f64,
+    pub mota: f64,
+    pub idf1: f64,
+    /// Identity switches of the fused world.
+    pub switches: u64,
+}
+
+/// What the delay evaluation varies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DelayEval {
+    pub scenarios: Vec<String>,
+    /// Mean one-way delays, ms.
+    pub delays_ms: Vec<f64>,
+    /// Their standard deviation, ms.
+    pub sd_ms: f64,
+    pub frames: u64,
+    pub seed: u64,
+    /// Matching gate of the metrics, metres.
+    pub gate_m: f64,
+    /// Fusion settings (the compensation field is set per method).
+    pub fusion: FusionConfig,
+}
+
+/// The node lists of one scenario: `lists[node][frame]`, and the ground
+/// truth of each frame (objects visible to at least one node).
+struct LocalRun {
+    lists: Vec<Vec<NodeList>>,
+    truth: Vec<Vec<Labeled>>,
+    stamps_ns: Vec<i64>,
+}
+
+fn run_local(
+    site: &Site,
+    scenario: &str,
+    frames: u64,
+    seed: u64,
+) -> Result<LocalRun, ScenarioError> {
+    let scene = Scene::build(site.clone(), ScenarioSpec::named(scenario, seed)?)?;
+    let renderer = Renderer::new(scene, RenderOptions::default());
+    let (_, config) = table2_methods()
+        .into_iter()
+        .find(|(name, _)| *name == "scan-pattern")
+        .expect("the scan-pattern method is in Table II");
+    let mut lists = Vec::new();
+    let mut truth: Vec<HashMap<u64, Labeled>> = vec![HashMap::new(); frames as usize];
+    for (n, node) in site.nodes.iter().enumerate() {
+        let rig = renderer.rig(n);
+        let roi = learn_roi(site, rig, 10, seed).expect("site walls bound the grid");
+        let pipe = LocalPipeline {
+            geometry: rig.geometry.clone(),
+            lidar_to_map: rig.lidar_to_map,
+            roi: roi.clone(),
+            config,
+        };
+        let cameras = node.cameras();
+        let mut tracker = Tracker::new(TrackerConfig::default());
+        let mut node_lists = Vec::with_capacity(frames as usize);
+        for k in 0..frames {
+            let nf = renderer.node_frame(n, k);
+            let points: Vec<_> = nf.points.iter().map(scan_point).collect();
+            for g in visible_ground_truth(&renderer, &roi, rig, &nf.points, k) {
+                truth[k as usize].insert(g.id, g);
+            }
+            let out = pipe.process(&points);
+            let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
+            tracker.step(renderer.time_s(k), &meas);
+            node_lists.push(NodeList {
+                node: n as u32,
+                capture_ns: renderer.stamp_unix_ns(k),
+                objects: tracker
+                    .reported()
+                    .map(|t| NodeObject {
+                        local_id: t.id,
+                        class: t.class,
+                        state: t.state,
+                        covariance: t.covariance,
+                        existence_probability: t.existence_probability,
+                        length_m: t.length_m,
+                        width_m: t.width_m,
+                        height_m: t.height_m,
+                    })
+                    .collect(),
+            });
+        }
+        lists.push(node_lists);
+    }
+    let truth = truth
+        .into_iter()
+        .map(|m| {
+            let mut v: Vec<Labeled> = m.into_values().collect();
+            v.sort_by_key(|l| l.id);
+            v
+        })
+        .collect();
+    Ok(LocalRun {
+        lists,
+        truth,
+        stamps_ns: (0..frames).map(|k| renderer.stamp_unix_ns(k)).collect(),
+    })
+}
+
+/// Fuses one scenario's lists after delays drawn from `latency`; the
+/// center fuses at every frame instant.
+fn fuse_run(
+    run: &LocalRun,
+    latency: LatencyModel,
+    rng: &mut Rng,
+    config: FusionConfig,
+    gate_m: f64,
+) -> [(Compensation, MotAccumulator); 2] {
+    // Every message's arrival, in arrival order.
+    let mut arrivals: Vec<(i64, usize, usize)> = Vec::new(); // (arrival, node, frame)
+    for (n, lists) in run.lists.iter().enumerate() {
+        for (k, l) in lists.iter().enumerate() {
+            arrivals.push((l.capture_ns + latency.sample_ns(rng), n, k));
+        }
+    }
+    arrivals.sort_unstable();
+    [Compensation::Baseline, Compensation::DelayAware].map(|compensation| {
+        let mut fuser = Fuser::new(FusionConfig {
+            compensation,
+            ..config
+        });
+        let mut acc = MotAccumulator::new(gate_m).expect("valid gate");
+        let mut next = 0;
+        for (k, &t) in run.stamps_ns.iter().enumerate() {
+            while next < arrivals.len() && arrivals[next].0 <= t {
+                let (_, n, f) = arrivals[next];
+                fuser.offer(run.lists[n][f].clone());
+                next += 1;
+            }
+            fuser.fuse(t);
+            let hyp: Vec<Labeled> = fuser
+                .world()
+                .iter()
+                .map(|o| Labeled {
+                    id: o.id,
+                    x_m: o.state[0],
+                    y_m: o.state[1],
+                })
+                .collect();
+            acc.update(k as u64, &run.truth[k], &hyp)
+                .expect("ids unique and finite");
+        }
+        (compensation, acc)
+    })
+}
+
+/// Runs the evaluation. `progress(done, total)` after each scenario.
+///
+/// # Errors
+/// For an unknown scenario.
+pub fn eval_delay(
+    site: &Site,
+    eval: &DelayEval,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<DelayRow>, ScenarioError> {
+    let mut rows = Vec::new();
+    for (s, name) in eval.scenarios.iter().enumerate() {
+        let run = run_local(site, name, eval.frames, eval.seed)?;
+        for (d, &delay_ms) in eval.delays_ms.iter().enumerate() {
+            let mut rng = Rng::derive(eval.seed, &[11, s as u64, d as u64]);
+            let latency = LatencyModel::from_ms(delay_ms, eval.sd_ms);
+            for (compensation, acc) in fuse_run(&run, latency, &mut rng, eval.fusion, eval.gate_m) {
+                let m = acc.summary();
+                rows.push(DelayRow {
+                    scenario: name.clone(),
+                    delay_ms,
+                    sd_ms: eval.sd_ms,
+                    method: compensation.name().to_owned(),
+                    precision: m.precision,
+                    recall: m.recall,
+                    avg_de_m: m.avg_de_m,
+                    mota: m.mota,
+                    idf1: m.idf1,
+                    switches: m.id_switches,
+                });
+            }
+        }
+        progress(s + 1, eval.scenarios.len());
+    }
+    Ok(rows)
+}
+
+/// Table III as text.
+#[must_use]
+pub fn render_delay_table(rows: &[DelayRow]) -> String {
+    use std::fmt::Write as _;
+    let mut s = format!(
+        "{:<18} {:>8} {:<12} {:>9} {:>9} {:>10} {:>7} {:>7} {:>5}\n",
+        "scenario", "delay ms", "method", "precision", "recall", "Avg.DE m", "MOTA", "IDF1", "IDSW"
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{:<18} {:>8} {:<12} {:>9.4} {:>9.4} {:>10.4} {:>7.4} {:>7.4} {:>5}",
+            r.scenario,
+            format!("{}±{}", r.delay_ms, r.sd_ms),
+            r.method,
+            r.precision,
+            r.recall,
+            r.avg_de_m,
+            r.mota,
+            r.idf1,
+            r.switches
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn delay_aware_fusion_beats_the_baseline_at_150_ms() {
+        let eval = DelayEval {
+            scenarios: vec!["four-people".into()],
+            delays_ms: vec![150.0],
+            sd_ms: 8.0,
+            frames: 80,
+            seed: 1,
+            gate_m: corridor_perception::metrics::DEFAULT_GATE_M,
+            fusion: FusionConfig::default(),
+        };
+        let rows = eval_delay(&Site::hospital_hall(), &eval, |_, _| {}).unwrap();
+        assert_eq!(rows.len(), 2);
+        let (base, aware) = (&rows[0], &rows[1]);
+        assert_eq!(
+            (base.method.as_str(), aware.method.as_str()),
+            ("baseline", "delay-aware")
+        );
+        assert!(aware.avg_de_m < base.avg_de_m, "{rows:#?}");
+        assert!(aware.precision >= base.precision, "{rows:#?}");
+        assert!(aware.avg_de_m < 0.12, "{rows:#?}");
+    }
+}
+
+#[cfg(test)]
+mod diagnose {
+    use super::*;
+
+    /// Where the fused distance error comes from, per node subset and per
+    /// number of sources. `cargo test -p corridor-sim --release fused_error -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn fused_error_by_sources() {
+        let site = Site::hospital_hall();
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "four-people".into());
+        let run = run_local(&site, &name, 300, 1).unwrap();
+        for subset in [vec![0usize], vec![1], vec![0, 1]] {
+            let mut fuser = Fuser::new(FusionConfig::default());
+            let mut acc = MotAccumulator::new(0.5).unwrap();
+            let mut by_sources: std::collections::BTreeMap<usize, (f64, usize)> =
+                Default::default();
+            for (k, _) in run.stamps_ns.iter().enumerate() {
+                for &n in &subset {
+                    fuser.offer(run.lists[n][k].clone());
+                }
+                fuser.fuse(run.stamps_ns[k]);
+                let hyp: Vec<Labeled> = fuser
+                    .world()
+                    .iter()
+                    .map(|o| Labeled {
+                        id: o.id,
+                        x_m: o.state[0],
+                        y_m: o.state[1],
+                    })
+                    .collect();
+                for o in fuser.world() {
+                    if let Some(g) = run.truth[k].iter().min_by(|a, b| {
+                        let da = (a.x_m - o.state[0]).hypot(a.y_m - o.state[1]);
+                        let db = (b.x_m - o.state[0]).hypot(b.y_m - o.state[1]);
+                        da.total_cmp(&db)
+                    }) {
+                        let d = (g.x_m - o.state[0]).hypot(g.y_m - o.state[1]);
+                        if d < 0.5 {
+                            let e = by_sources.entry(o.sources.len()).or_default();
+                            e.0 += d;
+                            e.1 += 1;
+                        }
+                    }
+                }
+                acc.update(k as u64, &run.truth[k], &hyp).unwrap();
+            }
+            let s = acc.summary();
+            println!(
+                "{name} nodes {subset:?}: P {:.3} R {:.3} DE {:.3} | by sources: {:?}",
+                s.precision,
+                s.recall,
+                s.avg_de_m,
+                by_sources
+                    .iter()
+                    .map(|(k, (d, n))| (*k, d / *n as f64, *n))
+                    .collect::<Vec<_>>()
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod diagnose_pairs {
+    use super::*;
+
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn fused_pairs() {
+        let site = Site::hospital_hall();
+        let run = run_local(&site, "four-people", 300, 1).unwrap();
+        let mut fuser = Fuser::new(FusionConfig::default());
+        for k in 0..300usize {
+            fuser.offer(run.lists[0][k].clone());
+            fuser.offer(run.lists[1][k].clone());
+            fuser.fuse(run.stamps_ns[k]);
+            if k % 40 != 0 {
+                continue;
+            }
+            for o in fuser.world().iter().filter(|o| o.sources.len() == 2) {
+                let a = run.lists[0][k]
+                    .objects
+                    .iter()
+                    .find(|x| x.local_id == o.sources[0].1)
+                    .unwrap();
+                let b = run.lists[1][k]
+                    .objects
+                    .iter()
+                    .find(|x| x.local_id == o.sources[1].1)
+                    .unwrap();
+                let g = run.truth[k]
+                    .iter()
+                    .min_by(|p, q| {
+                        (p.x_m - o.state[0])
+                            .hypot(p.y_m - o.state[1])
+                            .total_cmp(&(q.x_m - o.state[0]).hypot(q.y_m - o.state[1]))
+                    })
+                    .unwrap();
+                let f = |s: &[f64; 5]| {
+                    format!(
+                        "({:.2},{:.2} yaw {:.2} v {:.2} w {:.2})",
+                        s[0], s[1], s[2], s[3], s[4]
+                    )
+                };
+                println!(
+                    "k {k} gt ({:.2},{:.2})\n  a {} sd {:.3},{:.3}\n  b {} sd {:.3},{:.3}\n  f {} sd {:.3}",
+                    g.x_m,
+                    g.y_m,
+                    f(&a.state),
+                    a.covariance[0][0].sqrt(),
+                    a.covariance[1][1].sqrt(),
+                    f(&b.state),
+                    b.covariance[0][0].sqrt(),
+                    b.covariance[1][1].sqrt(),
+                    f(&o.state),
+                    o.covariance[0][0].sqrt()
+                );
+            }
+        }
+    }
+}
