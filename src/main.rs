@@ -22,6 +22,9 @@ enum Command {
     Demo,
     /// List the gRPC services and methods of the corridor.v1 contract.
     Api,
+    /// The center server: gRPC ingest, delay-aware fusion, world state,
+    /// storage and occupancy (health and reflection served).
+    Server(ServerArgs),
     /// Score any tracker's output against ground truth (precision, recall,
     /// Avg. DE, CLEAR MOT, IDF1; agrees with py-motmetrics).
     Metrics(MetricsArgs),
@@ -38,6 +41,24 @@ enum Command {
     /// numbers: see BENCHMARKS.md).
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+#[derive(Debug, clap::Args)]
+struct ServerArgs {
+    /// TOML configuration (nodes, zones, fusion, storage); see
+    /// `server/src/config.rs` for every key and its default.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override `server.grpc_addr` (default 127.0.0.1:50051).
+    #[arg(long)]
+    grpc_addr: Option<std::net::SocketAddr>,
+    /// Override `server.data_dir` (default ./corridor-data).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Override `fusion.compensation`: `delay-aware` (default) or `baseline`
+    /// (the paper's: lists used as received).
+    #[arg(long, value_parser = ["delay-aware", "baseline"])]
+    fusion: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -279,6 +300,16 @@ fn main() -> ExitCode {
     }
 }
 
+/// Logs to stderr; `RUST_LOG` picks the level (default: info).
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     Ok(match cli.command.unwrap_or(Command::Demo) {
         Command::Demo => {
@@ -288,6 +319,32 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                  corridor.v1 contract."
             );
             ExitCode::from(2)
+        }
+        Command::Server(args) => {
+            let mut config = match &args.config {
+                Some(path) => corridor_server::config::ServerConfig::load(path)?,
+                None => corridor_server::config::ServerConfig::default(),
+            };
+            if let Some(a) = args.grpc_addr {
+                config.server.grpc_addr = a;
+            }
+            if let Some(d) = args.data_dir {
+                config.server.data_dir = d;
+            }
+            if let Some(f) = args.fusion.as_deref() {
+                config.fusion.compensation = match f {
+                    "baseline" => corridor_perception::fusion::Compensation::Baseline,
+                    _ => corridor_perception::fusion::Compensation::DelayAware,
+                };
+            }
+            if config.nodes.is_empty() {
+                eprintln!(
+                    "corridor server: no [[node]] in the configuration: no sensor node can connect"
+                );
+            }
+            init_logging();
+            corridor_server::run_blocking(config)?;
+            ExitCode::SUCCESS
         }
         Command::Api => {
             for service in corridor_proto::services() {

@@ -318,6 +318,17 @@ impl Fuser {
         self.latest.get(&node).map(|l| l.capture_ns)
     }
 
+    /// Every node with a list held, and that list's capture time.
+    pub fn nodes(&self) -> impl Iterator<Item = (NodeKey, i64)> + '_ {
+        self.latest.values().map(|l| (l.node, l.capture_ns))
+    }
+
+    /// Global ids start at `first` (to stay unique across restarts of a
+    /// center whose ids are stored).
+    pub fn start_ids_at(&mut self, first: u64) {
+        self.next_id = self.next_id.max(first);
+    }
+
     /// The world of the last [`Self::fuse`].
     #[must_use]
     pub fn world(&self) -> &[WorldObject] {

@@ -1,3 +1,352 @@
-//! The corridor center server: gRPC ingest, clock sync, delay-aware fusion,
-//! world-state query and subscription, SQLite track store, occupancy, REST and
-//! dashboard. Lands with issues #5 and #7.
+//! The corridor center server: gRPC ingest from sensor nodes, clock sync,
+//! delay-aware fusion, world-state query and subscription, SQLite storage
+//! and occupancy.
+//!
+//! Shape: one task per node stream ([`ingest`]) validates and corrects lists
+//! and sends them through a channel to the one fusion task
+//! ([`fusion_loop`]), which owns the fuser and publishes each cycle's world
+//! as an immutable snapshot through a `watch`. Queries and subscriptions
+//! ([`services`]) read that snapshot; storage ([`store`]) has one writer
+//! task fed through a bounded queue and a read pool. Nothing on the fusion
+//! path takes a lock or waits for a reader.
+
+pub mod clock;
+pub mod config;
+pub mod convert;
+pub mod fusion_loop;
+pub mod ingest;
+pub mod occupancy;
+pub mod registry;
+pub mod services;
+pub mod store;
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use corridor_perception::fusion::Fuser;
+use corridor_proto::v1;
+use tokio::sync::{mpsc, watch};
+
+use crate::config::ServerConfig;
+use crate::fusion_loop::{FusionLoop, FusionMsg, WorldView};
+use crate::occupancy::Zone;
+use crate::registry::{NodeRuntime, NodeSlot, SequenceTracker};
+use crate::store::{Store, StoreWriter, ZoneRow};
+
+/// Server clock, ns since the Unix epoch.
+#[must_use]
+pub fn now_unix_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64)
+}
+
+/// Why the server could not start or stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error(transparent)]
+    Config(#[from] config::ConfigError),
+    #[error(transparent)]
+    Store(#[from] store::StoreError),
+    #[error("binding gRPC to {addr}: {source}")]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("gRPC server: {0}")]
+    Transport(#[from] tonic::transport::Error),
+    #[error("reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    #[error("runtime: {0}")]
+    Runtime(std::io::Error),
+}
+
+/// State shared by the services. Per-node state sits behind one mutex per
+/// node (touched by that node's stream and by status queries only).
+#[derive(Debug)]
+pub struct Shared {
+    pub config: ServerConfig,
+    pub nodes: Vec<NodeSlot>,
+    pub node_index: HashMap<String, u32>,
+    pub level_names: Vec<String>,
+    pub zones: Vec<Zone>,
+    pub world: watch::Receiver<Arc<WorldView>>,
+    pub fusion_tx: mpsc::Sender<FusionMsg>,
+    pub store: StoreWriter,
+    pub read: Arc<Store>,
+    pub shutdown: watch::Sender<bool>,
+    /// Snapshots replaced unsent, over all subscribers.
+    pub subscriber_drops: std::sync::atomic::AtomicU64,
+    pub superseded: Arc<Vec<std::sync::atomic::AtomicU64>>,
+}
+
+impl Shared {
+    /// A node's id by its key.
+    #[must_use]
+    pub fn node_id(&self, key: u32) -> String {
+        self.nodes
+            .get(key as usize)
+            .map(|n| n.entry.id.clone())
+            .unwrap_or_default()
+    }
+}
+
+/// A server that is running; [`RunningServer::shutdown`] stops it cleanly.
+#[derive(Debug)]
+pub struct RunningServer {
+    /// Where gRPC listens (the real port when the config said `:0`).
+    pub grpc_addr: SocketAddr,
+    pub shared: Arc<Shared>,
+    task: tokio::task::JoinHandle<Result<(), ServerError>>,
+}
+
+impl RunningServer {
+    /// Stops accepting, ends streams, stops fusion, flushes storage.
+    ///
+    /// # Errors
+    /// When serving had failed.
+    pub async fn shutdown(self) -> Result<(), ServerError> {
+        let Self { shared, task, .. } = self;
+        let _ = shared.shutdown.send(true);
+        drop(shared);
+        task.await
+            .unwrap_or_else(|e| Err(ServerError::Runtime(std::io::Error::other(e))))
+    }
+}
+
+/// Starts the server inside the current tokio runtime.
+///
+/// # Errors
+/// When the configuration, the database or the address is unusable.
+pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
+    config.validate()?;
+    let retention = Duration::from_secs_f64(config.storage.retention_days * 86_400.0);
+    let store = Store::open(&config.database_path(), retention).await?;
+    let sequences = store.node_sequences().await?;
+    let first_id = store.max_track_id().await? + 1;
+
+    let mut level_names: Vec<String> = vec![config.server.level_name.clone()];
+    let mut level_index = |name: &str| -> u32 {
+        if let Some(i) = level_names.iter().position(|l| l == name) {
+            i as u32
+        } else {
+            level_names.push(name.to_owned());
+            (level_names.len() - 1) as u32
+        }
+    };
+    let mut node_levels = Vec::new();
+    let nodes: Vec<NodeSlot> = config
+        .nodes
+        .iter()
+        .map(|n| {
+            let level = config.level_of(n.level.as_ref()).to_owned();
+            node_levels.push(level_index(&level));
+            NodeSlot {
+                entry: n.clone(),
+                level_name: level,
+                state: std::sync::Mutex::new(NodeRuntime {
+                    sequence: SequenceTracker::resume(sequences.get(&n.id).copied().unwrap_or(0)),
+                    ..NodeRuntime::default()
+                }),
+            }
+        })
+        .collect();
+    let zones: Vec<Zone> = config
+        .zones
+        .iter()
+        .map(|z| Zone {
+            id: z.id.clone(),
+            name: if z.name.is_empty() {
+                z.id.clone()
+            } else {
+                z.name.clone()
+            },
+            level_name: config.level_of(z.level.as_ref()).to_owned(),
+            polygon: z.vertices(),
+            capacity: z.capacity,
+        })
+        .collect();
+    store
+        .put_zones(
+            &zones
+                .iter()
+                .map(|z| ZoneRow {
+                    id: z.id.clone(),
+                    name: z.name.clone(),
+                    level_name: z.level_name.clone(),
+                    polygon: z.polygon.iter().map(|p| [p.x, p.y]).collect(),
+                    capacity: z.capacity,
+                })
+                .collect::<Vec<_>>(),
+        )
+        .await?;
+
+    let addr = config.server.grpc_addr;
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|source| ServerError::Bind { addr, source })?;
+    let grpc_addr = listener
+        .local_addr()
+        .map_err(|source| ServerError::Bind { addr, source })?;
+
+    let (fusion_tx, fusion_rx) = mpsc::channel(4096);
+    let (world_tx, world_rx) = watch::channel(Arc::new(WorldView::default()));
+    let (shutdown_tx, _) = watch::channel(false);
+    let superseded: Arc<Vec<_>> = Arc::new(
+        (0..nodes.len())
+            .map(|_| std::sync::atomic::AtomicU64::new(0))
+            .collect(),
+    );
+    let mut fuser = Fuser::new(config.fusion);
+    fuser.start_ids_at(first_id);
+    let writer = store.writer();
+    let fusion = FusionLoop {
+        fuser,
+        period: Duration::from_secs_f64(1.0 / config.server.fusion_hz),
+        node_levels,
+        level_names: level_names.clone(),
+        zones: zones.clone(),
+        store: writer.clone(),
+        sample_every_cycles: config.storage.sample_every_cycles,
+        occupancy_period: Duration::from_secs_f64(config.storage.occupancy_period_s),
+        superseded: superseded.clone(),
+    };
+    let fusion_task = tokio::spawn(fusion.run(fusion_rx, world_tx, shutdown_tx.subscribe()));
+
+    let node_index = config
+        .nodes
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.id.clone(), i as u32))
+        .collect();
+    let max_message_bytes = config.server.max_message_bytes;
+    let store = Arc::new(store);
+    let shared = Arc::new(Shared {
+        config,
+        nodes,
+        node_index,
+        level_names,
+        zones,
+        world: world_rx,
+        fusion_tx,
+        store: writer,
+        read: store.clone(),
+        shutdown: shutdown_tx,
+        subscriber_drops: std::sync::atomic::AtomicU64::new(0),
+        superseded,
+    });
+
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<v1::edge_ingest_server::EdgeIngestServer<ingest::Ingest>>()
+        .await;
+    health
+        .set_serving::<v1::world_state_server::WorldStateServer<services::World>>()
+        .await;
+    health
+        .set_serving::<v1::fleet_server::FleetServer<services::FleetService>>()
+        .await;
+    health
+        .set_serving::<v1::occupancy_server::OccupancyServer<services::OccupancyService>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(corridor_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let ingest = v1::edge_ingest_server::EdgeIngestServer::new(ingest::Ingest {
+        shared: shared.clone(),
+    })
+    .max_decoding_message_size(max_message_bytes);
+    let world = v1::world_state_server::WorldStateServer::new(services::World {
+        shared: shared.clone(),
+    })
+    .max_decoding_message_size(max_message_bytes);
+    let fleet = v1::fleet_server::FleetServer::new(services::FleetService {
+        shared: shared.clone(),
+    });
+    let occupancy = v1::occupancy_server::OccupancyServer::new(services::OccupancyService {
+        shared: shared.clone(),
+    });
+
+    let mut stop = shared.shutdown.subscribe();
+    let serve_shared = shared.clone();
+    let task = tokio::spawn(async move {
+        let served = tonic::transport::Server::builder()
+            .add_service(health_service)
+            .add_service(reflection)
+            .add_service(ingest)
+            .add_service(world)
+            .add_service(fleet)
+            .add_service(occupancy)
+            .serve_with_incoming_shutdown(
+                tokio_stream::wrappers::TcpListenerStream::new(listener),
+                async move {
+                    let _ = stop.wait_for(|s| *s).await;
+                },
+            )
+            .await;
+        // Serving is over: stop fusion, then drain storage.
+        let _ = serve_shared.shutdown.send(true);
+        if let Err(e) = fusion_task.await {
+            tracing::error!("fusion task: {e}");
+        }
+        if let Err(e) = serve_shared.store.flush().await {
+            tracing::error!("final storage flush: {e}");
+        }
+        store.close().await;
+        drop(serve_shared);
+        served.map_err(ServerError::from)
+    });
+    tracing::info!("corridor server: gRPC on {grpc_addr}");
+    Ok(RunningServer {
+        grpc_addr,
+        shared,
+        task,
+    })
+}
+
+/// `corridor server`: runs until Ctrl-C or SIGTERM, then shuts down cleanly.
+///
+/// # Errors
+/// When the configuration is invalid or the server cannot start.
+pub fn run_blocking(config: ServerConfig) -> Result<(), ServerError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(ServerError::Runtime)?;
+    runtime.block_on(async {
+        let server = start(config).await?;
+        eprintln!(
+            "corridor server: gRPC on {} (health, reflection); storage {}; Ctrl-C to stop",
+            server.grpc_addr,
+            server.shared.read.path.display()
+        );
+        wait_for_signal().await;
+        eprintln!("corridor server: shutting down (flushing storage)");
+        server.shutdown().await
+    })
+}
+
+async fn wait_for_signal() {
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(_) => {
+                    let _ = tokio::signal::ctrl_c().await;
+                    return;
+                }
+            };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}

@@ -1,0 +1,383 @@
+//! The server's configuration: a TOML file, every key optional but the nodes.
+//!
+//! ```toml
+//! [server]
+//! grpc_addr = "127.0.0.1:50051"   # where gRPC listens
+//! data_dir = "./corridor-data"     # SQLite file corridor.db lives here
+//! level_name = "ground"            # the level nodes and zones default to
+//! fusion_hz = 10.0                 # fusion cycles per second
+//! max_objects_per_list = 512       # larger lists are rejected (TOO_LARGE)
+//! max_message_bytes = 4194304      # gRPC messages above this are refused
+//! max_future_s = 0.5               # capture stamps later than now + this are rejected
+//! max_past_s = 3600.0              # ... and earlier than now - this
+//!
+//! [fusion]                         # corridor_perception::fusion::FusionConfig
+//! compensation = "delay-aware"     # or "baseline" (the paper's)
+//! stale_after_s = 1.0              # lists older than this are not fused
+//!
+//! [storage]
+//! retention_days = 7.0
+//! sample_every_cycles = 1          # store the world every n-th fusion cycle
+//! occupancy_period_s = 1.0
+//!
+//! [[node]]
+//! id = "node-a"
+//! token = "secret-a"               # the node's Hello must carry it
+//! pose = { x_m = 0.4, y_m = -0.6, yaw_rad = 0.0 }
+//! level = "ground"                 # default: server.level_name
+//!
+//! [[zone]]
+//! id = "hall"
+//! name = "Main hall"
+//! polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
+//! capacity = 20                    # optional
+//! ```
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use corridor_perception::fusion::FusionConfig;
+use corridor_perception::geometry::{Pose2, Vec2};
+
+/// Why a configuration is unusable.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("reading {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServerConfig {
+    #[serde(default)]
+    pub server: ServerSection,
+    #[serde(default)]
+    pub fusion: FusionConfig,
+    #[serde(default)]
+    pub storage: StorageSection,
+    #[serde(default, rename = "node")]
+    pub nodes: Vec<NodeEntry>,
+    #[serde(default, rename = "zone")]
+    pub zones: Vec<ZoneEntry>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServerSection {
+    pub grpc_addr: SocketAddr,
+    pub data_dir: PathBuf,
+    pub level_name: String,
+    pub fusion_hz: f64,
+    pub max_objects_per_list: u32,
+    pub max_message_bytes: usize,
+    pub max_future_s: f64,
+    pub max_past_s: f64,
+}
+
+impl Default for ServerSection {
+    fn default() -> Self {
+        Self {
+            grpc_addr: SocketAddr::from(([127, 0, 0, 1], 50051)),
+            data_dir: PathBuf::from("./corridor-data"),
+            level_name: "ground".into(),
+            fusion_hz: 10.0,
+            max_objects_per_list: 512,
+            max_message_bytes: 4 * 1024 * 1024,
+            max_future_s: 0.5,
+            max_past_s: 3600.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StorageSection {
+    pub retention_days: f64,
+    pub sample_every_cycles: u32,
+    pub occupancy_period_s: f64,
+}
+
+impl Default for StorageSection {
+    fn default() -> Self {
+        Self {
+            retention_days: 7.0,
+            sample_every_cycles: 1,
+            occupancy_period_s: 1.0,
+        }
+    }
+}
+
+/// A sensor node allowed to connect.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NodeEntry {
+    pub id: String,
+    pub token: String,
+    #[serde(default)]
+    pub pose: Pose2,
+    #[serde(default)]
+    pub level: Option<String>,
+    #[serde(default)]
+    pub description: String,
+}
+
+/// A named floor area whose occupancy is recorded.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZoneEntry {
+    pub id: String,
+    #[serde(default)]
+    pub name: String,
+    #[serde(default)]
+    pub level: Option<String>,
+    pub polygon: Vec<[f64; 2]>,
+    #[serde(default)]
+    pub capacity: u32,
+}
+
+impl ZoneEntry {
+    #[must_use]
+    pub fn vertices(&self) -> Vec<Vec2> {
+        self.polygon.iter().map(|p| Vec2::new(p[0], p[1])).collect()
+    }
+}
+
+impl ServerConfig {
+    /// Reads and validates a TOML file.
+    ///
+    /// # Errors
+    /// When the file cannot be read, parsed or validated; the message names
+    /// the file and the offending key.
+    pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let config = Self::parse(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse {
+                path: path.to_path_buf(),
+                message,
+            },
+            ConfigError::Invalid(message) => ConfigError::Parse {
+                path: path.to_path_buf(),
+                message,
+            },
+            other => other,
+        })?;
+        Ok(config)
+    }
+
+    /// Parses and validates TOML text.
+    ///
+    /// # Errors
+    /// On a syntax error, an unknown key or an invalid value.
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: PathBuf::from("<config>"),
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The level a node or zone is on.
+    #[must_use]
+    pub fn level_of<'a>(&'a self, level: Option<&'a String>) -> &'a str {
+        level.map_or(self.server.level_name.as_str(), String::as_str)
+    }
+
+    /// Checks every value; the error names the first bad one.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] with the key and the reason.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        let s = &self.server;
+        if !(s.fusion_hz.is_finite() && s.fusion_hz > 0.0 && s.fusion_hz <= 1000.0) {
+            return bad(format!(
+                "server.fusion_hz must be in (0, 1000], not {}",
+                s.fusion_hz
+            ));
+        }
+        if s.max_objects_per_list == 0 {
+            return bad("server.max_objects_per_list must be >= 1".into());
+        }
+        if s.max_message_bytes < 1024 {
+            return bad("server.max_message_bytes must be >= 1024".into());
+        }
+        for (k, v) in [
+            ("max_future_s", s.max_future_s),
+            ("max_past_s", s.max_past_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("server.{k} must be a finite number > 0, not {v}"));
+            }
+        }
+        if s.level_name.is_empty() {
+            return bad("server.level_name must not be empty".into());
+        }
+        self.fusion.validate().map_err(ConfigError::Invalid)?;
+        let st = &self.storage;
+        if !(st.retention_days.is_finite() && st.retention_days > 0.0) {
+            return bad(format!(
+                "storage.retention_days must be a finite number > 0, not {}",
+                st.retention_days
+            ));
+        }
+        if st.sample_every_cycles == 0 {
+            return bad("storage.sample_every_cycles must be >= 1".into());
+        }
+        if !(st.occupancy_period_s.is_finite() && st.occupancy_period_s >= 0.01) {
+            return bad(format!(
+                "storage.occupancy_period_s must be >= 0.01, not {}",
+                st.occupancy_period_s
+            ));
+        }
+        let mut ids = std::collections::HashSet::new();
+        let mut tokens = std::collections::HashSet::new();
+        for (i, n) in self.nodes.iter().enumerate() {
+            if n.id.is_empty() || n.id.len() > 64 || !n.id.chars().all(id_char) {
+                return bad(format!(
+                    "node[{i}].id `{}` must be 1-64 characters of [A-Za-z0-9._-]",
+                    n.id
+                ));
+            }
+            if !ids.insert(n.id.as_str()) {
+                return bad(format!("node[{i}].id `{}` appears twice", n.id));
+            }
+            if n.token.len() < 8 {
+                return bad(format!(
+                    "node `{}`: token must have at least 8 characters",
+                    n.id
+                ));
+            }
+            if !tokens.insert(n.token.as_str()) {
+                return bad(format!(
+                    "node `{}`: token is shared with another node",
+                    n.id
+                ));
+            }
+            let p = n.pose;
+            if ![p.x_m, p.y_m, p.yaw_rad].iter().all(|v| v.is_finite()) {
+                return bad(format!("node `{}`: pose must be finite", n.id));
+            }
+        }
+        let mut zone_ids = std::collections::HashSet::new();
+        for (i, z) in self.zones.iter().enumerate() {
+            if z.id.is_empty() || z.id.len() > 64 || !z.id.chars().all(id_char) {
+                return bad(format!(
+                    "zone[{i}].id `{}` must be 1-64 characters of [A-Za-z0-9._-]",
+                    z.id
+                ));
+            }
+            if !zone_ids.insert(z.id.as_str()) {
+                return bad(format!("zone[{i}].id `{}` appears twice", z.id));
+            }
+            if z.polygon.len() < 3 {
+                return bad(format!(
+                    "zone `{}`: polygon needs at least 3 vertices",
+                    z.id
+                ));
+            }
+            if !z.polygon.iter().flatten().all(|v| v.is_finite()) {
+                return bad(format!("zone `{}`: polygon vertices must be finite", z.id));
+            }
+            if crate::occupancy::polygon_area_m2(&z.vertices()).abs() < 1e-6 {
+                return bad(format!("zone `{}`: polygon has no area", z.id));
+            }
+        }
+        Ok(())
+    }
+
+    /// The SQLite file.
+    #[must_use]
+    pub fn database_path(&self) -> PathBuf {
+        self.server.data_dir.join("corridor.db")
+    }
+}
+
+fn id_char(c: char) -> bool {
+    c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-')
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // values that round-trip exactly
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = r#"
+[server]
+grpc_addr = "127.0.0.1:0"
+fusion_hz = 20.0
+
+[fusion]
+compensation = "baseline"
+
+[[node]]
+id = "node-a"
+token = "secret-aaaa"
+pose = { x_m = 0.4, y_m = -0.6, yaw_rad = 0.0 }
+
+[[node]]
+id = "node-b"
+token = "secret-bbbb"
+level = "first"
+
+[[zone]]
+id = "hall"
+polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
+"#;
+
+    #[test]
+    fn the_documented_example_parses_with_defaults_elsewhere() {
+        let c = ServerConfig::parse(EXAMPLE).unwrap();
+        assert_eq!(c.nodes.len(), 2);
+        assert_eq!(c.server.fusion_hz, 20.0);
+        assert_eq!(c.server.max_objects_per_list, 512);
+        assert_eq!(
+            c.fusion.compensation,
+            corridor_perception::fusion::Compensation::Baseline
+        );
+        assert_eq!(c.level_of(c.nodes[1].level.as_ref()), "first");
+        assert_eq!(c.level_of(c.nodes[0].level.as_ref()), "ground");
+        assert_eq!(c.storage.retention_days, 7.0);
+        // The doc comment's example is valid too.
+        let doc: String = include_str!("config.rs")
+            .lines()
+            .skip_while(|l| !l.starts_with("//! ```toml"))
+            .skip(1)
+            .take_while(|l| !l.starts_with("//! ```"))
+            .map(|l| l.trim_start_matches("//!").trim_start().to_owned() + "\n")
+            .collect();
+        ServerConfig::parse(&doc).unwrap();
+    }
+
+    #[test]
+    fn mistakes_are_named() {
+        let e = |text: &str| ServerConfig::parse(text).unwrap_err().to_string();
+        assert!(e("[server]\nfusion_hz = 0.0").contains("server.fusion_hz"));
+        assert!(e("[server]\ngrpc = 1").contains("unknown field `grpc`"));
+        assert!(e("[[node]]\nid = \"a\"\ntoken = \"short\"").contains("at least 8"));
+        assert!(e("[[node]]\nid = \"a b\"\ntoken = \"long-enough\"").contains("node[0].id"));
+        assert!(
+            e("[[node]]\nid = \"a\"\ntoken = \"long-enough\"\n[[node]]\nid = \"a\"\ntoken = \"other-long\"")
+                .contains("appears twice")
+        );
+        assert!(
+            e("[[zone]]\nid = \"z\"\npolygon = [[0.0, 0.0], [1.0, 1.0]]").contains("3 vertices")
+        );
+        assert!(
+            e("[[zone]]\nid = \"z\"\npolygon = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]")
+                .contains("no area")
+        );
+        assert!(e("[fusion]\ngate_m = -1.0").contains("fusion.gate_m"));
+    }
+}

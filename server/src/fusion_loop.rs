@@ -1,0 +1,181 @@
+//! The fusion owner task: the only place the [`Fuser`] lives. Ingest sends
+//! it lists through a channel; every cycle it fuses, publishes the world as
+//! an immutable [`WorldView`] through a `watch` (readers never block it, and
+//! it never waits for them), and hands samples and occupancy to the storage
+//! writer without waiting either.
+
+use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
+use std::time::Duration;
+
+use corridor_perception::fusion::{Fuser, NodeList, Offer, WorldObject};
+use corridor_perception::geometry::Vec2;
+use tokio::sync::{mpsc, watch};
+
+use crate::occupancy::{ClassCounts, Zone};
+use crate::store::{OccupancyRow, Sample, StoreWriter};
+
+/// Points kept per track for `trail`.
+pub const TRAIL_CAP: usize = 50;
+
+/// Input of the fusion task.
+#[derive(Debug)]
+pub enum FusionMsg {
+    List(NodeList),
+}
+
+/// The world after one fusion cycle. Immutable once published.
+#[derive(Debug, Clone, Default)]
+pub struct WorldView {
+    pub cycle: u64,
+    pub fusion_unix_ns: i64,
+    pub objects: Vec<WorldObject>,
+    /// Per object: the newest capture among its sources, and its level.
+    pub last_observed_unix_ns: Vec<i64>,
+    pub level_of: Vec<u32>,
+    /// Per object id: recent positions, oldest first.
+    pub trails: HashMap<u64, Vec<Vec2>>,
+    pub contributing: Vec<u32>,
+    pub stale: Vec<u32>,
+    /// The newest counts of each zone (same order as the zones).
+    pub occupancy: Vec<(i64, ClassCounts)>,
+}
+
+/// What the task needs besides its channel.
+#[derive(Debug)]
+pub struct FusionLoop {
+    pub fuser: Fuser,
+    pub period: Duration,
+    /// Level index of each node key.
+    pub node_levels: Vec<u32>,
+    pub level_names: Vec<String>,
+    pub zones: Vec<Zone>,
+    pub store: StoreWriter,
+    pub sample_every_cycles: u32,
+    pub occupancy_period: Duration,
+    /// Lists a node sent that a newer one had already replaced.
+    pub superseded: Arc<Vec<std::sync::atomic::AtomicU64>>,
+}
+
+impl FusionLoop {
+    /// Runs until `rx` closes or `shutdown` turns true.
+    pub async fn run(
+        mut self,
+        mut rx: mpsc::Receiver<FusionMsg>,
+        world: watch::Sender<Arc<WorldView>>,
+        mut shutdown: watch::Receiver<bool>,
+    ) {
+        let mut tick = tokio::time::interval(self.period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut cycle = 0_u64;
+        let mut trails: HashMap<u64, VecDeque<Vec2>> = HashMap::new();
+        let mut last_occupancy_ns = i64::MIN;
+        let mut occupancy: Vec<(i64, ClassCounts)> =
+            vec![(0, ClassCounts::default()); self.zones.len()];
+        let occupancy_ns = self.occupancy_period.as_nanos().min(i64::MAX as u128) as i64;
+        loop {
+            tokio::select! {
+                msg = rx.recv() => match msg {
+                    Some(FusionMsg::List(list)) => {
+                        let node = list.node as usize;
+                        if self.fuser.offer(list) == Offer::Superseded
+                            && let Some(c) = self.superseded.get(node)
+                        {
+                            c.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        }
+                    }
+                    None => break,
+                },
+                _ = tick.tick() => {
+                    cycle += 1;
+                    let now = crate::now_unix_ns();
+                    self.fuser.fuse(now);
+                    let objects = self.fuser.world().to_vec();
+                    let captures: HashMap<u32, i64> = self.fuser.nodes().collect();
+                    let stale_ns = (self.fuser.config.stale_after_s * 1e9) as i64;
+                    let (mut contributing, mut stale): (Vec<u32>, Vec<u32>) =
+                        captures.keys().partition(|n| now - captures[n] <= stale_ns);
+                    contributing.sort_unstable();
+                    stale.sort_unstable();
+                    // trails
+                    let alive: std::collections::HashSet<u64> = objects.iter().map(|o| o.id).collect();
+                    trails.retain(|id, _| alive.contains(id));
+                    for o in &objects {
+                        let t = trails.entry(o.id).or_default();
+                        t.push_back(o.position());
+                        while t.len() > TRAIL_CAP {
+                            t.pop_front();
+                        }
+                    }
+                    let last_observed = objects
+                        .iter()
+                        .map(|o| o.sources.iter().filter_map(|(n, _)| captures.get(n)).copied().max().unwrap_or(now))
+                        .collect();
+                    let level_of = objects
+                        .iter()
+                        .map(|o| o.sources.first().and_then(|(n, _)| self.node_levels.get(*n as usize)).copied().unwrap_or(0))
+                        .collect();
+                    if cycle.is_multiple_of(u64::from(self.sample_every_cycles)) {
+                        self.store_samples(&objects, now);
+                    }
+                    if now.saturating_sub(last_occupancy_ns) >= occupancy_ns {
+                        last_occupancy_ns = now;
+                        let rows: Vec<OccupancyRow> = self
+                            .zones
+                            .iter()
+                            .zip(&mut occupancy)
+                            .map(|(z, slot)| {
+                                let counts = z.count(&objects);
+                                *slot = (now, counts);
+                                OccupancyRow { zone_id: z.id.clone(), stamp_unix_ns: now, counts }
+                            })
+                            .collect();
+                        self.store.occupancy(rows);
+                    }
+                    let view = WorldView {
+                        cycle,
+                        fusion_unix_ns: now,
+                        objects,
+                        last_observed_unix_ns: last_observed,
+                        level_of,
+                        trails: trails.iter().map(|(id, t)| (*id, t.iter().copied().collect())).collect(),
+                        contributing,
+                        stale,
+                        occupancy: occupancy.clone(),
+                    };
+                    world.send_replace(Arc::new(view));
+                }
+                _ = shutdown.changed() => break,
+            }
+        }
+    }
+
+    fn store_samples(&self, objects: &[WorldObject], now: i64) {
+        let mut by_level: HashMap<u32, Vec<Sample>> = HashMap::new();
+        for o in objects {
+            let level = o
+                .sources
+                .first()
+                .and_then(|(n, _)| self.node_levels.get(*n as usize))
+                .copied()
+                .unwrap_or(0);
+            by_level.entry(level).or_default().push(Sample {
+                track_id: o.id,
+                stamp_unix_ns: now,
+                first_seen_unix_ns: o.first_seen_ns,
+                object_class: crate::convert::class_to_proto(o.class) as i32,
+                state: o.state,
+                var_x_m2: o.covariance[0][0],
+                var_y_m2: o.covariance[1][1],
+                existence_probability: o.existence_probability,
+            });
+        }
+        for (level, samples) in by_level {
+            let name = self
+                .level_names
+                .get(level as usize)
+                .map_or("", String::as_str);
+            self.store.samples(name, samples);
+        }
+    }
+}

@@ -1,0 +1,228 @@
+//! What the server knows about each configured node: its session, clock,
+//! delays, sequence numbers and counters.
+
+use std::collections::BTreeMap;
+
+use corridor_proto::v1;
+
+use crate::clock::{ClockSync, DelayStats};
+use crate::config::NodeEntry;
+
+/// A gap in the sequence numbers not filled within this long is given up
+/// (counted in `gaps`, and the acknowledgement moves past it).
+pub const GAP_TIMEOUT_NS: i64 = 1_000_000_000;
+
+/// What a sequence number turned out to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeqVerdict {
+    /// Never seen; `out_of_order` when a higher one came first.
+    New { out_of_order: bool },
+    /// Seen before (a resend): dropped.
+    Duplicate,
+}
+
+/// Sequence bookkeeping of one node, across its streams.
+#[derive(Debug, Clone, Default)]
+pub struct SequenceTracker {
+    /// Every sequence up to this one is settled.
+    pub contiguous: u64,
+    /// Received above `contiguous`: sequence → arrival, server clock.
+    pending: BTreeMap<u64, i64>,
+    max_seen: u64,
+    started: bool,
+    pub gaps: u64,
+}
+
+impl SequenceTracker {
+    /// Resumes from a stored acknowledgement.
+    #[must_use]
+    pub fn resume(contiguous: u64) -> Self {
+        Self {
+            contiguous,
+            max_seen: contiguous,
+            started: contiguous > 0,
+            ..Self::default()
+        }
+    }
+
+    /// Records `seq` (≥ 1) arriving at `now_ns`.
+    pub fn observe(&mut self, seq: u64, now_ns: i64) -> SeqVerdict {
+        if !self.started {
+            // A node may start anywhere.
+            self.started = true;
+            self.contiguous = seq - 1;
+            self.max_seen = seq - 1;
+        }
+        if seq <= self.contiguous || self.pending.contains_key(&seq) {
+            return SeqVerdict::Duplicate;
+        }
+        let out_of_order = seq < self.max_seen;
+        self.max_seen = self.max_seen.max(seq);
+        self.pending.insert(seq, now_ns);
+        self.advance(now_ns);
+        SeqVerdict::New { out_of_order }
+    }
+
+    /// Moves `contiguous` over what is settled, giving up gaps older than
+    /// [`GAP_TIMEOUT_NS`].
+    pub fn advance(&mut self, now_ns: i64) {
+        while let Some((&first, &arrived)) = self.pending.first_key_value() {
+            if first == self.contiguous + 1 {
+                self.contiguous = first;
+            } else if now_ns - arrived > GAP_TIMEOUT_NS {
+                self.gaps += first - self.contiguous - 1;
+                self.contiguous = first;
+            } else {
+                break;
+            }
+            self.pending.pop_first();
+        }
+    }
+}
+
+/// A node's live session.
+#[derive(Debug, Clone)]
+pub struct Session {
+    pub id: String,
+    pub since_unix_ns: i64,
+    pub peer: String,
+    pub software_version: String,
+    /// Tells the stream that a newer one replaced it.
+    pub supersede: tokio::sync::watch::Sender<bool>,
+}
+
+/// Mutable state of one node.
+#[derive(Debug, Default)]
+pub struct NodeRuntime {
+    pub description: Option<v1::NodeDescription>,
+    pub session: Option<Session>,
+    pub ever_connected: bool,
+    pub last_seen_unix_ns: i64,
+    pub last_capture_unix_ns: i64,
+    pub clock: ClockSync,
+    pub clock_updated_unix_ns: i64,
+    pub delay: DelayStats,
+    pub counters: v1::IngestCounters,
+    pub sequence: SequenceTracker,
+}
+
+/// One configured node.
+#[derive(Debug)]
+pub struct NodeSlot {
+    pub entry: NodeEntry,
+    pub level_name: String,
+    pub state: std::sync::Mutex<NodeRuntime>,
+}
+
+impl NodeSlot {
+    /// Locks the runtime state (a poisoned lock is recovered: the state is
+    /// plain counters).
+    pub fn lock(&self) -> std::sync::MutexGuard<'_, NodeRuntime> {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The node's status as the Fleet service reports it.
+    #[must_use]
+    pub fn status(&self, now_ns: i64, stale_after_ns: i64) -> v1::NodeStatus {
+        let rt = self.lock();
+        let state = match (&rt.session, rt.ever_connected) {
+            (_, false) => v1::NodeState::NeverSeen,
+            (None, true) => v1::NodeState::Disconnected,
+            (Some(_), true) if now_ns - rt.last_capture_unix_ns > stale_after_ns => {
+                v1::NodeState::Stale
+            }
+            (Some(_), true) => v1::NodeState::Connected,
+        };
+        let best = rt.clock.best();
+        let pose = self.entry.pose;
+        let (s, c) = pose.yaw_rad.sin_cos();
+        let ground_to_map = v1::Transform3 {
+            row_major: vec![
+                c, -s, 0.0, pose.x_m, s, c, 0.0, pose.y_m, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+            ],
+        };
+        let node = rt
+            .description
+            .clone()
+            .unwrap_or_else(|| v1::NodeDescription {
+                node_id: self.entry.id.clone(),
+                level_name: self.level_name.clone(),
+                ground_to_map: Some(ground_to_map),
+                description: self.entry.description.clone(),
+                ..Default::default()
+            });
+        v1::NodeStatus {
+            node: Some(node),
+            state: state as i32,
+            last_seen_unix_ns: rt.last_seen_unix_ns,
+            connected_since_unix_ns: rt.session.as_ref().map_or(0, |s| s.since_unix_ns),
+            delay: Some(rt.delay.to_proto()),
+            clock_offset: Some(v1::ClockOffset {
+                offset_ns: best.map_or(0, |b| b.offset_ns),
+                uncertainty_ns: best.map_or(0, |b| b.round_trip_ns / 2),
+                min_round_trip_ns: best.map_or(0, |b| b.round_trip_ns),
+                probes: rt.clock.probes,
+                updated_unix_ns: rt.clock_updated_unix_ns,
+            }),
+            counters: Some(v1::IngestCounters {
+                gaps: rt.sequence.gaps,
+                ..rt.counters
+            }),
+            highest_contiguous_sequence: rt.sequence.contiguous,
+            software_version: rt
+                .session
+                .as_ref()
+                .map(|s| s.software_version.clone())
+                .unwrap_or_default(),
+            peer_address: rt
+                .session
+                .as_ref()
+                .map(|s| s.peer.clone())
+                .unwrap_or_default(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn duplicates_gaps_and_reordering() {
+        let mut s = SequenceTracker::default();
+        assert_eq!(
+            s.observe(100, 0),
+            SeqVerdict::New {
+                out_of_order: false
+            }
+        );
+        assert_eq!(s.contiguous, 100, "a node may start anywhere");
+        assert_eq!(s.observe(100, 1), SeqVerdict::Duplicate);
+        assert_eq!(
+            s.observe(102, 2),
+            SeqVerdict::New {
+                out_of_order: false
+            }
+        );
+        assert_eq!(s.contiguous, 100, "101 is missing");
+        assert_eq!(s.observe(101, 3), SeqVerdict::New { out_of_order: true });
+        assert_eq!(s.contiguous, 102);
+        // 103 never comes: given up after the timeout.
+        s.observe(104, 10);
+        s.advance(10 + GAP_TIMEOUT_NS);
+        assert_eq!(s.contiguous, 102);
+        s.advance(11 + GAP_TIMEOUT_NS);
+        assert_eq!((s.contiguous, s.gaps), (104, 1));
+        assert_eq!(s.observe(103, 12 + GAP_TIMEOUT_NS), SeqVerdict::Duplicate);
+        let mut r = SequenceTracker::resume(50);
+        assert_eq!(r.observe(50, 0), SeqVerdict::Duplicate);
+        assert_eq!(
+            r.observe(51, 0),
+            SeqVerdict::New {
+                out_of_order: false
+            }
+        );
+    }
+}

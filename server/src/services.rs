@@ -1,0 +1,578 @@
+//! The query side: `WorldState`, `Fleet` and `Occupancy`. Everything reads
+//! the fusion task's latest [`WorldView`] or the storage's read pool.
+
+use std::pin::Pin;
+use std::sync::Arc;
+use std::time::Duration;
+
+use corridor_perception::geometry::Vec2;
+use corridor_proto::v1;
+use tokio_stream::Stream;
+use tonic::{Request, Response, Status};
+
+use crate::Shared;
+use crate::convert::{class_from_proto, world_object_to_proto};
+use crate::fusion_loop::{TRAIL_CAP, WorldView};
+use crate::occupancy::ClassCounts;
+
+/// Predictions further than this from now are refused.
+pub const MAX_HORIZON_NS: i64 = 2_000_000_000;
+/// Track history answers hold at most this many samples.
+pub const MAX_HISTORY_SAMPLES: u32 = 100_000;
+/// ... and this many when the request says 0.
+pub const DEFAULT_HISTORY_SAMPLES: u32 = 10_000;
+/// Occupancy series hold at most this many buckets.
+pub const MAX_BUCKETS: i64 = 100_000;
+
+/// A parsed `WorldFilter`.
+#[derive(Debug, Clone)]
+enum Area {
+    All,
+    Polygon(Vec<Vec2>),
+    Circle(Vec2, f64),
+}
+
+#[derive(Debug, Clone)]
+struct Filter {
+    area: Area,
+    classes: Vec<corridor_perception::tracking::TrackClass>,
+    level: Option<u32>,
+    min_existence: f64,
+    trail_points: usize,
+}
+
+fn finite(v: f64, what: &str) -> Result<f64, Status> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Status::invalid_argument(format!("{what} is {v}")))
+    }
+}
+
+fn parse_filter(shared: &Shared, f: Option<&v1::WorldFilter>) -> Result<Filter, Status> {
+    let Some(f) = f else {
+        return Ok(Filter {
+            area: Area::All,
+            classes: Vec::new(),
+            level: Some(0),
+            min_existence: 0.0,
+            trail_points: 0,
+        });
+    };
+    let area = match f.region.as_ref().and_then(|r| r.shape.as_ref()) {
+        None => Area::All,
+        Some(v1::region::Shape::Polygon(p)) => {
+            if p.vertices.len() < 3 {
+                return Err(Status::invalid_argument(
+                    "filter.region.polygon needs at least 3 vertices",
+                ));
+            }
+            let mut v = Vec::with_capacity(p.vertices.len());
+            for (i, q) in p.vertices.iter().enumerate() {
+                v.push(Vec2::new(
+                    finite(q.x_m, &format!("filter.region.polygon.vertices[{i}].x_m"))?,
+                    finite(q.y_m, &format!("filter.region.polygon.vertices[{i}].y_m"))?,
+                ));
+            }
+            Area::Polygon(v)
+        }
+        Some(v1::region::Shape::Circle(c)) => {
+            let center = c.center.unwrap_or_default();
+            let r = finite(c.radius_m, "filter.region.circle.radius_m")?;
+            if r <= 0.0 {
+                return Err(Status::invalid_argument(
+                    "filter.region.circle.radius_m must be > 0",
+                ));
+            }
+            Area::Circle(
+                Vec2::new(
+                    finite(center.x_m, "filter.region.circle.center.x_m")?,
+                    finite(center.y_m, "filter.region.circle.center.y_m")?,
+                ),
+                r,
+            )
+        }
+    };
+    let mut classes = Vec::new();
+    for &c in &f.classes {
+        let c = v1::ObjectClass::try_from(c)
+            .map_err(|_| Status::invalid_argument(format!("filter.classes: {c} is not a class")))?;
+        classes.push(class_from_proto(c));
+    }
+    let level = if f.level_name.is_empty() {
+        Some(0)
+    } else {
+        shared
+            .level_names
+            .iter()
+            .position(|l| *l == f.level_name)
+            .map(|i| i as u32)
+    };
+    let min_existence = finite(
+        f.min_existence_probability,
+        "filter.min_existence_probability",
+    )?;
+    Ok(Filter {
+        area,
+        classes,
+        level,
+        min_existence,
+        trail_points: (f.trail_points as usize).min(TRAIL_CAP),
+    })
+}
+
+/// The snapshot of `view` predicted to `target_ns`, filtered.
+fn snapshot(
+    shared: &Shared,
+    view: &WorldView,
+    filter: &Filter,
+    target_ns: i64,
+) -> v1::WorldSnapshot {
+    let dt_s = (target_ns - view.fusion_unix_ns) as f64 * 1e-9;
+    let cfg = shared.config.fusion;
+    let mut objects = Vec::new();
+    for (i, o) in view.objects.iter().enumerate() {
+        if Some(view.level_of.get(i).copied().unwrap_or(0)) != filter.level {
+            continue;
+        }
+        if !filter.classes.is_empty() && !filter.classes.contains(&o.class) {
+            continue;
+        }
+        if o.existence_probability < filter.min_existence {
+            continue;
+        }
+        let p = o.predicted(dt_s, &cfg);
+        let inside = match &filter.area {
+            Area::All => true,
+            Area::Polygon(v) => crate::occupancy::contains(v, p.position()),
+            Area::Circle(c, r) => c.distance(p.position()) <= *r,
+        };
+        if !inside {
+            continue;
+        }
+        let trail = if filter.trail_points > 0 {
+            view.trails
+                .get(&o.id)
+                .map(|t| {
+                    t[t.len().saturating_sub(filter.trail_points)..]
+                        .iter()
+                        .map(|q| v1::Point2 { x_m: q.x, y_m: q.y })
+                        .collect()
+                })
+                .unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        objects.push(world_object_to_proto(
+            &p,
+            target_ns,
+            view.last_observed_unix_ns.get(i).copied().unwrap_or(0),
+            &|n| shared.node_id(n),
+            trail,
+        ));
+    }
+    v1::WorldSnapshot {
+        stamp_unix_ns: target_ns,
+        fusion_cycle: view.cycle,
+        fusion_unix_ns: view.fusion_unix_ns,
+        frame_id: "map".into(),
+        level_name: filter
+            .level
+            .and_then(|l| shared.level_names.get(l as usize).cloned())
+            .unwrap_or_default(),
+        objects,
+        dropped_since_last: 0,
+        contributing_node_ids: view
+            .contributing
+            .iter()
+            .map(|n| shared.node_id(*n))
+            .collect(),
+        stale_node_ids: view.stale.iter().map(|n| shared.node_id(*n)).collect(),
+    }
+}
+
+/// `WorldState`.
+#[derive(Debug, Clone)]
+pub struct World {
+    pub shared: Arc<Shared>,
+}
+
+type SnapshotStream = Pin<Box<dyn Stream<Item = Result<v1::WorldSnapshot, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl v1::world_state_server::WorldState for World {
+    async fn get_snapshot(
+        &self,
+        request: Request<v1::SnapshotRequest>,
+    ) -> Result<Response<v1::WorldSnapshot>, Status> {
+        let req = request.into_inner();
+        let filter = parse_filter(&self.shared, req.filter.as_ref())?;
+        let now = crate::now_unix_ns();
+        let target = match req.when {
+            None => now,
+            Some(v1::snapshot_request::When::PredictToUnixNs(t)) => t,
+            Some(v1::snapshot_request::When::HorizonNs(h)) => now.saturating_add(h),
+        };
+        if (target - now).abs() > MAX_HORIZON_NS {
+            return Err(Status::invalid_argument(format!(
+                "prediction instant {:+.3} s from now; at most ±{} s",
+                (target - now) as f64 * 1e-9,
+                MAX_HORIZON_NS / 1_000_000_000
+            )));
+        }
+        let view = self.shared.world.borrow().clone();
+        Ok(Response::new(snapshot(
+            &self.shared,
+            &view,
+            &filter,
+            target,
+        )))
+    }
+
+    type SubscribeStream = SnapshotStream;
+
+    async fn subscribe(
+        &self,
+        request: Request<v1::SubscribeRequest>,
+    ) -> Result<Response<SnapshotStream>, Status> {
+        let req = request.into_inner();
+        let filter = parse_filter(&self.shared, req.filter.as_ref())?;
+        let rate = finite(req.max_rate_hz, "max_rate_hz")?;
+        if rate < 0.0 {
+            return Err(Status::invalid_argument("max_rate_hz must be >= 0"));
+        }
+        if req.horizon_ns.abs() > MAX_HORIZON_NS {
+            return Err(Status::invalid_argument("horizon_ns: at most ±2 s"));
+        }
+        let fusion_hz = self.shared.config.server.fusion_hz;
+        let rate = if rate == 0.0 {
+            fusion_hz
+        } else {
+            rate.min(fusion_hz)
+        };
+        let min_gap = Duration::from_secs_f64(1.0 / rate);
+        // Cycles expected between two sends at this rate.
+        let expected = (fusion_hz / rate).round().max(1.0) as u64;
+        let shared = self.shared.clone();
+        let (tx, rx) = tokio::sync::mpsc::channel(1);
+        let mut world = shared.world.clone();
+        let mut shutdown = shared.shutdown.subscribe();
+        let horizon = req.horizon_ns;
+        tokio::spawn(async move {
+            let mut last_cycle: Option<u64> = None;
+            loop {
+                tokio::select! {
+                    changed = world.changed() => if changed.is_err() { break },
+                    _ = shutdown.changed() => break,
+                }
+                let view = world.borrow_and_update().clone();
+                if view.cycle == 0 {
+                    continue;
+                }
+                let mut snap = snapshot(&shared, &view, &filter, crate::now_unix_ns() + horizon);
+                if let Some(last) = last_cycle {
+                    let dropped = view.cycle.saturating_sub(last).saturating_sub(expected);
+                    snap.dropped_since_last = dropped;
+                    shared
+                        .subscriber_drops
+                        .fetch_add(dropped, std::sync::atomic::Ordering::Relaxed);
+                }
+                last_cycle = Some(view.cycle);
+                // The one-slot mailbox: waiting here only delays this
+                // subscriber; the next snapshot is taken fresh.
+                if tx.send(Ok(snap)).await.is_err() {
+                    break;
+                }
+                tokio::time::sleep(min_gap.saturating_sub(Duration::from_millis(1))).await;
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+
+    async fn get_track_history(
+        &self,
+        request: Request<v1::TrackHistoryRequest>,
+    ) -> Result<Response<v1::TrackHistory>, Status> {
+        let req = request.into_inner();
+        let store = &self.shared.read;
+        let internal = |e: crate::store::StoreError| Status::internal(e.to_string());
+        let Some((class, level, first, last)) =
+            store.track(req.track_id).await.map_err(internal)?
+        else {
+            return Err(Status::not_found(format!("no track {}", req.track_id)));
+        };
+        let from = if req.from_unix_ns == 0 {
+            i64::MIN
+        } else {
+            req.from_unix_ns
+        };
+        let to = if req.to_unix_ns == 0 {
+            i64::MAX
+        } else {
+            req.to_unix_ns
+        };
+        if from > to {
+            return Err(Status::invalid_argument("from_unix_ns is after to_unix_ns"));
+        }
+        let max = match req.max_samples {
+            0 => DEFAULT_HISTORY_SAMPLES,
+            n => n.min(MAX_HISTORY_SAMPLES),
+        } as usize;
+        let samples = store
+            .samples(req.track_id, from, to)
+            .await
+            .map_err(internal)?;
+        let thinned = samples.len() > max;
+        let picked: Vec<_> = if thinned {
+            let n = samples.len();
+            (0..max)
+                .map(|k| samples[k * (n - 1) / (max - 1).max(1)])
+                .collect()
+        } else {
+            samples
+        };
+        Ok(Response::new(v1::TrackHistory {
+            track_id: req.track_id,
+            object_class: class,
+            level_name: level,
+            first_seen_unix_ns: first,
+            last_seen_unix_ns: last,
+            samples: picked
+                .into_iter()
+                .map(|s| v1::TrackSample {
+                    stamp_unix_ns: s.stamp_unix_ns,
+                    state: Some(v1::ObjectState {
+                        x_m: s.state[0],
+                        y_m: s.state[1],
+                        yaw_rad: s.state[2],
+                        speed_mps: s.state[3],
+                        yaw_rate_radps: s.state[4],
+                    }),
+                    object_class: s.object_class,
+                    existence_probability: s.existence_probability,
+                    var_x_m2: s.var_x_m2,
+                    var_y_m2: s.var_y_m2,
+                })
+                .collect(),
+            thinned,
+        }))
+    }
+}
+
+/// `Fleet`.
+#[derive(Debug, Clone)]
+pub struct FleetService {
+    pub shared: Arc<Shared>,
+}
+
+#[tonic::async_trait]
+impl v1::fleet_server::Fleet for FleetService {
+    async fn list_nodes(
+        &self,
+        request: Request<v1::ListNodesRequest>,
+    ) -> Result<Response<v1::ListNodesResponse>, Status> {
+        let level = request.into_inner().level_name;
+        let now = crate::now_unix_ns();
+        let stale = (self.shared.config.fusion.stale_after_s * 1e9) as i64;
+        let nodes = self
+            .shared
+            .nodes
+            .iter()
+            .filter(|n| level.is_empty() || n.level_name == level)
+            .map(|n| self.status(n, now, stale))
+            .collect();
+        Ok(Response::new(v1::ListNodesResponse {
+            nodes,
+            server_unix_ns: now,
+        }))
+    }
+
+    async fn get_node(
+        &self,
+        request: Request<v1::GetNodeRequest>,
+    ) -> Result<Response<v1::NodeStatus>, Status> {
+        let id = request.into_inner().node_id;
+        let Some(&key) = self.shared.node_index.get(&id) else {
+            return Err(Status::not_found(format!("node `{id}` is not configured")));
+        };
+        let stale = (self.shared.config.fusion.stale_after_s * 1e9) as i64;
+        Ok(Response::new(self.status(
+            &self.shared.nodes[key as usize],
+            crate::now_unix_ns(),
+            stale,
+        )))
+    }
+}
+
+impl FleetService {
+    fn status(&self, n: &crate::registry::NodeSlot, now: i64, stale: i64) -> v1::NodeStatus {
+        let mut s = n.status(now, stale);
+        if let (Some(c), Some(&key)) =
+            (s.counters.as_mut(), self.shared.node_index.get(&n.entry.id))
+        {
+            c.out_of_order +=
+                self.shared.superseded[key as usize].load(std::sync::atomic::Ordering::Relaxed);
+        }
+        s
+    }
+}
+
+/// `Occupancy`.
+#[derive(Debug, Clone)]
+pub struct OccupancyService {
+    pub shared: Arc<Shared>,
+}
+
+fn counts_to_proto(zone_id: &str, stamp: i64, c: ClassCounts) -> v1::ZoneOccupancy {
+    v1::ZoneOccupancy {
+        zone_id: zone_id.to_owned(),
+        stamp_unix_ns: stamp,
+        counts: ClassCounts::CLASSES
+            .iter()
+            .zip(c.0)
+            .map(|(class, count)| v1::ClassCount {
+                object_class: crate::convert::class_to_proto(*class) as i32,
+                count,
+            })
+            .collect(),
+        total: c.total(),
+    }
+}
+
+fn stats(s: (u32, f64, u32)) -> v1::CountStats {
+    v1::CountStats {
+        min: s.0,
+        mean: s.1,
+        max: s.2,
+    }
+}
+
+#[tonic::async_trait]
+impl v1::occupancy_server::Occupancy for OccupancyService {
+    async fn list_zones(
+        &self,
+        request: Request<v1::ListZonesRequest>,
+    ) -> Result<Response<v1::ListZonesResponse>, Status> {
+        let level = request.into_inner().level_name;
+        Ok(Response::new(v1::ListZonesResponse {
+            zones: self
+                .shared
+                .zones
+                .iter()
+                .filter(|z| level.is_empty() || z.level_name == level)
+                .map(|z| v1::Zone {
+                    zone_id: z.id.clone(),
+                    name: z.name.clone(),
+                    level_name: z.level_name.clone(),
+                    polygon: Some(v1::Polygon {
+                        vertices: z
+                            .polygon
+                            .iter()
+                            .map(|p| v1::Point2 { x_m: p.x, y_m: p.y })
+                            .collect(),
+                    }),
+                    capacity: z.capacity,
+                })
+                .collect(),
+        }))
+    }
+
+    async fn get_occupancy(
+        &self,
+        request: Request<v1::GetOccupancyRequest>,
+    ) -> Result<Response<v1::ZoneOccupancy>, Status> {
+        let req = request.into_inner();
+        let Some(index) = self.shared.zones.iter().position(|z| z.id == req.zone_id) else {
+            return Err(Status::not_found(format!(
+                "zone `{}` is not configured",
+                req.zone_id
+            )));
+        };
+        if req.at_unix_ns == 0 {
+            let view = self.shared.world.borrow().clone();
+            let (stamp, counts) = view.occupancy.get(index).copied().unwrap_or_default();
+            return Ok(Response::new(counts_to_proto(&req.zone_id, stamp, counts)));
+        }
+        let row = self
+            .shared
+            .read
+            .occupancy_at(&req.zone_id, req.at_unix_ns)
+            .await
+            .map_err(|e| Status::internal(e.to_string()))?;
+        let (stamp, counts) =
+            row.map_or((0, ClassCounts::default()), |r| (r.stamp_unix_ns, r.counts));
+        Ok(Response::new(counts_to_proto(&req.zone_id, stamp, counts)))
+    }
+
+    async fn query_occupancy(
+        &self,
+        request: Request<v1::QueryOccupancyRequest>,
+    ) -> Result<Response<v1::OccupancySeries>, Status> {
+        let req = request.into_inner();
+        if !self.shared.zones.iter().any(|z| z.id == req.zone_id) {
+            return Err(Status::not_found(format!(
+                "zone `{}` is not configured",
+                req.zone_id
+            )));
+        }
+        if req.from_unix_ns >= req.to_unix_ns {
+            return Err(Status::invalid_argument(
+                "from_unix_ns must be before to_unix_ns",
+            ));
+        }
+        if req.bucket_ns < 1_000_000_000 {
+            return Err(Status::invalid_argument("bucket_ns must be >= 1 s"));
+        }
+        let span = i128::from(req.to_unix_ns) - i128::from(req.from_unix_ns);
+        if span / i128::from(req.bucket_ns) > i128::from(MAX_BUCKETS) {
+            return Err(Status::invalid_argument(format!(
+                "the range holds more than {MAX_BUCKETS} buckets"
+            )));
+        }
+        let mut wanted = [true; 4];
+        if !req.classes.is_empty() {
+            wanted = [false; 4];
+            for &c in &req.classes {
+                let c = v1::ObjectClass::try_from(c).map_err(|_| {
+                    Status::invalid_argument(format!("classes: {c} is not a class"))
+                })?;
+                wanted[ClassCounts::index(class_from_proto(c))] = true;
+            }
+        }
+        let buckets = self
+            .shared
+            .read
+            .occupancy_buckets(
+                &req.zone_id,
+                req.from_unix_ns,
+                req.to_unix_ns,
+                req.bucket_ns,
+            )
+            .await
+            .map_err(|e| Status::internal(e.to_string()))?;
+        Ok(Response::new(v1::OccupancySeries {
+            zone_id: req.zone_id,
+            bucket_ns: req.bucket_ns,
+            buckets: buckets
+                .into_iter()
+                .map(|b| v1::OccupancyBucket {
+                    start_unix_ns: b.start_unix_ns,
+                    samples: b.samples,
+                    per_class: ClassCounts::CLASSES
+                        .iter()
+                        .zip(b.per_class)
+                        .zip(wanted)
+                        .filter(|(_, w)| *w)
+                        .map(|((class, s), _)| v1::ClassCountStats {
+                            object_class: crate::convert::class_to_proto(*class) as i32,
+                            stats: Some(stats(s)),
+                        })
+                        .collect(),
+                    total: Some(stats(b.total)),
+                })
+                .collect(),
+        }))
+    }
+}

@@ -1,0 +1,801 @@
+//! SQLite storage: one writer task that batches inserts into transactions,
+//! a read pool for queries, migrations from `migrations/` applied at open,
+//! WAL journaling and a retention sweep.
+
+use std::borrow::Cow;
+use std::path::{Path, PathBuf};
+use std::pin::Pin;
+use std::time::Duration;
+
+use sqlx::migrate::{Migration, MigrationSource, MigrationType, Migrator};
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{QueryBuilder, Sqlite, SqlitePool};
+use tokio::sync::{mpsc, oneshot};
+
+use crate::occupancy::ClassCounts;
+
+/// The migrations, embedded so that the binary needs no files beside it.
+const MIGRATIONS: &[(i64, &str, &str)] =
+    &[(1, "init", include_str!("../../migrations/0001_init.sql"))];
+
+#[derive(Debug)]
+struct Embedded;
+
+impl MigrationSource<'static> for Embedded {
+    fn resolve(
+        self,
+    ) -> Pin<
+        Box<
+            dyn std::future::Future<Output = Result<Vec<Migration>, sqlx::error::BoxDynError>>
+                + Send,
+        >,
+    > {
+        Box::pin(async {
+            Ok(MIGRATIONS
+                .iter()
+                .map(|(v, d, sql)| {
+                    Migration::new(
+                        *v,
+                        Cow::Borrowed(*d),
+                        MigrationType::Simple,
+                        Cow::Borrowed(*sql),
+                        false,
+                    )
+                })
+                .collect())
+        })
+    }
+}
+
+/// Why storage failed.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("creating {path}: {source}")]
+    CreateDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("database {path}: {source}")]
+    Open { path: PathBuf, source: sqlx::Error },
+    #[error("migrating {path}: {source}")]
+    Migrate {
+        path: PathBuf,
+        source: sqlx::migrate::MigrateError,
+    },
+    #[error("database: {0}")]
+    Sql(#[from] sqlx::Error),
+    #[error("the storage writer has stopped")]
+    WriterGone,
+}
+
+/// One stored state of one track.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub track_id: u64,
+    pub stamp_unix_ns: i64,
+    pub first_seen_unix_ns: i64,
+    /// The contract's `ObjectClass` number.
+    pub object_class: i32,
+    pub state: [f64; 5],
+    pub var_x_m2: f64,
+    pub var_y_m2: f64,
+    pub existence_probability: f64,
+}
+
+/// One zone's counts at one instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OccupancyRow {
+    pub zone_id: String,
+    pub stamp_unix_ns: i64,
+    pub counts: ClassCounts,
+}
+
+/// A zone as stored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZoneRow {
+    pub id: String,
+    pub name: String,
+    pub level_name: String,
+    pub polygon: Vec<[f64; 2]>,
+    pub capacity: u32,
+}
+
+#[derive(Debug)]
+enum WriteMsg {
+    Samples {
+        level_name: String,
+        samples: Vec<Sample>,
+    },
+    Occupancy(Vec<OccupancyRow>),
+    Node {
+        id: String,
+        level_name: String,
+        description: String,
+        seen_unix_ns: i64,
+        highest_contiguous_sequence: u64,
+    },
+    Flush(oneshot::Sender<()>),
+    /// Commit what came before, close the database, stop.
+    Close(oneshot::Sender<()>),
+}
+
+/// The writing side, cheap to clone. Sends never block the caller for long:
+/// the queue holds [`WRITE_QUEUE`] batches, and a full queue drops the batch
+/// (counted) rather than stall fusion.
+#[derive(Debug, Clone)]
+pub struct StoreWriter {
+    tx: mpsc::Sender<WriteMsg>,
+    dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+/// Batches queued to the writer before new ones are dropped.
+pub const WRITE_QUEUE: usize = 1024;
+
+impl StoreWriter {
+    fn send(&self, msg: WriteMsg) {
+        if self.tx.try_send(msg).is_err() {
+            self.dropped
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    }
+
+    /// Queues track samples (one fusion cycle, or several).
+    pub fn samples(&self, level_name: &str, samples: Vec<Sample>) {
+        if !samples.is_empty() {
+            self.send(WriteMsg::Samples {
+                level_name: level_name.to_owned(),
+                samples,
+            });
+        }
+    }
+
+    /// Queues occupancy rows.
+    pub fn occupancy(&self, rows: Vec<OccupancyRow>) {
+        if !rows.is_empty() {
+            self.send(WriteMsg::Occupancy(rows));
+        }
+    }
+
+    /// Records a node's last contact and sequence.
+    pub fn node(
+        &self,
+        id: &str,
+        level_name: &str,
+        description: &str,
+        seen_unix_ns: i64,
+        highest_contiguous_sequence: u64,
+    ) {
+        self.send(WriteMsg::Node {
+            id: id.to_owned(),
+            level_name: level_name.to_owned(),
+            description: description.to_owned(),
+            seen_unix_ns,
+            highest_contiguous_sequence,
+        });
+    }
+
+    /// Batches dropped because the writer fell behind.
+    #[must_use]
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// Waits until everything queued before this call is committed.
+    ///
+    /// # Errors
+    /// When the writer has stopped.
+    pub async fn flush(&self) -> Result<(), StoreError> {
+        let (tx, rx) = oneshot::channel();
+        self.tx
+            .send(WriteMsg::Flush(tx))
+            .await
+            .map_err(|_| StoreError::WriterGone)?;
+        rx.await.map_err(|_| StoreError::WriterGone)
+    }
+}
+
+/// The database: a writer task and a read pool.
+#[derive(Debug)]
+pub struct Store {
+    pub path: PathBuf,
+    read: SqlitePool,
+    writer: StoreWriter,
+    task: tokio::task::JoinHandle<()>,
+}
+
+fn options(path: &Path) -> SqliteConnectOptions {
+    SqliteConnectOptions::new()
+        .filename(path)
+        .create_if_missing(true)
+        .journal_mode(SqliteJournalMode::Wal)
+        .synchronous(SqliteSynchronous::Normal)
+        .busy_timeout(Duration::from_secs(5))
+}
+
+impl Store {
+    /// Opens (creating the folder and file if missing) and migrates the
+    /// database, then starts the writer. Rows older than `retention` are
+    /// deleted at start and every hour.
+    ///
+    /// # Errors
+    /// When the folder, the file or a migration fails.
+    pub async fn open(path: &Path, retention: Duration) -> Result<Self, StoreError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| StoreError::CreateDir {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+        }
+        let open_err = |source| StoreError::Open {
+            path: path.to_path_buf(),
+            source,
+        };
+        let write = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options(path))
+            .await
+            .map_err(open_err)?;
+        Migrator::new(Embedded)
+            .await
+            .map_err(|source| StoreError::Migrate {
+                path: path.to_path_buf(),
+                source,
+            })?
+            .run(&write)
+            .await
+            .map_err(|source| StoreError::Migrate {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        let read = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(options(path).read_only(true))
+            .await
+            .map_err(open_err)?;
+        let (tx, rx) = mpsc::channel(WRITE_QUEUE);
+        let task = tokio::spawn(writer_task(write, rx, retention));
+        Ok(Self {
+            path: path.to_path_buf(),
+            read,
+            writer: StoreWriter {
+                tx,
+                dropped: std::sync::Arc::default(),
+            },
+            task,
+        })
+    }
+
+    #[must_use]
+    pub fn writer(&self) -> StoreWriter {
+        self.writer.clone()
+    }
+
+    /// Commits what is queued, stops the writer and closes the database.
+    /// Later writes are dropped (and counted).
+    pub async fn close(&self) {
+        let (tx, rx) = oneshot::channel();
+        if self.writer.tx.send(WriteMsg::Close(tx)).await.is_ok() {
+            let _ = rx.await;
+        }
+        self.read.close().await;
+    }
+
+    /// Whether the writer task has ended.
+    #[must_use]
+    pub fn is_closed(&self) -> bool {
+        self.task.is_finished()
+    }
+
+    /// The largest track id ever stored (0 if none), so that ids stay
+    /// unique across restarts.
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn max_track_id(&self) -> Result<u64, StoreError> {
+        let (id,): (Option<i64>,) = sqlx::query_as("SELECT MAX(id) FROM tracks")
+            .fetch_one(&self.read)
+            .await?;
+        Ok(id.unwrap_or(0).max(0) as u64)
+    }
+
+    /// The highest contiguous sequence stored per node.
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn node_sequences(
+        &self,
+    ) -> Result<std::collections::HashMap<String, u64>, StoreError> {
+        let rows: Vec<(String, i64)> =
+            sqlx::query_as("SELECT id, highest_contiguous_sequence FROM nodes")
+                .fetch_all(&self.read)
+                .await?;
+        Ok(rows
+            .into_iter()
+            .map(|(id, s)| (id, s.max(0) as u64))
+            .collect())
+    }
+
+    /// A track's class, level, first and last stamps.
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn track(&self, id: u64) -> Result<Option<(i32, String, i64, i64)>, StoreError> {
+        let row: Option<(i64, String, i64, i64)> = sqlx::query_as(
+            "SELECT object_class, level_name, first_seen_unix_ns, last_seen_unix_ns FROM tracks WHERE id = ?",
+        )
+        .bind(id as i64)
+        .fetch_optional(&self.read)
+        .await?;
+        Ok(row.map(|(c, l, f, s)| (c as i32, l, f, s)))
+    }
+
+    /// A track's samples in `[from, to]` (inclusive), oldest first.
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn samples(
+        &self,
+        id: u64,
+        from_ns: i64,
+        to_ns: i64,
+    ) -> Result<Vec<Sample>, StoreError> {
+        type Row = (i64, i64, f64, f64, f64, f64, f64, f64, f64, f64);
+        let rows: Vec<Row> = sqlx::query_as(
+            "SELECT stamp_unix_ns, object_class, x_m, y_m, yaw_rad, speed_mps, yaw_rate_radps, \
+             var_x_m2, var_y_m2, existence_probability FROM track_samples \
+             WHERE track_id = ? AND stamp_unix_ns BETWEEN ? AND ? ORDER BY stamp_unix_ns",
+        )
+        .bind(id as i64)
+        .bind(from_ns)
+        .bind(to_ns)
+        .fetch_all(&self.read)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|(t, c, x, y, yaw, v, w, vx, vy, e)| Sample {
+                track_id: id,
+                stamp_unix_ns: t,
+                first_seen_unix_ns: 0,
+                object_class: c as i32,
+                state: [x, y, yaw, v, w],
+                var_x_m2: vx,
+                var_y_m2: vy,
+                existence_probability: e,
+            })
+            .collect())
+    }
+
+    /// Occupancy buckets of one zone: for each `bucket_ns` slice of
+    /// `[from, to)` that holds samples, the sample count and min / mean / max
+    /// of each class and of the total.
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn occupancy_buckets(
+        &self,
+        zone_id: &str,
+        from_ns: i64,
+        to_ns: i64,
+        bucket_ns: i64,
+    ) -> Result<Vec<OccupancyBucket>, StoreError> {
+        let rows: Vec<BucketRow> = sqlx::query_as(
+            "SELECT (stamp_unix_ns - ?1) / ?2 AS b, COUNT(*), \
+             MIN(unknown), AVG(unknown), MAX(unknown), \
+             MIN(person), AVG(person), MAX(person), \
+             MIN(bed), AVG(bed), MAX(bed), \
+             MIN(robot), AVG(robot), MAX(robot), \
+             MIN(unknown + person + bed + robot), AVG(unknown + person + bed + robot), \
+             MAX(unknown + person + bed + robot) \
+             FROM occupancy WHERE zone_id = ?3 AND stamp_unix_ns >= ?1 AND stamp_unix_ns < ?4 \
+             GROUP BY b ORDER BY b",
+        )
+        .bind(from_ns)
+        .bind(bucket_ns)
+        .bind(zone_id)
+        .bind(to_ns)
+        .fetch_all(&self.read)
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| OccupancyBucket {
+                start_unix_ns: from_ns + r.bucket * bucket_ns,
+                samples: r.samples as u32,
+                per_class: r.per_class,
+                total: r.total,
+            })
+            .collect())
+    }
+
+    /// The newest occupancy row of a zone at or before `at_ns`.
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn occupancy_at(
+        &self,
+        zone_id: &str,
+        at_ns: i64,
+    ) -> Result<Option<OccupancyRow>, StoreError> {
+        let row: Option<(i64, i64, i64, i64, i64)> = sqlx::query_as(
+            "SELECT stamp_unix_ns, unknown, person, bed, robot FROM occupancy \
+             WHERE zone_id = ? AND stamp_unix_ns <= ? ORDER BY stamp_unix_ns DESC LIMIT 1",
+        )
+        .bind(zone_id)
+        .bind(at_ns)
+        .fetch_optional(&self.read)
+        .await?;
+        Ok(row.map(|(t, u, p, b, r)| OccupancyRow {
+            zone_id: zone_id.to_owned(),
+            stamp_unix_ns: t,
+            counts: ClassCounts([u as u32, p as u32, b as u32, r as u32]),
+        }))
+    }
+
+    /// Stores the configured zones (replacing rows of the same id).
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn put_zones(&self, zones: &[ZoneRow]) -> Result<(), StoreError> {
+        // Zones are written once at start, through their own connection.
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options(&self.path))
+            .await?;
+        let mut tx = pool.begin().await?;
+        for z in zones {
+            let polygon = format!(
+                "[{}]",
+                z.polygon
+                    .iter()
+                    .map(|p| format!("[{},{}]", p[0], p[1]))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            );
+            sqlx::query(
+                "INSERT INTO zones (id, name, level_name, polygon_json, capacity) VALUES (?, ?, ?, ?, ?) \
+                 ON CONFLICT(id) DO UPDATE SET name = excluded.name, level_name = excluded.level_name, \
+                 polygon_json = excluded.polygon_json, capacity = excluded.capacity",
+            )
+            .bind(&z.id)
+            .bind(&z.name)
+            .bind(&z.level_name)
+            .bind(polygon)
+            .bind(i64::from(z.capacity))
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        pool.close().await;
+        Ok(())
+    }
+
+    /// Row counts (tracks, samples, occupancy), for diagnostics and tests.
+    ///
+    /// # Errors
+    /// On a database error.
+    pub async fn counts(&self) -> Result<(u64, u64, u64), StoreError> {
+        let (a, b, c): (i64, i64, i64) = sqlx::query_as(
+            "SELECT (SELECT COUNT(*) FROM tracks), (SELECT COUNT(*) FROM track_samples), \
+             (SELECT COUNT(*) FROM occupancy)",
+        )
+        .fetch_one(&self.read)
+        .await?;
+        Ok((a as u64, b as u64, c as u64))
+    }
+}
+
+/// Occupancy statistics of one time bucket.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OccupancyBucket {
+    pub start_unix_ns: i64,
+    pub samples: u32,
+    /// min, mean, max per class (unknown, person, bed, robot).
+    pub per_class: [(u32, f64, u32); 4],
+    pub total: (u32, f64, u32),
+}
+
+struct BucketRow {
+    bucket: i64,
+    samples: i64,
+    per_class: [(u32, f64, u32); 4],
+    total: (u32, f64, u32),
+}
+
+impl<'r> sqlx::FromRow<'r, sqlx::sqlite::SqliteRow> for BucketRow {
+    fn from_row(row: &'r sqlx::sqlite::SqliteRow) -> Result<Self, sqlx::Error> {
+        use sqlx::Row as _;
+        let stat = |i: usize| -> Result<(u32, f64, u32), sqlx::Error> {
+            Ok((
+                row.try_get::<i64, _>(i)? as u32,
+                row.try_get::<f64, _>(i + 1)?,
+                row.try_get::<i64, _>(i + 2)? as u32,
+            ))
+        };
+        Ok(Self {
+            bucket: row.try_get(0)?,
+            samples: row.try_get(1)?,
+            per_class: [stat(2)?, stat(5)?, stat(8)?, stat(11)?],
+            total: stat(14)?,
+        })
+    }
+}
+
+/// Rows per multi-row INSERT (SQLite allows 32766 bound values).
+const ROWS_PER_INSERT: usize = 1000;
+
+async fn writer_task(pool: SqlitePool, mut rx: mpsc::Receiver<WriteMsg>, retention: Duration) {
+    let sweep = |pool: SqlitePool| async move {
+        let before = crate::now_unix_ns() - retention.as_nanos().min(i64::MAX as u128) as i64;
+        if let Err(e) = prune_before(&pool, before).await {
+            tracing::error!("retention sweep: {e}");
+        }
+    };
+    sweep(pool.clone()).await;
+    let hour = Duration::from_secs(3600);
+    let mut prune = tokio::time::interval_at(tokio::time::Instant::now() + hour, hour);
+    loop {
+        let first = tokio::select! {
+            biased;
+            m = rx.recv() => m,
+            _ = prune.tick() => {
+                sweep(pool.clone()).await;
+                continue;
+            }
+        };
+        let Some(first) = first else { break };
+        // Everything already queued goes into one transaction.
+        let mut batch = vec![first];
+        while batch.len() < 256 {
+            match rx.try_recv() {
+                Ok(m) => batch.push(m),
+                Err(_) => break,
+            }
+        }
+        let close = batch.iter().position(|m| matches!(m, WriteMsg::Close(_)));
+        let closer = close.map(|i| batch.split_off(i));
+        let mut flushes = Vec::new();
+        if let Err(e) = write_batch(&pool, batch, &mut flushes).await {
+            tracing::error!("storage write failed, batch lost: {e}");
+        }
+        for f in flushes {
+            let _ = f.send(());
+        }
+        if let Some(mut rest) = closer {
+            pool.close().await;
+            if let WriteMsg::Close(done) = rest.swap_remove(0) {
+                let _ = done.send(());
+            }
+            return;
+        }
+    }
+    pool.close().await;
+}
+
+async fn write_batch(
+    pool: &SqlitePool,
+    batch: Vec<WriteMsg>,
+    flushes: &mut Vec<oneshot::Sender<()>>,
+) -> Result<(), sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    for msg in batch {
+        match msg {
+            WriteMsg::Flush(done) => flushes.push(done),
+            // Split off before writing; answered like a flush if it ever got here.
+            WriteMsg::Close(done) => flushes.push(done),
+            WriteMsg::Samples {
+                level_name,
+                samples,
+            } => {
+                // Track rows: one per id in this batch.
+                let mut tracks: std::collections::BTreeMap<u64, (i32, i64, i64)> =
+                    std::collections::BTreeMap::new();
+                for s in &samples {
+                    let e = tracks.entry(s.track_id).or_insert((
+                        s.object_class,
+                        s.first_seen_unix_ns,
+                        s.stamp_unix_ns,
+                    ));
+                    e.0 = s.object_class;
+                    e.1 = e.1.min(s.first_seen_unix_ns);
+                    e.2 = e.2.max(s.stamp_unix_ns);
+                }
+                let tracks: Vec<_> = tracks.into_iter().collect();
+                for chunk in tracks.chunks(ROWS_PER_INSERT) {
+                    let mut q = QueryBuilder::<Sqlite>::new(
+                        "INSERT INTO tracks (id, object_class, level_name, first_seen_unix_ns, last_seen_unix_ns) ",
+                    );
+                    q.push_values(chunk, |mut b, (id, (class, first, last))| {
+                        b.push_bind(*id as i64)
+                            .push_bind(i64::from(*class))
+                            .push_bind(level_name.as_str())
+                            .push_bind(*first)
+                            .push_bind(*last);
+                    });
+                    q.push(
+                        " ON CONFLICT(id) DO UPDATE SET object_class = excluded.object_class, \
+                         last_seen_unix_ns = MAX(last_seen_unix_ns, excluded.last_seen_unix_ns), \
+                         first_seen_unix_ns = MIN(first_seen_unix_ns, excluded.first_seen_unix_ns)",
+                    );
+                    q.build().execute(&mut *tx).await?;
+                }
+                for chunk in samples.chunks(ROWS_PER_INSERT) {
+                    let mut q = QueryBuilder::<Sqlite>::new(
+                        "INSERT OR REPLACE INTO track_samples (track_id, stamp_unix_ns, object_class, x_m, y_m, \
+                         yaw_rad, speed_mps, yaw_rate_radps, var_x_m2, var_y_m2, existence_probability) ",
+                    );
+                    q.push_values(chunk, |mut b, s| {
+                        b.push_bind(s.track_id as i64)
+                            .push_bind(s.stamp_unix_ns)
+                            .push_bind(i64::from(s.object_class));
+                        for v in s.state {
+                            b.push_bind(v);
+                        }
+                        b.push_bind(s.var_x_m2)
+                            .push_bind(s.var_y_m2)
+                            .push_bind(s.existence_probability);
+                    });
+                    q.build().execute(&mut *tx).await?;
+                }
+            }
+            WriteMsg::Occupancy(rows) => {
+                for chunk in rows.chunks(ROWS_PER_INSERT) {
+                    let mut q = QueryBuilder::<Sqlite>::new(
+                        "INSERT OR REPLACE INTO occupancy (zone_id, stamp_unix_ns, unknown, person, bed, robot) ",
+                    );
+                    q.push_values(chunk, |mut b, r| {
+                        b.push_bind(r.zone_id.as_str()).push_bind(r.stamp_unix_ns);
+                        for c in r.counts.0 {
+                            b.push_bind(i64::from(c));
+                        }
+                    });
+                    q.build().execute(&mut *tx).await?;
+                }
+            }
+            WriteMsg::Node {
+                id,
+                level_name,
+                description,
+                seen_unix_ns,
+                highest_contiguous_sequence,
+            } => {
+                sqlx::query(
+                    "INSERT INTO nodes (id, level_name, description, first_seen_unix_ns, last_seen_unix_ns, \
+                     highest_contiguous_sequence) VALUES (?1, ?2, ?3, ?4, ?4, ?5) \
+                     ON CONFLICT(id) DO UPDATE SET level_name = excluded.level_name, \
+                     description = excluded.description, last_seen_unix_ns = excluded.last_seen_unix_ns, \
+                     highest_contiguous_sequence = MAX(highest_contiguous_sequence, excluded.highest_contiguous_sequence)",
+                )
+                .bind(id)
+                .bind(level_name)
+                .bind(description)
+                .bind(seen_unix_ns)
+                .bind(highest_contiguous_sequence.min(i64::MAX as u64) as i64)
+                .execute(&mut *tx)
+                .await?;
+            }
+        }
+    }
+    tx.commit().await
+}
+
+async fn prune_before(pool: &SqlitePool, before_ns: i64) -> Result<(), sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    sqlx::query("DELETE FROM track_samples WHERE stamp_unix_ns < ?")
+        .bind(before_ns)
+        .execute(&mut *tx)
+        .await?;
+    sqlx::query("DELETE FROM tracks WHERE last_seen_unix_ns < ?")
+        .bind(before_ns)
+        .execute(&mut *tx)
+        .await?;
+    sqlx::query("DELETE FROM occupancy WHERE stamp_unix_ns < ?")
+        .bind(before_ns)
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // values that round-trip exactly
+mod tests {
+    use super::*;
+
+    fn sample(id: u64, t: i64) -> Sample {
+        Sample {
+            track_id: id,
+            stamp_unix_ns: t,
+            first_seen_unix_ns: 1_000,
+            object_class: 2,
+            state: [t as f64 * 1e-9, 1.0, 0.0, 1.0, 0.0],
+            var_x_m2: 0.01,
+            var_y_m2: 0.02,
+            existence_probability: 0.9,
+        }
+    }
+
+    #[tokio::test]
+    async fn samples_and_occupancy_round_trip_through_a_real_file_and_survive_reopening() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nested/corridor.db");
+        let store = Store::open(&path, Duration::from_secs(7 * 86_400))
+            .await
+            .unwrap();
+        let w = store.writer();
+        w.samples(
+            "ground",
+            (0..5).map(|k| sample(7, 1_000 + k * 100)).collect(),
+        );
+        w.samples("ground", vec![sample(8, 1_200)]);
+        let occ = |t: i64, person: u32| OccupancyRow {
+            zone_id: "hall".into(),
+            stamp_unix_ns: t,
+            counts: ClassCounts([0, person, 1, 0]),
+        };
+        w.occupancy((0..10).map(|k| occ(k * 10, k as u32)).collect());
+        w.node("node-a", "ground", "", 5, 42);
+        w.flush().await.unwrap();
+        assert_eq!(store.counts().await.unwrap(), (2, 6, 10));
+        assert_eq!(store.max_track_id().await.unwrap(), 8);
+        let s = store.samples(7, 1_100, 1_300).await.unwrap();
+        assert_eq!(
+            s.iter().map(|s| s.stamp_unix_ns).collect::<Vec<_>>(),
+            [1_100, 1_200, 1_300]
+        );
+        assert_eq!(s[0].var_y_m2, 0.02);
+        assert_eq!(
+            store.track(7).await.unwrap().unwrap(),
+            (2, "ground".into(), 1_000, 1_400)
+        );
+        let b = store.occupancy_buckets("hall", 0, 100, 50).await.unwrap();
+        assert_eq!(b.len(), 2);
+        assert_eq!(b[0].samples, 5);
+        assert_eq!(b[0].per_class[1], (0, 2.0, 4));
+        assert_eq!(b[1].total, (6, 8.0, 10));
+        assert_eq!(
+            store
+                .occupancy_at("hall", 55)
+                .await
+                .unwrap()
+                .unwrap()
+                .stamp_unix_ns,
+            50
+        );
+        store.close().await;
+
+        let again = Store::open(&path, Duration::from_secs(7 * 86_400))
+            .await
+            .unwrap();
+        assert_eq!(again.counts().await.unwrap(), (2, 6, 10));
+        assert_eq!(again.node_sequences().await.unwrap()["node-a"], 42);
+        again.close().await;
+    }
+
+    #[tokio::test]
+    async fn retention_removes_old_rows_at_open() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let store = Store::open(&path, Duration::from_secs(3600)).await.unwrap();
+        let now = crate::now_unix_ns();
+        let w = store.writer();
+        let old = now - 2 * 3_600_000_000_000;
+        w.samples("ground", vec![sample(1, old), sample(2, now)]);
+        w.flush().await.unwrap();
+        store.close().await;
+        let store = Store::open(&path, Duration::from_secs(3600)).await.unwrap();
+        // the sweep runs as the writer starts
+        store.writer().flush().await.unwrap();
+        assert_eq!(store.counts().await.unwrap(), (1, 1, 0));
+        store.close().await;
+    }
+
+    #[tokio::test]
+    async fn an_unwritable_folder_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("file");
+        std::fs::write(&file, b"x").unwrap();
+        let e = Store::open(&file.join("db"), Duration::from_secs(1))
+            .await
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("file"), "{e}");
+    }
+}

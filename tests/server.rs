@@ -1,0 +1,519 @@
+//! The center server end to end: real gRPC on loopback, a real SQLite file.
+//! A test node streams lists captured 150 ms ago from a clock 3 s behind the
+//! server's; the server learns the offset from the node's probes, predicts
+//! the walker to now, stores its track, counts it in a zone, and keeps it
+//! all across a restart.
+
+use std::time::Duration;
+
+use corridor_proto::v1;
+use corridor_proto::v1::edge_ingest_client::EdgeIngestClient;
+use corridor_proto::v1::fleet_client::FleetClient;
+use corridor_proto::v1::occupancy_client::OccupancyClient;
+use corridor_proto::v1::world_state_client::WorldStateClient;
+use corridor_proto::v1::{node_message, server_message};
+use corridor_server::config::ServerConfig;
+use tokio::sync::mpsc;
+use tokio_stream::StreamExt as _;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::Code;
+use tonic::transport::Channel;
+
+/// The test node's clock runs this far behind the server's.
+const NODE_CLOCK_BEHIND_NS: i64 = 3_000_000_000;
+const MS: i64 = 1_000_000;
+
+fn now() -> i64 {
+    corridor_server::now_unix_ns()
+}
+
+fn node_now() -> i64 {
+    now() - NODE_CLOCK_BEHIND_NS
+}
+
+fn config(dir: &std::path::Path) -> ServerConfig {
+    ServerConfig::parse(&format!(
+        r#"
+[server]
+grpc_addr = "127.0.0.1:0"
+data_dir = "{}"
+fusion_hz = 20.0
+
+[storage]
+occupancy_period_s = 0.2
+
+[[node]]
+id = "node-a"
+token = "token-of-node-a"
+
+[[node]]
+id = "node-b"
+token = "token-of-node-b"
+
+[[zone]]
+id = "hall"
+polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
+"#,
+        dir.display()
+    ))
+    .unwrap()
+}
+
+async fn channel(addr: std::net::SocketAddr) -> Channel {
+    Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap()
+}
+
+fn hello(node_id: &str, token: &str) -> v1::NodeMessage {
+    v1::NodeMessage {
+        msg: Some(node_message::Msg::Hello(v1::Hello {
+            node_id: node_id.into(),
+            auth_token: token.into(),
+            software_version: "test-node".into(),
+            protocol_version: corridor_proto::PROTOCOL_VERSION,
+            node_send_unix_ns: node_now(),
+            ..Default::default()
+        })),
+    }
+}
+
+/// A connected test node.
+struct Node {
+    tx: mpsc::Sender<v1::NodeMessage>,
+    rx: tonic::Streaming<v1::ServerMessage>,
+    welcome: v1::Welcome,
+}
+
+impl Node {
+    async fn connect(ch: Channel, node_id: &str, token: &str) -> Result<Self, tonic::Status> {
+        let (tx, out) = mpsc::channel(64);
+        tx.send(hello(node_id, token)).await.unwrap();
+        let mut rx = EdgeIngestClient::new(ch)
+            .stream(ReceiverStream::new(out))
+            .await?
+            .into_inner();
+        match rx.message().await? {
+            Some(v1::ServerMessage {
+                msg: Some(server_message::Msg::Welcome(welcome)),
+            }) => Ok(Self { tx, rx, welcome }),
+            Some(v1::ServerMessage {
+                msg: Some(server_message::Msg::Error(e)),
+            }) => {
+                // The contract: an IngestError, then the status.
+                let status = rx.message().await.unwrap_err();
+                assert_eq!(status.message(), e.message);
+                Err(status)
+            }
+            other => panic!("unexpected first reply {other:?}"),
+        }
+    }
+
+    async fn send(&self, m: node_message::Msg) {
+        self.tx
+            .send(v1::NodeMessage { msg: Some(m) })
+            .await
+            .unwrap();
+    }
+
+    /// The next reply that is not an Ack.
+    async fn next_non_ack(&mut self) -> server_message::Msg {
+        loop {
+            let m = tokio::time::timeout(Duration::from_secs(5), self.rx.message())
+                .await
+                .expect("a reply within 5 s")
+                .unwrap()
+                .unwrap()
+                .msg
+                .unwrap();
+            if !matches!(m, server_message::Msg::Ack(_)) {
+                return m;
+            }
+        }
+    }
+
+    /// NTP-style probes until the server has a few samples.
+    async fn sync_clock(&mut self, probes: u64) {
+        let mut prev_t3 = 0;
+        for id in 1..=probes {
+            self.send(node_message::Msg::ClockProbe(v1::ClockProbe {
+                probe_id: id,
+                node_send_unix_ns: node_now(),
+                previous_node_receive_unix_ns: prev_t3,
+            }))
+            .await;
+            let server_message::Msg::ClockSyncReply(r) = self.next_non_ack().await else {
+                panic!("expected a clock reply");
+            };
+            prev_t3 = node_now();
+            assert_eq!(r.probe_id, id);
+        }
+    }
+}
+
+fn walker(x_m: f64, capture_node_ns: i64, sequence: u64) -> v1::ObjectList {
+    v1::ObjectList {
+        sequence,
+        node_capture_unix_ns: capture_node_ns,
+        node_send_unix_ns: node_now(),
+        frame_id: "map".into(),
+        objects: vec![v1::TrackedObject {
+            id: 17,
+            object_class: v1::ObjectClass::Person as i32,
+            class_probability: 0.9,
+            existence_probability: 0.95,
+            state: Some(v1::ObjectState {
+                x_m,
+                y_m: 1.0,
+                yaw_rad: 0.0,
+                speed_mps: 1.0,
+                yaw_rate_radps: 0.0,
+            }),
+            covariance: Some(v1::Covariance {
+                row_major: (0..25)
+                    .map(|k| match k {
+                        0 | 6 => 0.0025,
+                        12 => 0.01,
+                        18 => 0.0025,
+                        24 => 0.01,
+                        _ => 0.0,
+                    })
+                    .collect(),
+            }),
+            stamp_unix_ns: capture_node_ns,
+            ..Default::default()
+        }],
+        ..Default::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let addr = server.grpc_addr;
+    let ch = channel(addr).await;
+
+    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    assert_eq!(node.welcome.highest_contiguous_sequence, 0);
+    assert_eq!(node.welcome.max_objects_per_list, 512);
+    node.sync_clock(6).await;
+
+    // The walker moves at 1 m/s along +x; it passed x = 2 m at `t0` (server
+    // clock). Each list describes it 150 ms before it is sent.
+    let t0 = now();
+    let truth_x = |t_server_ns: i64| 2.0 + (t_server_ns - t0) as f64 * 1e-9;
+    let mut seq = 0;
+    for _ in 0..20 {
+        seq += 1;
+        let capture_server = now() - 150 * MS;
+        let list = walker(
+            truth_x(capture_server),
+            capture_server - NODE_CLOCK_BEHIND_NS,
+            seq,
+        );
+        node.send(node_message::Msg::ObjectList(list)).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+
+    let mut world = WorldStateClient::new(ch.clone());
+    let snap = world
+        .get_snapshot(v1::SnapshotRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
+    let expected = truth_x(snap.stamp_unix_ns);
+    assert_eq!(snap.objects.len(), 1, "{snap:#?}");
+    let o = &snap.objects[0];
+    let x = o.state.unwrap().x_m;
+    assert!(
+        (x - expected).abs() < 0.03,
+        "served at x = {x:.3}, the walker is at {expected:.3} (uncompensated it would be ~0.15-0.2 m behind)"
+    );
+    assert_eq!(o.source_node_ids, vec!["node-a".to_owned()]);
+    assert_eq!(snap.contributing_node_ids, vec!["node-a".to_owned()]);
+    let track_id = o.id;
+    // A look 0.5 s ahead.
+    let ahead = world
+        .get_snapshot(v1::SnapshotRequest {
+            when: Some(v1::snapshot_request::When::HorizonNs(500 * MS)),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let xa = ahead.objects[0].state.unwrap().x_m;
+    assert!((xa - truth_x(ahead.stamp_unix_ns)).abs() < 0.03);
+    // Filters: a region that excludes it, a class that excludes it.
+    let none = world
+        .get_snapshot(v1::SnapshotRequest {
+            filter: Some(v1::WorldFilter {
+                classes: vec![v1::ObjectClass::Bed as i32],
+                ..Default::default()
+            }),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(none.objects.is_empty());
+    let far = world
+        .get_snapshot(v1::SnapshotRequest {
+            filter: Some(v1::WorldFilter {
+                region: Some(v1::Region {
+                    shape: Some(v1::region::Shape::Circle(v1::Circle {
+                        center: Some(v1::Point2 {
+                            x_m: 20.0,
+                            y_m: 0.0,
+                        }),
+                        radius_m: 1.0,
+                    })),
+                }),
+                ..Default::default()
+            }),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(far.objects.is_empty());
+    let bad = world
+        .get_snapshot(v1::SnapshotRequest {
+            when: Some(v1::snapshot_request::When::HorizonNs(60_000 * MS)),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(bad.code(), Code::InvalidArgument);
+
+    // The fleet view: connected, offset learned from the probes, delays.
+    let status = FleetClient::new(ch.clone())
+        .get_node(v1::GetNodeRequest {
+            node_id: "node-a".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(status.state, v1::NodeState::Connected as i32);
+    let offset = status.clock_offset.unwrap();
+    assert!(
+        (offset.offset_ns - NODE_CLOCK_BEHIND_NS).abs() < 5 * MS,
+        "offset {} ns",
+        offset.offset_ns
+    );
+    let delay = status.delay.unwrap();
+    assert_eq!(delay.count, 20);
+    assert!((delay.mean_s - 0.15).abs() < 0.02, "{delay:?}");
+    assert_eq!(status.counters.unwrap().lists_accepted, 20);
+    let nodes = FleetClient::new(ch.clone())
+        .list_nodes(v1::ListNodesRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(nodes.nodes.len(), 2);
+    assert_eq!(nodes.nodes[1].state, v1::NodeState::NeverSeen as i32);
+
+    // Bad input loses nothing: a NaN list is refused with a reason, a
+    // duplicate is dropped and counted, the stream stays open.
+    let mut nan = walker(f64::NAN, node_now(), seq + 1);
+    nan.objects[0].id = 3;
+    node.send(node_message::Msg::ObjectList(nan)).await;
+    let server_message::Msg::Error(e) = node.next_non_ack().await else {
+        panic!("expected an IngestError");
+    };
+    assert_eq!(e.reason, v1::ErrorReason::NonFinite as i32);
+    assert_eq!(e.sequence, seq + 1);
+    assert!(
+        e.message.contains("objects[0].state.x_m is NaN"),
+        "{}",
+        e.message
+    );
+    let future = walker(1.0, node_now() + 60_000 * MS, seq + 2);
+    node.send(node_message::Msg::ObjectList(future)).await;
+    let server_message::Msg::Error(e) = node.next_non_ack().await else {
+        panic!("expected an IngestError");
+    };
+    assert_eq!(e.reason, v1::ErrorReason::StampOutOfRange as i32);
+    node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), seq)))
+        .await;
+    seq += 2;
+    // An ack reports the duplicate and the highest contiguous sequence.
+    let ack = loop {
+        let m = node.rx.message().await.unwrap().unwrap().msg.unwrap();
+        if let server_message::Msg::Ack(a) = m
+            && a.duplicates == 1
+        {
+            break a;
+        }
+    };
+    assert_eq!(ack.highest_contiguous_sequence, seq);
+    assert_eq!(ack.lists_rejected, 2);
+
+    // A subscriber gets a stream of fresh snapshots.
+    let mut sub = world
+        .subscribe(v1::SubscribeRequest {
+            max_rate_hz: 10.0,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let a = sub.next().await.unwrap().unwrap();
+    let b = sub.next().await.unwrap().unwrap();
+    assert!(b.fusion_cycle > a.fusion_cycle && b.stamp_unix_ns > a.stamp_unix_ns);
+    drop(sub);
+
+    // Occupancy: the walker is in the hall.
+    let mut occ = OccupancyClient::new(ch.clone());
+    let current = occ
+        .get_occupancy(v1::GetOccupancyRequest {
+            zone_id: "hall".into(),
+            at_unix_ns: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(current.total, 1, "{current:?}");
+    let unknown = occ
+        .get_occupancy(v1::GetOccupancyRequest {
+            zone_id: "nowhere".into(),
+            at_unix_ns: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(unknown.code(), Code::NotFound);
+
+    drop(node);
+    let t_end = now();
+    server.shutdown().await.unwrap();
+
+    // Restart on the same data folder: history and occupancy are there.
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let history = WorldStateClient::new(ch.clone())
+        .get_track_history(v1::TrackHistoryRequest {
+            track_id,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(
+        history.samples.len() >= 10,
+        "{} samples",
+        history.samples.len()
+    );
+    assert_eq!(history.object_class, v1::ObjectClass::Person as i32);
+    let xs: Vec<f64> = history
+        .samples
+        .iter()
+        .map(|s| s.state.unwrap().x_m)
+        .collect();
+    assert!(
+        xs.windows(2).all(|w| w[1] >= w[0] - 1e-9),
+        "the walker only moves +x"
+    );
+    let thin = WorldStateClient::new(ch.clone())
+        .get_track_history(v1::TrackHistoryRequest {
+            track_id,
+            max_samples: 5,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(thin.thinned && thin.samples.len() == 5);
+    let series = OccupancyClient::new(ch.clone())
+        .query_occupancy(v1::QueryOccupancyRequest {
+            zone_id: "hall".into(),
+            from_unix_ns: t0 - 10_000 * MS,
+            to_unix_ns: t_end + 1_000 * MS,
+            bucket_ns: 1_000 * MS,
+            classes: vec![v1::ObjectClass::Person as i32],
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(!series.buckets.is_empty());
+    assert!(
+        series
+            .buckets
+            .iter()
+            .any(|b| b.per_class[0].stats.unwrap().max == 1),
+        "{series:#?}"
+    );
+    let missing = WorldStateClient::new(ch.clone())
+        .get_track_history(v1::TrackHistoryRequest {
+            track_id: 999_999,
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(missing.code(), Code::NotFound);
+    // The node resumes where it left off.
+    let node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    assert_eq!(node.welcome.highest_contiguous_sequence, seq);
+    drop(node);
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn wrong_credentials_are_refused_with_the_right_codes() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let code = |r: Result<Node, tonic::Status>| r.err().map(|s| s.code());
+    assert_eq!(
+        code(Node::connect(ch.clone(), "node-a", "not-the-token").await),
+        Some(Code::Unauthenticated)
+    );
+    assert_eq!(
+        code(Node::connect(ch.clone(), "node-a", "token-of-node-b").await),
+        Some(Code::PermissionDenied)
+    );
+    assert_eq!(
+        code(Node::connect(ch.clone(), "node-z", "token-of-node-a").await),
+        Some(Code::NotFound)
+    );
+    // A second stream of one node supersedes the first.
+    let mut first = Node::connect(ch.clone(), "node-b", "token-of-node-b")
+        .await
+        .unwrap();
+    let _second = Node::connect(ch.clone(), "node-b", "token-of-node-b")
+        .await
+        .unwrap();
+    let server_message::Msg::Error(e) = first.next_non_ack().await else {
+        panic!("expected SUPERSEDED");
+    };
+    assert_eq!(e.reason, v1::ErrorReason::Superseded as i32);
+    server.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_and_reflection_are_served() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let mut health = tonic_health::pb::health_client::HealthClient::new(ch.clone());
+    for service in corridor_proto::SERVICES {
+        let r = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: service.into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(
+            r.status,
+            tonic_health::pb::health_check_response::ServingStatus::Serving as i32,
+            "{service}"
+        );
+    }
+    server.shutdown().await.unwrap();
+}
