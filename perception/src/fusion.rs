@@ -35,11 +35,45 @@
 // Matrix code indexes rows and columns as the formulas do.
 #![allow(clippy::needless_range_loop)]
 
-use std::collections::HashMap;
+use std::collections::HashMap as StdHashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use crate::assignment::{self, CostMatrix};
 use crate::geometry::{Vec2, wrap_angle};
 use crate::tracking::{self, ClassModel, Cov, N, State, TrackClass, compatible};
+
+/// The multiplicative hash rustc uses for small integer keys: several times
+/// faster than SipHash, and keys here are ids and cells, not attacker input.
+#[derive(Debug, Default, Clone, Copy)]
+struct FxHasher(u64);
+
+impl Hasher for FxHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut b = [0_u8; 8];
+            b[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(b));
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_u32(&mut self, v: u32) {
+        self.write_u64(u64::from(v));
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+type HashMap<K, V> = StdHashMap<K, V, BuildHasherDefault<FxHasher>>;
+type HashSet<K> = std::collections::HashSet<K, BuildHasherDefault<FxHasher>>;
 
 /// A node, as the caller numbers them.
 pub type NodeKey = u32;
@@ -237,7 +271,11 @@ pub struct CycleStats {
 
 #[derive(Debug, Clone)]
 struct GlobalTrack {
-    object: WorldObject,
+    id: u64,
+    class: TrackClass,
+    state: State,
+    covariance: Cov,
+    first_seen_ns: i64,
     last_seen_ns: i64,
 }
 
@@ -254,11 +292,13 @@ pub struct Fuser {
     pub dropped_objects: u64,
 }
 
-/// A predicted node object, ready to associate.
+/// A node object predicted to the fusion instant, ready to associate.
 #[derive(Debug, Clone)]
-struct Item {
+struct Item<'a> {
     node: NodeKey,
-    object: NodeObject,
+    object: &'a NodeObject,
+    state: State,
+    covariance: Cov,
 }
 
 /// Objects being fused into one.
@@ -278,9 +318,9 @@ impl Fuser {
     pub fn new(config: FusionConfig) -> Self {
         Self {
             config,
-            latest: HashMap::new(),
+            latest: HashMap::default(),
             tracks: Vec::new(),
-            by_source: HashMap::new(),
+            by_source: HashMap::default(),
             next_id: 1,
             world: Vec::new(),
             dropped_objects: 0,
@@ -358,17 +398,17 @@ impl Fuser {
             for o in &list.objects {
                 let (state, covariance) =
                     tracking::predict(&o.state, &o.covariance, dt_s, cfg.model(o.class));
-                let mut object = o.clone();
-                object.state = state;
-                object.covariance = floor_position(covariance, cfg.min_position_sd_m);
                 items.push(Item {
                     node: list.node,
-                    object,
+                    object: o,
+                    state,
+                    covariance: floor_position(covariance, cfg.min_position_sd_m),
                 });
             }
         }
         stats.objects_in = items.len();
         let groups = associate(&items, &cfg);
+        drop(items);
         self.assign_ids(groups, t_ns);
         stats.objects_out = self.world.len();
         stats
@@ -380,17 +420,19 @@ impl Fuser {
         //    first, each id once.
         let mut claims: Vec<(usize, u64, usize)> = Vec::new(); // (votes, id, group)
         for (g, group) in groups.iter().enumerate() {
-            let mut votes: HashMap<u64, usize> = HashMap::new();
+            let start = claims.len();
             for s in &group.sources {
                 if let Some(&id) = self.by_source.get(s) {
-                    *votes.entry(id).or_insert(0) += 1;
+                    match claims[start..].iter_mut().find(|c| c.1 == id) {
+                        Some(c) => c.0 += 1,
+                        None => claims.push((1, id, g)),
+                    }
                 }
             }
-            claims.extend(votes.into_iter().map(|(id, v)| (v, id, g)));
         }
         claims.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let mut id_of: Vec<Option<u64>> = vec![None; groups.len()];
-        let mut taken: std::collections::HashSet<u64> = std::collections::HashSet::new();
+        let mut taken: HashSet<u64> = HashSet::default();
         for (_, id, g) in claims {
             if id_of[g].is_none() && !taken.contains(&id) {
                 id_of[g] = Some(id);
@@ -401,28 +443,28 @@ impl Fuser {
         //    position.
         let free_groups: Vec<usize> = (0..groups.len()).filter(|&g| id_of[g].is_none()).collect();
         let free_tracks: Vec<usize> = (0..self.tracks.len())
-            .filter(|&i| !taken.contains(&self.tracks[i].object.id))
+            .filter(|&i| !taken.contains(&self.tracks[i].id))
             .collect();
         if !free_groups.is_empty() && !free_tracks.is_empty() {
-            let predicted: Vec<WorldObject> = free_tracks
+            let predicted: Vec<(TrackClass, State, Cov)> = free_tracks
                 .iter()
                 .map(|&i| {
                     let t = &self.tracks[i];
                     let dt = ((t_ns - t.last_seen_ns) as f64 * 1e-9).clamp(0.0, cfg.coast_s);
-                    t.object.predicted(dt, &cfg)
+                    let (x, p) = tracking::predict(&t.state, &t.covariance, dt, cfg.model(t.class));
+                    (t.class, x, p)
                 })
                 .collect();
             let costs = CostMatrix::from_fn(free_groups.len(), free_tracks.len(), |r, c| {
                 let g = &groups[free_groups[r]];
-                let t = &predicted[c];
-                if !compatible(g.class, t.class) {
+                let (class, x, p) = &predicted[c];
+                if !compatible(g.class, *class) {
                     return f64::INFINITY;
                 }
-                gated_distance(&g.state, &g.covariance, &t.state, &t.covariance, &cfg)
-                    .unwrap_or(f64::INFINITY)
+                gated_distance(&g.state, &g.covariance, x, p, &cfg).unwrap_or(f64::INFINITY)
             });
             for p in assignment::solve(&costs) {
-                let id = self.tracks[free_tracks[p.col]].object.id;
+                let id = self.tracks[free_tracks[p.col]].id;
                 id_of[free_groups[p.row]] = Some(id);
                 taken.insert(id);
             }
@@ -431,7 +473,7 @@ impl Fuser {
         let first_seen: HashMap<u64, i64> = self
             .tracks
             .iter()
-            .map(|t| (t.object.id, t.object.first_seen_ns))
+            .map(|t| (t.id, t.first_seen_ns))
             .collect();
         let mut world = Vec::with_capacity(groups.len());
         for (group, id) in groups.into_iter().zip(id_of) {
@@ -455,22 +497,39 @@ impl Fuser {
         }
         world.sort_by_key(|o| o.id);
         let coast_ns = (cfg.coast_s * 1e9) as i64;
+        let coasting: HashSet<u64> = self
+            .tracks
+            .iter()
+            .filter(|t| !taken.contains(&t.id) && t_ns - t.last_seen_ns <= coast_ns)
+            .map(|t| t.id)
+            .collect();
         let mut tracks: Vec<GlobalTrack> = world
             .iter()
             .map(|o| GlobalTrack {
-                object: o.clone(),
+                id: o.id,
+                class: o.class,
+                state: o.state,
+                covariance: o.covariance,
+                first_seen_ns: o.first_seen_ns,
                 last_seen_ns: t_ns,
             })
             .collect();
-        tracks.extend(
-            self.tracks
-                .drain(..)
-                .filter(|t| !taken.contains(&t.object.id) && t_ns - t.last_seen_ns <= coast_ns),
-        );
-        self.by_source = tracks
-            .iter()
-            .flat_map(|t| t.object.sources.iter().map(move |&s| (s, t.object.id)))
-            .collect();
+        tracks.extend(self.tracks.drain(..).filter(|t| coasting.contains(&t.id)));
+        // Node tracks of the world, plus those of coasting tracks (a node
+        // that sees a person again under the same local id gets the old id).
+        let mut by_source: HashMap<(NodeKey, u64), u64> = HashMap::default();
+        by_source.reserve(world.len() * 2);
+        for (s, id) in self.by_source.drain() {
+            if coasting.contains(&id) {
+                by_source.insert(s, id);
+            }
+        }
+        for o in &world {
+            for &s in &o.sources {
+                by_source.insert(s, o.id);
+            }
+        }
+        self.by_source = by_source;
         self.tracks = tracks;
         self.world = world;
     }
@@ -486,7 +545,7 @@ fn floor_position(mut p: Cov, min_sd_m: f64) -> Cov {
 /// Squared Mahalanobis distance of two positions if inside the gates.
 fn gated_distance(a: &State, pa: &Cov, b: &State, pb: &Cov, cfg: &FusionConfig) -> Option<f64> {
     let r = [b[0] - a[0], b[1] - a[1]];
-    if r[0].hypot(r[1]) > cfg.gate_m {
+    if r[0] * r[0] + r[1] * r[1] > cfg.gate_m * cfg.gate_m {
         return None;
     }
     let s = [
@@ -505,15 +564,23 @@ fn gated_distance(a: &State, pa: &Cov, b: &State, pb: &Cov, cfg: &FusionConfig) 
 /// Groups the items: pairs within the gates (different nodes) form connected
 /// components; inside one, nodes join in key order, each by Hungarian
 /// assignment to the groups built so far.
-fn associate(items: &[Item], cfg: &FusionConfig) -> Vec<Group> {
+fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
     let n = items.len();
     // Candidate pairs through a floor grid with cells of the Euclidean gate.
     let cell = |p: f64| (p / cfg.gate_m).floor() as i64;
-    let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
-    for (i, it) in items.iter().enumerate() {
-        grid.entry((cell(it.object.state[0]), cell(it.object.state[1])))
-            .or_default()
-            .push(i);
+    // Items sorted by cell; each cell a run, found through a map.
+    let mut by_cell: Vec<((i64, i64), usize)> = items
+        .iter()
+        .enumerate()
+        .map(|(i, it)| ((cell(it.state[0]), cell(it.state[1])), i))
+        .collect();
+    by_cell.sort_unstable();
+    let mut grid: HashMap<(i64, i64), (usize, usize)> = HashMap::default();
+    grid.reserve(by_cell.len());
+    for (k, &(c, _)) in by_cell.iter().enumerate() {
+        grid.entry(c)
+            .and_modify(|r| r.1 = k + 1)
+            .or_insert((k, k + 1));
     }
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(parent: &mut [usize], mut i: usize) -> usize {
@@ -524,18 +591,18 @@ fn associate(items: &[Item], cfg: &FusionConfig) -> Vec<Group> {
         i
     }
     for (i, it) in items.iter().enumerate() {
-        let (cx, cy) = (cell(it.object.state[0]), cell(it.object.state[1]));
+        let (cx, cy) = (cell(it.state[0]), cell(it.state[1]));
         for dx in -1..=1 {
             for dy in -1..=1 {
-                let Some(bucket) = grid.get(&(cx + dx, cy + dy)) else {
+                let Some(&(from, to)) = grid.get(&(cx + dx, cy + dy)) else {
                     continue;
                 };
-                for &j in bucket {
+                for &(_, j) in &by_cell[from..to] {
                     if j <= i || items[j].node == it.node {
                         continue;
                     }
-                    let (a, b) = (&it.object, &items[j].object);
-                    if compatible(a.class, b.class)
+                    let (a, b) = (it, &items[j]);
+                    if compatible(a.object.class, b.object.class)
                         && gated_distance(&a.state, &a.covariance, &b.state, &b.covariance, cfg)
                             .is_some()
                     {
@@ -548,16 +615,19 @@ fn associate(items: &[Item], cfg: &FusionConfig) -> Vec<Group> {
             }
         }
     }
-    let mut components: HashMap<usize, Vec<usize>> = HashMap::new();
-    for i in 0..n {
-        let r = find(&mut parent, i);
-        components.entry(r).or_default().push(i);
-    }
-    let mut roots: Vec<usize> = components.keys().copied().collect();
-    roots.sort_unstable();
+    // Components as runs of (root, index): no map, one sort.
+    let mut order: Vec<(usize, usize)> = (0..n).map(|i| (find(&mut parent, i), i)).collect();
+    order.sort_unstable();
     let mut out = Vec::with_capacity(n);
-    for root in roots {
-        let members = &components[&root];
+    let mut members: Vec<usize> = Vec::new();
+    let mut at = 0;
+    while at < order.len() {
+        let root = order[at].0;
+        members.clear();
+        while at < order.len() && order[at].0 == root {
+            members.push(order[at].1);
+            at += 1;
+        }
         if let [only] = members[..] {
             out.push(Group::of(&items[only]));
             continue;
@@ -574,8 +644,8 @@ fn associate(items: &[Item], cfg: &FusionConfig) -> Vec<Group> {
             let batch = &members[k..end];
             let costs = CostMatrix::from_fn(groups.len(), batch.len(), |r, c| {
                 let g = &groups[r];
-                let o = &items[batch[c]].object;
-                if !compatible(g.class, o.class) {
+                let o = &items[batch[c]];
+                if !compatible(g.class, o.object.class) {
                     return f64::INFINITY;
                 }
                 gated_distance(&g.state, &g.covariance, &o.state, &o.covariance, cfg)
@@ -599,12 +669,12 @@ fn associate(items: &[Item], cfg: &FusionConfig) -> Vec<Group> {
 }
 
 impl Group {
-    fn of(it: &Item) -> Self {
-        let o = &it.object;
+    fn of(it: &Item<'_>) -> Self {
+        let o = it.object;
         Self {
             class: o.class,
-            state: o.state,
-            covariance: o.covariance,
+            state: it.state,
+            covariance: it.covariance,
             miss_all: 1.0 - o.existence_probability.clamp(0.0, 1.0),
             dims: [o.length_m, o.width_m, o.height_m],
             members: 1,
@@ -612,12 +682,12 @@ impl Group {
         }
     }
 
-    fn absorb(&mut self, it: &Item) {
-        let o = &it.object;
-        let mut b = o.state;
+    fn absorb(&mut self, it: &Item<'_>) {
+        let o = it.object;
+        let mut b = it.state;
         b[2] = self.state[2] + wrap_angle(b[2] - self.state[2]);
         if let Some((x, p)) =
-            covariance_intersection(&self.state, &self.covariance, &b, &o.covariance)
+            covariance_intersection(&self.state, &self.covariance, &b, &it.covariance)
         {
             self.state = x;
             self.state[2] = wrap_angle(self.state[2]);
@@ -646,24 +716,25 @@ impl Group {
 fn covariance_intersection(a: &State, pa: &Cov, b: &State, pb: &Cov) -> Option<(State, Cov)> {
     let (ta, tb) = (pa[0][0] + pa[1][1], pb[0][0] + pb[1][1]);
     let w = if ta + tb > 0.0 { tb / (ta + tb) } else { 0.5 };
-    let ia = invert(&regularize(pa))?;
-    let ib = invert(&regularize(pb))?;
-    let mut info = [[0.0; N]; N];
+    // With M = ω B + (1 − ω) A: (ω A⁻¹ + (1 − ω) B⁻¹)⁻¹ = B M⁻¹ A, and
+    // x = P (ω A⁻¹ a + (1 − ω) B⁻¹ b) = ω B M⁻¹ a + (1 − ω) A M⁻¹ b.
+    // One inversion instead of three.
+    let (ra, rb) = (regularize(pa), regularize(pb));
+    let mut m = [[0.0; N]; N];
     for i in 0..N {
         for j in 0..N {
-            info[i][j] = w * ia[i][j] + (1.0 - w) * ib[i][j];
+            m[i][j] = w * rb[i][j] + (1.0 - w) * ra[i][j];
         }
     }
-    let p = tracking::symmetrize(invert(&info)?);
-    let mut y = [0.0; N];
-    for i in 0..N {
-        y[i] = (0..N)
-            .map(|j| w * ia[i][j] * a[j] + (1.0 - w) * ib[i][j] * b[j])
-            .sum();
-    }
+    let mi = invert(&m)?;
+    let bm = tracking::mul(&rb, &mi);
+    let am = tracking::mul(&ra, &mi);
+    let p = tracking::symmetrize(tracking::mul(&bm, &ra));
     let mut x = [0.0; N];
     for i in 0..N {
-        x[i] = (0..N).map(|j| p[i][j] * y[j]).sum();
+        x[i] = (0..N)
+            .map(|j| w * bm[i][j] * a[j] + (1.0 - w) * am[i][j] * b[j])
+            .sum();
     }
     x.iter().all(|v| v.is_finite()).then_some((x, p))
 }
@@ -923,6 +994,51 @@ mod tests {
             o.state
         );
         assert!((o.state[3] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn one_inversion_ci_equals_the_information_form() {
+        let a = [1.0, 2.0, 0.3, 1.0, 0.1];
+        let b = [1.1, 1.9, 0.2, 1.2, 0.0];
+        let mut pa = tracking::identity();
+        let mut pb = tracking::identity();
+        for i in 0..N {
+            pa[i][i] = 0.01 * (i + 1) as f64;
+            pb[i][i] = 0.03 / (i + 1) as f64;
+        }
+        pa[0][3] = 0.002;
+        pa[3][0] = 0.002;
+        pb[1][2] = -0.001;
+        pb[2][1] = -0.001;
+        let (x, p) = covariance_intersection(&a, &pa, &b, &pb).unwrap();
+        let w = (pb[0][0] + pb[1][1]) / (pa[0][0] + pa[1][1] + pb[0][0] + pb[1][1]);
+        let (ia, ib) = (
+            invert(&regularize(&pa)).unwrap(),
+            invert(&regularize(&pb)).unwrap(),
+        );
+        let mut info = [[0.0; N]; N];
+        for i in 0..N {
+            for j in 0..N {
+                info[i][j] = w * ia[i][j] + (1.0 - w) * ib[i][j];
+            }
+        }
+        let p_ref = invert(&info).unwrap();
+        for i in 0..N {
+            for j in 0..N {
+                assert!((p[i][j] - p_ref[i][j]).abs() < 1e-9, "P[{i}][{j}]");
+            }
+        }
+        for i in 0..N {
+            let xr: f64 = (0..N)
+                .map(|k| {
+                    p_ref[i][k]
+                        * (0..N)
+                            .map(|j| w * ia[k][j] * a[j] + (1.0 - w) * ib[k][j] * b[j])
+                            .sum::<f64>()
+                })
+                .sum();
+            assert!((x[i] - xr).abs() < 1e-9, "x[{i}] {} vs {xr}", x[i]);
+        }
     }
 
     #[test]

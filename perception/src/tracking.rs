@@ -172,15 +172,22 @@ pub fn predict(state: &State, cov: &Cov, dt_s: f64, model: &ClassModel) -> (Stat
         v,
         w,
     ];
-    let mut f = identity();
-    f[0][2] = -v * s * dt_s;
-    f[0][3] = c * dt_s;
-    f[1][2] = v * c * dt_s;
-    f[1][3] = s * dt_s;
-    if model.turns {
-        f[2][4] = dt_s;
-    } else {
-        f[4][4] = 0.0;
+    // F = I + the few Jacobian terms below; F P Fᵀ is done row and column
+    // wise on those terms only (4x fewer operations than a dense product).
+    let (f02, f03, f12, f13) = (-v * s * dt_s, c * dt_s, v * c * dt_s, s * dt_s);
+    let f24 = if model.turns { dt_s } else { 0.0 };
+    let mut p = *cov;
+    let (r2, r3, r4) = (p[2], p[3], p[4]);
+    for j in 0..N {
+        p[0][j] += f02 * r2[j] + f03 * r3[j];
+        p[1][j] += f12 * r2[j] + f13 * r3[j];
+        p[2][j] += f24 * r4[j];
+    }
+    for row in &mut p {
+        let (c2, c3, c4) = (row[2], row[3], row[4]);
+        row[0] += f02 * c2 + f03 * c3;
+        row[1] += f12 * c2 + f13 * c3;
+        row[2] += f24 * c4;
     }
     // noise enters as accelerations through G
     let h = 0.5 * dt_s * dt_s;
@@ -197,7 +204,6 @@ pub fn predict(state: &State, cov: &Cov, dt_s: f64, model: &ClassModel) -> (Stat
     } else {
         0.0
     };
-    let mut p = mul_t(&mul(&f, cov), &f);
     for i in 0..N {
         for j in 0..N {
             p[i][j] += g[i][0] * qa * g[j][0] + g[i][1] * qw * g[j][1];
@@ -253,6 +259,7 @@ pub(crate) fn mul(a: &Cov, b: &Cov) -> Cov {
 }
 
 /// a · bᵀ
+#[cfg(test)]
 pub(crate) fn mul_t(a: &Cov, b: &Cov) -> Cov {
     let mut m = [[0.0; N]; N];
     for i in 0..N {
@@ -583,6 +590,38 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn sparse_prediction_equals_the_dense_jacobian_product(
+            v in -3.0..3.0_f64, yaw in -3.0..3.0_f64, dt in -1.0..1.0_f64, c in -0.2..0.2_f64
+        ) {
+            let mut p = identity();
+            for i in 0..N {
+                for j in 0..N {
+                    p[i][j] += if i == j { 0.5 * i as f64 } else { c * (i + j) as f64 * 0.1 };
+                }
+            }
+            let p = symmetrize(p);
+            for model in [ClassModel::person(), ClassModel::bed()] {
+                let (_, q) = predict(&[1.0, 2.0, yaw, v, 0.3], &p, dt, &model);
+                let (s, co) = yaw.sin_cos();
+                let mut f = identity();
+                f[0][2] = -v * s * dt;
+                f[0][3] = co * dt;
+                f[1][2] = v * co * dt;
+                f[1][3] = s * dt;
+                if model.turns { f[2][4] = dt } else { f[4][4] = 0.0 }
+                let dense = mul_t(&mul(&f, &p), &f);
+                let zero_q = ClassModel { accel_sd_mps2: 0.0, yaw_accel_sd_radps2: 0.0, ..model };
+                let (_, q0) = predict(&[1.0, 2.0, yaw, v, 0.3], &p, dt, &zero_q);
+                for i in 0..N {
+                    for j in 0..N {
+                        prop_assert!((q0[i][j] - dense[i][j]).abs() < 1e-12, "{i},{j}");
+                        prop_assert!(q[i][j].is_finite());
+                    }
+                }
+            }
+        }
+
         #[test]
         fn prediction_keeps_covariance_symmetric_psd(
             v in -3.0..3.0_f64, w in -2.0..2.0_f64, yaw in -3.0..3.0_f64, dt in 0.0..1.0_f64
