@@ -37,7 +37,8 @@ CREATE TABLE track_samples (
     existence_probability REAL NOT NULL,
     PRIMARY KEY (track_id, stamp_unix_ns)
 ) WITHOUT ROWID;
-CREATE INDEX track_samples_stamp ON track_samples (stamp_unix_ns);
+-- (No index on the stamp alone: retention deletes per track through the
+-- primary key, which keeps inserts cheap.)
 
 -- Zones as configured (kept so that history stays readable after a zone is
 -- removed from the configuration).
@@ -58,4 +59,19 @@ CREATE TABLE occupancy (
     bed INTEGER NOT NULL,
     robot INTEGER NOT NULL,
     PRIMARY KEY (zone_id, stamp_unix_ns)
+) WITHOUT ROWID;
+
+-- Per-minute rollups of `occupancy`, kept by the writer as it inserts:
+-- sample count and min / sum / max of each class and of the total. Queries
+-- whose range and bucket are whole minutes read these (1440 rows a day).
+CREATE TABLE occupancy_1m (
+    zone_id TEXT NOT NULL,
+    minute_unix_ns INTEGER NOT NULL,
+    samples INTEGER NOT NULL,
+    unknown_min INTEGER NOT NULL, unknown_sum INTEGER NOT NULL, unknown_max INTEGER NOT NULL,
+    person_min INTEGER NOT NULL, person_sum INTEGER NOT NULL, person_max INTEGER NOT NULL,
+    bed_min INTEGER NOT NULL, bed_sum INTEGER NOT NULL, bed_max INTEGER NOT NULL,
+    robot_min INTEGER NOT NULL, robot_sum INTEGER NOT NULL, robot_max INTEGER NOT NULL,
+    total_min INTEGER NOT NULL, total_sum INTEGER NOT NULL, total_max INTEGER NOT NULL,
+    PRIMARY KEY (zone_id, minute_unix_ns)
 ) WITHOUT ROWID;

@@ -84,6 +84,19 @@ enum BenchCommand {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Center server throughput: SQLite track samples/s, a 24 h occupancy
+    /// query, ingest lists/s over gRPC on loopback.
+    Server {
+        /// Track samples to store.
+        #[arg(long, default_value_t = 1_000_000)]
+        samples: u64,
+        /// Object lists (30 objects each) to stream.
+        #[arg(long, default_value_t = 20_000)]
+        lists: u64,
+        /// Write the numbers here (JSON).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Time an ONNX YOLOv8-layout detector on one camera-sized image
     /// (letterbox, inference, decode + NMS). Needs ORT_DYLIB_PATH.
     Detector {
@@ -400,6 +413,24 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             if let Some(path) = json {
                 std::fs::write(&path, serde_json::to_string_pretty(&t)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Bench(BenchCommand::Server {
+            samples,
+            lists,
+            json,
+        }) => {
+            let dir = tempfile::tempdir().context("a scratch folder")?;
+            let runtime = tokio::runtime::Runtime::new()?;
+            eprintln!(
+                "corridor bench server: {samples} samples, 24 h of occupancy, {lists} lists ..."
+            );
+            let b = runtime.block_on(corridor_server::bench::run(dir.path(), samples, lists))?;
+            print!("{}", b.render());
+            if let Some(path) = json {
+                std::fs::write(&path, serde_json::to_string_pretty(&b)? + "\n")
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             ExitCode::SUCCESS

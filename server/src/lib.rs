@@ -10,6 +10,7 @@
 //! task fed through a bounded queue and a read pool. Nothing on the fusion
 //! path takes a lock or waits for a reader.
 
+pub mod bench;
 pub mod clock;
 pub mod config;
 pub mod convert;

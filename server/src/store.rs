@@ -378,30 +378,99 @@ impl Store {
         to_ns: i64,
         bucket_ns: i64,
     ) -> Result<Vec<OccupancyBucket>, StoreError> {
-        let rows: Vec<BucketRow> = sqlx::query_as(
-            "SELECT (stamp_unix_ns - ?1) / ?2 AS b, COUNT(*), \
-             MIN(unknown), AVG(unknown), MAX(unknown), \
-             MIN(person), AVG(person), MAX(person), \
-             MIN(bed), AVG(bed), MAX(bed), \
-             MIN(robot), AVG(robot), MAX(robot), \
-             MIN(unknown + person + bed + robot), AVG(unknown + person + bed + robot), \
-             MAX(unknown + person + bed + robot) \
+        let whole_minutes = from_ns.rem_euclid(MINUTE_NS) == 0
+            && to_ns.rem_euclid(MINUTE_NS) == 0
+            && bucket_ns % MINUTE_NS == 0;
+        if whole_minutes {
+            // Minute rows in key order, folded into buckets here (cheaper
+            // than SQLite's GROUP BY sorter for a day's 1440 rows).
+            // One row back: sqlx hands SQLite rows over one at a time (~15
+            // µs each), so the day's 1440 minute rows come as one JSON array.
+            let (json,): (String,) = sqlx::query_as(
+                "SELECT json_group_array(json_array(minute_unix_ns, samples, \
+                 unknown_min, unknown_sum, unknown_max, person_min, person_sum, person_max, \
+                 bed_min, bed_sum, bed_max, robot_min, robot_sum, robot_max, \
+                 total_min, total_sum, total_max)) FROM (SELECT * FROM occupancy_1m \
+                 WHERE zone_id = ?1 AND minute_unix_ns >= ?2 AND minute_unix_ns < ?3 \
+                 ORDER BY minute_unix_ns)",
+            )
+            .bind(zone_id)
+            .bind(from_ns)
+            .bind(to_ns)
+            .fetch_one(&self.read)
+            .await?;
+            let parsed: Vec<[i64; 17]> =
+                serde_json::from_str(&json).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
+            let rows = parsed.into_iter().map(|v| {
+                let mut stats = [[0_i64; 3]; 5];
+                for (k, s) in stats.iter_mut().enumerate() {
+                    s.copy_from_slice(&v[2 + 3 * k..5 + 3 * k]);
+                }
+                MinuteRow {
+                    minute: v[0],
+                    rollup: Rollup {
+                        samples: v[1],
+                        stats,
+                    },
+                }
+            });
+            let mut out: Vec<(i64, Rollup)> = Vec::new();
+            for r in rows {
+                let bucket = (r.minute - from_ns) / bucket_ns;
+                if out.last().is_none_or(|(b, _)| *b != bucket) {
+                    out.push((bucket, Rollup::default()));
+                }
+                if let Some((_, acc)) = out.last_mut() {
+                    acc.merge(&r.rollup);
+                }
+            }
+            return Ok(out
+                .into_iter()
+                .map(|(b, r)| {
+                    let n = r.samples.max(1) as f64;
+                    let stat = |s: [i64; 3]| (s[0] as u32, s[1] as f64 / n, s[2] as u32);
+                    OccupancyBucket {
+                        start_unix_ns: from_ns + b * bucket_ns,
+                        samples: r.samples as u32,
+                        per_class: [
+                            stat(r.stats[0]),
+                            stat(r.stats[1]),
+                            stat(r.stats[2]),
+                            stat(r.stats[3]),
+                        ],
+                        total: stat(r.stats[4]),
+                    }
+                })
+                .collect());
+        }
+        let (json,): (String,) = sqlx::query_as(
+            "SELECT json_group_array(json_array(b, n, u0, u1, u2, p0, p1, p2, b0, b1, b2, r0, r1, r2, t0, t1, t2)) \
+             FROM (SELECT (stamp_unix_ns - ?1) / ?2 AS b, COUNT(*) AS n, \
+             MIN(unknown) AS u0, AVG(unknown) AS u1, MAX(unknown) AS u2, \
+             MIN(person) AS p0, AVG(person) AS p1, MAX(person) AS p2, \
+             MIN(bed) AS b0, AVG(bed) AS b1, MAX(bed) AS b2, \
+             MIN(robot) AS r0, AVG(robot) AS r1, MAX(robot) AS r2, \
+             MIN(unknown + person + bed + robot) AS t0, AVG(unknown + person + bed + robot) AS t1, \
+             MAX(unknown + person + bed + robot) AS t2 \
              FROM occupancy WHERE zone_id = ?3 AND stamp_unix_ns >= ?1 AND stamp_unix_ns < ?4 \
-             GROUP BY b ORDER BY b",
+             GROUP BY b ORDER BY b)",
         )
         .bind(from_ns)
         .bind(bucket_ns)
         .bind(zone_id)
         .bind(to_ns)
-        .fetch_all(&self.read)
+        .fetch_one(&self.read)
         .await?;
+        let rows: Vec<[f64; 17]> =
+            serde_json::from_str(&json).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
+        let stat = |v: &[f64; 17], i: usize| (v[i] as u32, v[i + 1], v[i + 2] as u32);
         Ok(rows
-            .into_iter()
-            .map(|r| OccupancyBucket {
-                start_unix_ns: from_ns + r.bucket * bucket_ns,
-                samples: r.samples as u32,
-                per_class: r.per_class,
-                total: r.total,
+            .iter()
+            .map(|v| OccupancyBucket {
+                start_unix_ns: from_ns + v[0] as i64 * bucket_ns,
+                samples: v[1] as u32,
+                per_class: [stat(v, 2), stat(v, 5), stat(v, 8), stat(v, 11)],
+                total: stat(v, 14),
             })
             .collect())
     }
@@ -493,32 +562,6 @@ pub struct OccupancyBucket {
     pub total: (u32, f64, u32),
 }
 
-struct BucketRow {
-    bucket: i64,
-    samples: i64,
-    per_class: [(u32, f64, u32); 4],
-    total: (u32, f64, u32),
-}
-
-impl<'r> sqlx::FromRow<'r, sqlx::sqlite::SqliteRow> for BucketRow {
-    fn from_row(row: &'r sqlx::sqlite::SqliteRow) -> Result<Self, sqlx::Error> {
-        use sqlx::Row as _;
-        let stat = |i: usize| -> Result<(u32, f64, u32), sqlx::Error> {
-            Ok((
-                row.try_get::<i64, _>(i)? as u32,
-                row.try_get::<f64, _>(i + 1)?,
-                row.try_get::<i64, _>(i + 2)? as u32,
-            ))
-        };
-        Ok(Self {
-            bucket: row.try_get(0)?,
-            samples: row.try_get(1)?,
-            per_class: [stat(2)?, stat(5)?, stat(8)?, stat(11)?],
-            total: stat(14)?,
-        })
-    }
-}
-
 /// Rows per multi-row INSERT (SQLite allows 32766 bound values).
 const ROWS_PER_INSERT: usize = 1000;
 
@@ -575,120 +618,220 @@ async fn write_batch(
     batch: Vec<WriteMsg>,
     flushes: &mut Vec<oneshot::Sender<()>>,
 ) -> Result<(), sqlx::Error> {
-    let mut tx = pool.begin().await?;
+    // Coalesce the batch: every message's samples and occupancy rows go into
+    // a few large statements.
+    let mut samples: Vec<(String, Sample)> = Vec::new();
+    let mut occupancy: Vec<OccupancyRow> = Vec::new();
+    let mut nodes = Vec::new();
     for msg in batch {
         match msg {
-            WriteMsg::Flush(done) => flushes.push(done),
-            // Split off before writing; answered like a flush if it ever got here.
-            WriteMsg::Close(done) => flushes.push(done),
+            // Close is split off before writing; answered like a flush here.
+            WriteMsg::Flush(done) | WriteMsg::Close(done) => flushes.push(done),
             WriteMsg::Samples {
                 level_name,
-                samples,
-            } => {
-                // Track rows: one per id in this batch.
-                let mut tracks: std::collections::BTreeMap<u64, (i32, i64, i64)> =
-                    std::collections::BTreeMap::new();
-                for s in &samples {
-                    let e = tracks.entry(s.track_id).or_insert((
-                        s.object_class,
-                        s.first_seen_unix_ns,
-                        s.stamp_unix_ns,
-                    ));
-                    e.0 = s.object_class;
-                    e.1 = e.1.min(s.first_seen_unix_ns);
-                    e.2 = e.2.max(s.stamp_unix_ns);
-                }
-                let tracks: Vec<_> = tracks.into_iter().collect();
-                for chunk in tracks.chunks(ROWS_PER_INSERT) {
-                    let mut q = QueryBuilder::<Sqlite>::new(
-                        "INSERT INTO tracks (id, object_class, level_name, first_seen_unix_ns, last_seen_unix_ns) ",
-                    );
-                    q.push_values(chunk, |mut b, (id, (class, first, last))| {
-                        b.push_bind(*id as i64)
-                            .push_bind(i64::from(*class))
-                            .push_bind(level_name.as_str())
-                            .push_bind(*first)
-                            .push_bind(*last);
-                    });
-                    q.push(
-                        " ON CONFLICT(id) DO UPDATE SET object_class = excluded.object_class, \
-                         last_seen_unix_ns = MAX(last_seen_unix_ns, excluded.last_seen_unix_ns), \
-                         first_seen_unix_ns = MIN(first_seen_unix_ns, excluded.first_seen_unix_ns)",
-                    );
-                    q.build().execute(&mut *tx).await?;
-                }
-                for chunk in samples.chunks(ROWS_PER_INSERT) {
-                    let mut q = QueryBuilder::<Sqlite>::new(
-                        "INSERT OR REPLACE INTO track_samples (track_id, stamp_unix_ns, object_class, x_m, y_m, \
-                         yaw_rad, speed_mps, yaw_rate_radps, var_x_m2, var_y_m2, existence_probability) ",
-                    );
-                    q.push_values(chunk, |mut b, s| {
-                        b.push_bind(s.track_id as i64)
-                            .push_bind(s.stamp_unix_ns)
-                            .push_bind(i64::from(s.object_class));
-                        for v in s.state {
-                            b.push_bind(v);
-                        }
-                        b.push_bind(s.var_x_m2)
-                            .push_bind(s.var_y_m2)
-                            .push_bind(s.existence_probability);
-                    });
-                    q.build().execute(&mut *tx).await?;
-                }
-            }
-            WriteMsg::Occupancy(rows) => {
-                for chunk in rows.chunks(ROWS_PER_INSERT) {
-                    let mut q = QueryBuilder::<Sqlite>::new(
-                        "INSERT OR REPLACE INTO occupancy (zone_id, stamp_unix_ns, unknown, person, bed, robot) ",
-                    );
-                    q.push_values(chunk, |mut b, r| {
-                        b.push_bind(r.zone_id.as_str()).push_bind(r.stamp_unix_ns);
-                        for c in r.counts.0 {
-                            b.push_bind(i64::from(c));
-                        }
-                    });
-                    q.build().execute(&mut *tx).await?;
-                }
-            }
-            WriteMsg::Node {
-                id,
-                level_name,
-                description,
-                seen_unix_ns,
-                highest_contiguous_sequence,
-            } => {
-                sqlx::query(
-                    "INSERT INTO nodes (id, level_name, description, first_seen_unix_ns, last_seen_unix_ns, \
-                     highest_contiguous_sequence) VALUES (?1, ?2, ?3, ?4, ?4, ?5) \
-                     ON CONFLICT(id) DO UPDATE SET level_name = excluded.level_name, \
-                     description = excluded.description, last_seen_unix_ns = excluded.last_seen_unix_ns, \
-                     highest_contiguous_sequence = MAX(highest_contiguous_sequence, excluded.highest_contiguous_sequence)",
-                )
-                .bind(id)
-                .bind(level_name)
-                .bind(description)
-                .bind(seen_unix_ns)
-                .bind(highest_contiguous_sequence.min(i64::MAX as u64) as i64)
-                .execute(&mut *tx)
-                .await?;
-            }
+                samples: s,
+            } => samples.extend(s.into_iter().map(|x| (level_name.clone(), x))),
+            WriteMsg::Occupancy(rows) => occupancy.extend(rows),
+            node @ WriteMsg::Node { .. } => nodes.push(node),
         }
+    }
+    let mut tx = pool.begin().await?;
+    // Track rows: one per id.
+    let mut tracks: std::collections::BTreeMap<u64, (i32, &str, i64, i64)> =
+        std::collections::BTreeMap::new();
+    for (level, s) in &samples {
+        let e = tracks.entry(s.track_id).or_insert((
+            s.object_class,
+            level.as_str(),
+            s.first_seen_unix_ns,
+            s.stamp_unix_ns,
+        ));
+        e.0 = s.object_class;
+        e.2 = e.2.min(s.first_seen_unix_ns);
+        e.3 = e.3.max(s.stamp_unix_ns);
+    }
+    let tracks: Vec<_> = tracks.into_iter().collect();
+    for chunk in tracks.chunks(ROWS_PER_INSERT) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT INTO tracks (id, object_class, level_name, first_seen_unix_ns, last_seen_unix_ns) ",
+        );
+        q.push_values(chunk, |mut b, (id, (class, level, first, last))| {
+            b.push_bind(*id as i64)
+                .push_bind(i64::from(*class))
+                .push_bind(*level)
+                .push_bind(*first)
+                .push_bind(*last);
+        });
+        q.push(
+            " ON CONFLICT(id) DO UPDATE SET object_class = excluded.object_class, \
+             last_seen_unix_ns = MAX(last_seen_unix_ns, excluded.last_seen_unix_ns), \
+             first_seen_unix_ns = MIN(first_seen_unix_ns, excluded.first_seen_unix_ns)",
+        );
+        q.build().execute(&mut *tx).await?;
+    }
+    for chunk in samples.chunks(ROWS_PER_INSERT) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT OR REPLACE INTO track_samples (track_id, stamp_unix_ns, object_class, x_m, y_m, \
+             yaw_rad, speed_mps, yaw_rate_radps, var_x_m2, var_y_m2, existence_probability) ",
+        );
+        q.push_values(chunk, |mut b, (_, s)| {
+            b.push_bind(s.track_id as i64)
+                .push_bind(s.stamp_unix_ns)
+                .push_bind(i64::from(s.object_class));
+            for v in s.state {
+                b.push_bind(v);
+            }
+            b.push_bind(s.var_x_m2)
+                .push_bind(s.var_y_m2)
+                .push_bind(s.existence_probability);
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    for chunk in occupancy.chunks(ROWS_PER_INSERT) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT OR IGNORE INTO occupancy (zone_id, stamp_unix_ns, unknown, person, bed, robot) ",
+        );
+        q.push_values(chunk, |mut b, r| {
+            b.push_bind(r.zone_id.as_str()).push_bind(r.stamp_unix_ns);
+            for c in r.counts.0 {
+                b.push_bind(i64::from(c));
+            }
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    // Per-minute rollups of what was just inserted.
+    let mut minutes: std::collections::BTreeMap<(&str, i64), Rollup> =
+        std::collections::BTreeMap::new();
+    for r in &occupancy {
+        minutes
+            .entry((
+                r.zone_id.as_str(),
+                r.stamp_unix_ns.div_euclid(MINUTE_NS) * MINUTE_NS,
+            ))
+            .or_default()
+            .add(r.counts);
+    }
+    let minutes: Vec<_> = minutes.into_iter().collect();
+    for chunk in minutes.chunks(ROWS_PER_INSERT / 2) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT INTO occupancy_1m (zone_id, minute_unix_ns, samples, \
+             unknown_min, unknown_sum, unknown_max, person_min, person_sum, person_max, \
+             bed_min, bed_sum, bed_max, robot_min, robot_sum, robot_max, \
+             total_min, total_sum, total_max) ",
+        );
+        q.push_values(chunk, |mut b, ((zone, minute), r)| {
+            b.push_bind(*zone).push_bind(*minute).push_bind(r.samples);
+            for s in r.stats {
+                b.push_bind(s[0]).push_bind(s[1]).push_bind(s[2]);
+            }
+        });
+        q.push(" ON CONFLICT(zone_id, minute_unix_ns) DO UPDATE SET samples = samples + excluded.samples");
+        for c in ["unknown", "person", "bed", "robot", "total"] {
+            q.push(format!(
+                ", {c}_min = MIN({c}_min, excluded.{c}_min), {c}_sum = {c}_sum + excluded.{c}_sum, \
+                 {c}_max = MAX({c}_max, excluded.{c}_max)"
+            ));
+        }
+        q.build().execute(&mut *tx).await?;
+    }
+    for node in nodes {
+        let WriteMsg::Node {
+            id,
+            level_name,
+            description,
+            seen_unix_ns,
+            highest_contiguous_sequence,
+        } = node
+        else {
+            continue;
+        };
+        sqlx::query(
+            "INSERT INTO nodes (id, level_name, description, first_seen_unix_ns, last_seen_unix_ns, \
+             highest_contiguous_sequence) VALUES (?1, ?2, ?3, ?4, ?4, ?5) \
+             ON CONFLICT(id) DO UPDATE SET level_name = excluded.level_name, \
+             description = excluded.description, last_seen_unix_ns = excluded.last_seen_unix_ns, \
+             highest_contiguous_sequence = MAX(highest_contiguous_sequence, excluded.highest_contiguous_sequence)",
+        )
+        .bind(id)
+        .bind(level_name)
+        .bind(description)
+        .bind(seen_unix_ns)
+        .bind(highest_contiguous_sequence.min(i64::MAX as u64) as i64)
+        .execute(&mut *tx)
+        .await?;
     }
     tx.commit().await
 }
 
+const MINUTE_NS: i64 = 60_000_000_000;
+
+/// One minute's occupancy statistics: min / sum / max of each class and the
+/// total.
+#[derive(Debug, Clone, Copy)]
+struct Rollup {
+    samples: i64,
+    stats: [[i64; 3]; 5],
+}
+
+impl Default for Rollup {
+    fn default() -> Self {
+        Self {
+            samples: 0,
+            stats: [[i64::MAX, 0, i64::MIN]; 5],
+        }
+    }
+}
+
+struct MinuteRow {
+    minute: i64,
+    rollup: Rollup,
+}
+
+impl Rollup {
+    fn merge(&mut self, other: &Self) {
+        self.samples += other.samples;
+        for (s, o) in self.stats.iter_mut().zip(&other.stats) {
+            s[0] = s[0].min(o[0]);
+            s[1] += o[1];
+            s[2] = s[2].max(o[2]);
+        }
+    }
+
+    fn add(&mut self, c: ClassCounts) {
+        self.samples += 1;
+        let values = [c.0[0], c.0[1], c.0[2], c.0[3], c.total()];
+        for (s, v) in self.stats.iter_mut().zip(values) {
+            let v = i64::from(v);
+            s[0] = s[0].min(v);
+            s[1] += v;
+            s[2] = s[2].max(v);
+        }
+    }
+}
+
 async fn prune_before(pool: &SqlitePool, before_ns: i64) -> Result<(), sqlx::Error> {
+    // Through the primary keys: per old track, per known zone.
     let mut tx = pool.begin().await?;
-    sqlx::query("DELETE FROM track_samples WHERE stamp_unix_ns < ?")
-        .bind(before_ns)
-        .execute(&mut *tx)
-        .await?;
+    sqlx::query(
+        "DELETE FROM track_samples WHERE track_id IN \
+         (SELECT id FROM tracks WHERE first_seen_unix_ns < ?1) AND stamp_unix_ns < ?1",
+    )
+    .bind(before_ns)
+    .execute(&mut *tx)
+    .await?;
     sqlx::query("DELETE FROM tracks WHERE last_seen_unix_ns < ?")
         .bind(before_ns)
         .execute(&mut *tx)
         .await?;
-    sqlx::query("DELETE FROM occupancy WHERE stamp_unix_ns < ?")
-        .bind(before_ns)
+    sqlx::query(
+        "DELETE FROM occupancy WHERE zone_id IN (SELECT id FROM zones UNION SELECT DISTINCT zone_id FROM occupancy_1m) \
+         AND stamp_unix_ns < ?",
+    )
+    .bind(before_ns)
+    .execute(&mut *tx)
+    .await?;
+    sqlx::query("DELETE FROM occupancy_1m WHERE minute_unix_ns < ?")
+        .bind(before_ns - MINUTE_NS)
         .execute(&mut *tx)
         .await?;
     tx.commit().await
@@ -716,9 +859,9 @@ mod tests {
     async fn samples_and_occupancy_round_trip_through_a_real_file_and_survive_reopening() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("nested/corridor.db");
-        let store = Store::open(&path, Duration::from_secs(7 * 86_400))
-            .await
-            .unwrap();
+        // Stamps here are near 1970: a retention that keeps them.
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let store = Store::open(&path, century).await.unwrap();
         let w = store.writer();
         w.samples(
             "ground",
@@ -759,12 +902,41 @@ mod tests {
                 .stamp_unix_ns,
             50
         );
-        store.close().await;
-
-        let again = Store::open(&path, Duration::from_secs(7 * 86_400))
+        // Whole-minute queries read the rollup; they agree with the raw rows.
+        let base = 600 * MINUTE_NS;
+        let rows: Vec<OccupancyRow> = (0..300)
+            .map(|k| OccupancyRow {
+                zone_id: "hall".into(),
+                stamp_unix_ns: base + k * 1_000_000_000 + 500_000_000,
+                counts: ClassCounts([0, (k % 7) as u32, (k % 3) as u32, 1]),
+            })
+            .collect();
+        // in two writes, as the server sends them
+        w.occupancy(rows[..130].to_vec());
+        w.occupancy(rows[130..].to_vec());
+        w.flush().await.unwrap();
+        let rolled = store
+            .occupancy_buckets("hall", base, base + 5 * MINUTE_NS, 2 * MINUTE_NS)
             .await
             .unwrap();
-        assert_eq!(again.counts().await.unwrap(), (2, 6, 10));
+        let raw = store
+            .occupancy_buckets("hall", base + 1, base + 5 * MINUTE_NS + 1, 2 * MINUTE_NS)
+            .await
+            .unwrap();
+        assert_eq!((rolled.len(), raw.len()), (3, 3));
+        for (a, b) in rolled.iter().zip(&raw) {
+            assert_eq!(a.samples, b.samples);
+            assert_eq!((a.total.0, a.total.2), (b.total.0, b.total.2));
+            assert!((a.total.1 - b.total.1).abs() < 1e-9);
+            for (x, y) in a.per_class.iter().zip(&b.per_class) {
+                assert_eq!((x.0, x.2), (y.0, y.2));
+                assert!((x.1 - y.1).abs() < 1e-9);
+            }
+        }
+        store.close().await;
+
+        let again = Store::open(&path, century).await.unwrap();
+        assert_eq!(again.counts().await.unwrap(), (2, 6, 310));
         assert_eq!(again.node_sequences().await.unwrap()["node-a"], 42);
         again.close().await;
     }
