@@ -390,3 +390,55 @@ mod diagnose_pairs {
         }
     }
 }
+
+#[cfg(test)]
+mod diagnose_fp {
+    use super::*;
+
+    /// What the fused false positives are: class, number of sources,
+    /// existence, distance to the nearest truth.
+    /// `cargo test -p corridor-sim --release fused_fp -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn fused_fp() {
+        let site = Site::hospital_hall();
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "three-people-bed".into());
+        let run = run_local(&site, &name, 300, 1).unwrap();
+        let mut fuser = Fuser::new(FusionConfig::default());
+        let mut tally: std::collections::BTreeMap<String, usize> = Default::default();
+        let mut tp: std::collections::BTreeMap<String, usize> = Default::default();
+        for k in 0..300usize {
+            fuser.offer(run.lists[0][k].clone());
+            fuser.offer(run.lists[1][k].clone());
+            fuser.fuse(run.stamps_ns[k]);
+            let truth = &run.truth[k];
+            for o in fuser.world() {
+                let d = truth
+                    .iter()
+                    .map(|g| (g.x_m - o.state[0]).hypot(g.y_m - o.state[1]))
+                    .fold(f64::INFINITY, f64::min);
+                let e = if o.existence_probability > 0.99 {
+                    "e>.99"
+                } else if o.existence_probability > 0.9 {
+                    "e>.9"
+                } else {
+                    "e<.9"
+                };
+                let key = format!("{:?} src{} {e}", o.class, o.sources.len());
+                if d > 0.5 {
+                    let band = if d < 1.0 {
+                        "0.5-1"
+                    } else if d < 2.0 {
+                        "1-2"
+                    } else {
+                        ">2"
+                    };
+                    *tally.entry(format!("{key} d{band}")).or_default() += 1;
+                } else {
+                    *tp.entry(key).or_default() += 1;
+                }
+            }
+        }
+        println!("FP (d > 0.5 m from any truth): {tally:#?}\nnear truth: {tp:#?}");
+    }
+}
