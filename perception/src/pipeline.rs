@@ -164,6 +164,7 @@ impl LocalPipeline {
             .into_iter()
             .filter_map(|m| summarise(&map, m, sensor, &self.config))
             .collect();
+        let raw = join_low_pieces(raw, &map, sensor, &self.config);
         let candidates = absorb_bed_pieces(raw, &map, sensor, &self.config)
             .into_iter()
             .filter(|c| {
@@ -252,6 +253,67 @@ fn bed_shape(length_m: f64, width_m: f64, z_max_m: f64, large: &LargeObjectModel
         && (length_m >= large.min_length_m
             || (length_m >= large.board_min_length_m && width_m <= large.board_max_thickness_m))
 }
+
+/// Low pieces side by side are one low object: an end board that a pusher,
+/// a patient's feet or a railing cut into stretches. Candidates no taller
+/// than a bed whose centroids lie within [`LOW_PIECE_JOIN_M`] of each other
+/// join (union–find), and the union is summarised again, so a board split in
+/// three becomes one board-thin, bed-like candidate. Nobody stands that low.
+fn join_low_pieces(
+    cands: Vec<Candidate>,
+    map: &[Vec3],
+    sensor: Vec2,
+    cfg: &LocalConfig,
+) -> Vec<Candidate> {
+    let low: Vec<usize> = (0..cands.len())
+        .filter(|&i| cands[i].z_max_m <= cfg.large.max_height_m)
+        .collect();
+    if low.len() < 2 {
+        return cands;
+    }
+    let mut parent: Vec<usize> = (0..cands.len()).collect();
+    fn root(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    for (a, &i) in low.iter().enumerate() {
+        for &j in &low[a + 1..] {
+            if cands[i].centroid.distance(cands[j].centroid) <= LOW_PIECE_JOIN_M {
+                let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
+                if ri != rj {
+                    parent[ri.max(rj)] = ri.min(rj);
+                }
+            }
+        }
+    }
+    let mut groups: std::collections::BTreeMap<usize, Vec<usize>> =
+        std::collections::BTreeMap::new();
+    for i in 0..cands.len() {
+        let r = root(&mut parent, i);
+        groups.entry(r).or_default().push(i);
+    }
+    let mut cands: Vec<Option<Candidate>> = cands.into_iter().map(Some).collect();
+    let mut out = Vec::with_capacity(cands.len());
+    for (_, members) in groups {
+        if let [only] = members[..] {
+            out.extend(cands[only].take());
+            continue;
+        }
+        let points: Vec<u32> = members
+            .iter()
+            .filter_map(|&i| cands[i].take())
+            .flat_map(|c| c.point_indices)
+            .collect();
+        out.extend(summarise(map, points, sensor, cfg));
+    }
+    out
+}
+
+/// Low pieces whose centroids are this close are one object, metres.
+pub const LOW_PIECE_JOIN_M: f64 = 0.45;
 
 /// Merges low candidates lying within a bed's box into the bed.
 fn absorb_bed_pieces(
@@ -471,6 +533,44 @@ mod tests {
             got.distance(c) < 0.1,
             "bed at {c:?} yaw {yaw} seen from {s:?}: estimated {got:?}"
         );
+    }
+
+    #[test]
+    fn a_board_cut_in_three_becomes_one_bed_end_and_the_pusher_stays() {
+        let cfg = LocalConfig::default();
+        let mut map = Vec::new();
+        let mut piece = |x: f64, y0: f64, len: f64, z0: f64, z1: f64| -> Vec<u32> {
+            let start = map.len() as u32;
+            for k in 0..12 {
+                let t = f64::from(k) / 11.0;
+                map.push(Vec3::new(x + 0.01 * t, y0 + len * t, z0 + (z1 - z0) * t));
+            }
+            (start..map.len() as u32).collect()
+        };
+        // an end board across y in [-0.75, 0], cut into three by occlusion
+        let pieces = [
+            piece(11.26, -0.75, 0.15, 0.2, 0.8),
+            piece(11.26, -0.42, 0.08, 0.2, 0.8),
+            piece(11.26, -0.15, 0.15, 0.2, 0.8),
+        ];
+        let person = piece(10.72, -0.45, 0.2, 0.1, 1.8);
+        let sensor = Vec2::new(0.4, -0.6);
+        let cands: Vec<Candidate> = pieces
+            .iter()
+            .chain([&person])
+            .filter_map(|m| summarise(&map, m.clone(), sensor, &cfg))
+            .collect();
+        assert!(
+            cands[..3].iter().all(|c| !is_bed_like(c, &cfg.large)),
+            "each piece alone is not a bed"
+        );
+        let joined = join_low_pieces(cands, &map, sensor, &cfg);
+        assert_eq!(joined.len(), 2);
+        let bed = joined.iter().find(|c| c.z_max_m < 1.0).unwrap();
+        assert_eq!(bed.points, 36);
+        assert!(is_bed_like(bed, &cfg.large), "{bed:?}");
+        let p = joined.iter().find(|c| c.z_max_m > 1.5).unwrap();
+        assert_eq!(p.points, 12);
     }
 
     #[test]
