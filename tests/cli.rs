@@ -235,3 +235,70 @@ fn bench_clustering_writes_a_plot_and_timings() {
             && rows[1]["dbscan_ms"].as_f64().unwrap() > 0.0
     );
 }
+
+#[test]
+fn server_refuses_a_bad_configuration_with_the_key_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("corridor.toml");
+    std::fs::write(&config, "[server]\nfusion_hz = -3.0\n").unwrap();
+    let out = corridor()
+        .arg("server")
+        .arg("--config")
+        .arg(&config)
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("corridor.toml") && err.contains("server.fusion_hz"),
+        "{err}"
+    );
+    let missing = corridor()
+        .args(["server", "--config", "/nonexistent/corridor.toml"])
+        .output()
+        .expect("runs");
+    assert!(
+        String::from_utf8_lossy(&missing.stderr).contains("reading /nonexistent/corridor.toml")
+    );
+}
+
+#[test]
+fn eval_delay_prints_table_iii_and_writes_json_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("delay.json");
+    let out = corridor()
+        .args([
+            "eval",
+            "delay",
+            "--scenario",
+            "four-people",
+            "--delay-ms",
+            "150",
+        ])
+        .args(["--frames", "40", "-q", "--json"])
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("baseline") && text.contains("delay-aware"),
+        "{text}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for key in [
+        "scenario",
+        "delay_ms",
+        "method",
+        "precision",
+        "recall",
+        "avg_de_m",
+        "mota",
+        "idf1",
+    ] {
+        assert!(rows[0].get(key).is_some(), "{key}");
+    }
+}

@@ -515,5 +515,49 @@ async fn health_and_reflection_are_served() {
             "{service}"
         );
     }
+    // Reflection lists every corridor service, in both revisions.
+    use tonic_reflection::pb::{v1 as r1, v1alpha as r0};
+    let (tx1, rx) = mpsc::channel(1);
+    tx1.send(r1::ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(r1::server_reflection_request::MessageRequest::ListServices(
+            String::new(),
+        )),
+    })
+    .await
+    .unwrap();
+    let mut replies = r1::server_reflection_client::ServerReflectionClient::new(ch.clone())
+        .server_reflection_info(ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    let Some(r1::server_reflection_response::MessageResponse::ListServicesResponse(list)) =
+        replies.message().await.unwrap().unwrap().message_response
+    else {
+        panic!("expected a service list");
+    };
+    let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+    for service in corridor_proto::SERVICES {
+        assert!(
+            names.iter().any(|n| n == service),
+            "{service} not in {names:?}"
+        );
+    }
+    let (tx, rx) = mpsc::channel(1);
+    tx.send(r0::ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(r0::server_reflection_request::MessageRequest::ListServices(
+            String::new(),
+        )),
+    })
+    .await
+    .unwrap();
+    let mut replies = r0::server_reflection_client::ServerReflectionClient::new(ch)
+        .server_reflection_info(ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(replies.message().await.unwrap().is_some());
+    drop((tx, tx1));
     server.shutdown().await.unwrap();
 }

@@ -44,6 +44,9 @@ pub fn now_unix_ns() -> i64 {
         .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64)
 }
 
+/// How long open client streams may run on after shutdown begins.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
+
 /// Why the server could not start or stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
@@ -252,10 +255,15 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
     health
         .set_serving::<v1::occupancy_server::OccupancyServer<services::OccupancyService>>()
         .await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(corridor_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()?;
+    // Reflection in both revisions: grpcurl speaks v1, Python's
+    // grpcio-reflection still v1alpha.
+    let reflection_builder = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(corridor_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection = reflection_builder().build_v1()?;
+    let reflection_alpha = reflection_builder().build_v1alpha()?;
     let ingest = v1::edge_ingest_server::EdgeIngestServer::new(ingest::Ingest {
         shared: shared.clone(),
     })
@@ -272,11 +280,13 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
     });
 
     let mut stop = shared.shutdown.subscribe();
+    let mut stop_grace = shared.shutdown.subscribe();
     let serve_shared = shared.clone();
     let task = tokio::spawn(async move {
-        let served = tonic::transport::Server::builder()
+        let serve = tonic::transport::Server::builder()
             .add_service(health_service)
             .add_service(reflection)
+            .add_service(reflection_alpha)
             .add_service(ingest)
             .add_service(world)
             .add_service(fleet)
@@ -286,8 +296,19 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
                 async move {
                     let _ = stop.wait_for(|s| *s).await;
                 },
-            )
-            .await;
+            );
+        // Our own streams end at the signal; a client's open stream (a health
+        // watch, say) gets a grace period, then its connection is closed.
+        let served = tokio::select! {
+            r = serve => r,
+            () = async {
+                let _ = stop_grace.wait_for(|s| *s).await;
+                tokio::time::sleep(SHUTDOWN_GRACE).await;
+            } => {
+                tracing::warn!("connections still open {SHUTDOWN_GRACE:?} after shutdown: closed");
+                Ok(())
+            }
+        };
         // Serving is over: stop fusion, then drain storage.
         let _ = serve_shared.shutdown.send(true);
         if let Err(e) = fusion_task.await {
