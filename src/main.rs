@@ -151,52 +151,41 @@ struct ClusterArgs {
 #[derive(Debug, Subcommand)]
 enum EvalCommand {
     /// Local perception per scenario, node and method (the paper's Table II).
-    Local {
-        /// A scenario name, or `all`.
-        #[arg(long, default_value = "all")]
-        scenario: String,
-        /// Frames per scenario.
-        #[arg(long, default_value_t = 300)]
-        frames: u64,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Matching gate, metres.
-        #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
-        gate: f64,
-        /// Also write the rows as JSON.
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// No progress bar.
-        #[arg(long, short)]
-        quiet: bool,
-    },
+    Local(EvalArgs),
     /// Cross-node fusion under network delay, baseline vs delay-aware (the
     /// paper's Table III).
     Delay {
-        /// A scenario name, or `all`.
-        #[arg(long, default_value = "all")]
-        scenario: String,
         /// Mean one-way delays to evaluate, ms.
         #[arg(long, value_delimiter = ',', default_value = "50,100,150")]
         delay_ms: Vec<f64>,
         /// Standard deviation of the delay, ms.
         #[arg(long, default_value_t = 8.0)]
         sd_ms: f64,
-        /// Frames per scenario.
-        #[arg(long, default_value_t = 300)]
-        frames: u64,
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Matching gate, metres.
-        #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
-        gate: f64,
-        /// Also write the rows as JSON.
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// No progress bar.
-        #[arg(long, short)]
-        quiet: bool,
+        #[command(flatten)]
+        common: EvalArgs,
     },
+}
+
+/// What every evaluation takes.
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    /// A scenario name, or `all`.
+    #[arg(long, default_value = "all")]
+    scenario: String,
+    /// Frames per scenario.
+    #[arg(long, default_value_t = 300)]
+    frames: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Matching gate, metres.
+    #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
+    gate: f64,
+    /// Also write the rows as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -467,14 +456,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_cluster(&args)?;
             ExitCode::SUCCESS
         }
-        Command::Eval(EvalCommand::Local {
+        Command::Eval(EvalCommand::Local(EvalArgs {
             scenario,
             frames,
             seed,
             gate,
             json,
             quiet,
-        }) => {
+        })) => {
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
             let total = (scenarios.len() * site.nodes.len()) as u64;
@@ -500,14 +489,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             ExitCode::SUCCESS
         }
         Command::Eval(EvalCommand::Delay {
-            scenario,
             delay_ms,
             sd_ms,
-            frames,
-            seed,
-            gate,
-            json,
-            quiet,
+            common:
+                EvalArgs {
+                    scenario,
+                    frames,
+                    seed,
+                    gate,
+                    json,
+                    quiet,
+                },
         }) => {
             anyhow::ensure!(
                 delay_ms

@@ -332,66 +332,6 @@ mod diagnose {
 }
 
 #[cfg(test)]
-mod diagnose_pairs {
-    use super::*;
-
-    #[test]
-    #[ignore = "diagnostic printout"]
-    fn fused_pairs() {
-        let site = Site::hospital_hall();
-        let run = run_local(&site, "four-people", 300, 1).unwrap();
-        let mut fuser = Fuser::new(FusionConfig::default());
-        for k in 0..300usize {
-            fuser.offer(run.lists[0][k].clone());
-            fuser.offer(run.lists[1][k].clone());
-            fuser.fuse(run.stamps_ns[k]);
-            if k % 40 != 0 {
-                continue;
-            }
-            for o in fuser.world().iter().filter(|o| o.sources.len() == 2) {
-                let a = run.lists[0][k]
-                    .objects
-                    .iter()
-                    .find(|x| x.local_id == o.sources[0].1)
-                    .unwrap();
-                let b = run.lists[1][k]
-                    .objects
-                    .iter()
-                    .find(|x| x.local_id == o.sources[1].1)
-                    .unwrap();
-                let g = run.truth[k]
-                    .iter()
-                    .min_by(|p, q| {
-                        (p.x_m - o.state[0])
-                            .hypot(p.y_m - o.state[1])
-                            .total_cmp(&(q.x_m - o.state[0]).hypot(q.y_m - o.state[1]))
-                    })
-                    .unwrap();
-                let f = |s: &[f64; 5]| {
-                    format!(
-                        "({:.2},{:.2} yaw {:.2} v {:.2} w {:.2})",
-                        s[0], s[1], s[2], s[3], s[4]
-                    )
-                };
-                println!(
-                    "k {k} gt ({:.2},{:.2})\n  a {} sd {:.3},{:.3}\n  b {} sd {:.3},{:.3}\n  f {} sd {:.3}",
-                    g.x_m,
-                    g.y_m,
-                    f(&a.state),
-                    a.covariance[0][0].sqrt(),
-                    a.covariance[1][1].sqrt(),
-                    f(&b.state),
-                    b.covariance[0][0].sqrt(),
-                    b.covariance[1][1].sqrt(),
-                    f(&o.state),
-                    o.covariance[0][0].sqrt()
-                );
-            }
-        }
-    }
-}
-
-#[cfg(test)]
 mod diagnose_fp {
     use super::*;
 
