@@ -9,7 +9,7 @@ use std::time::Duration;
 use corridor_perception::fusion::NodeList;
 use corridor_proto::v1;
 use corridor_proto::v1::edge_ingest_server::EdgeIngest;
-use corridor_proto::v1::{node_message, server_message};
+use corridor_proto::v1::{NodeMessage, node_message, server_message};
 use tokio::sync::mpsc;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status, Streaming};
@@ -194,8 +194,6 @@ impl EdgeIngest for Ingest {
         )))
     }
 }
-
-use v1::NodeMessage;
 
 /// One accepted stream.
 struct NodeStream {
