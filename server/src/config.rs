@@ -226,9 +226,9 @@ impl ServerConfig {
         }
         self.fusion.validate().map_err(ConfigError::Invalid)?;
         let st = &self.storage;
-        if !(st.retention_days.is_finite() && st.retention_days > 0.0) {
+        if !(st.retention_days > 0.0 && st.retention_days <= 36_500.0) {
             return bad(format!(
-                "storage.retention_days must be a finite number > 0, not {}",
+                "storage.retention_days must be in (0, 36500], not {}",
                 st.retention_days
             ));
         }

@@ -369,7 +369,8 @@ impl NodeStream {
                         "node_capture_unix_ns must be set".into(),
                     );
                 }
-                if capture > now + future_ns || capture < now - past_ns {
+                if capture > now.saturating_add(future_ns) || capture < now.saturating_sub(past_ns)
+                {
                     return reject(
                         v1::ErrorReason::StampOutOfRange,
                         format!(
@@ -381,7 +382,7 @@ impl NodeStream {
                         ),
                     );
                 }
-                let age_s = (now - capture) as f64 * 1e-9;
+                let age_s = now.saturating_sub(capture) as f64 * 1e-9;
                 let n_objects = objects.len() as u64;
                 {
                     let mut rt = slot.lock();

@@ -21,6 +21,8 @@ pub const MAX_HORIZON_NS: i64 = 2_000_000_000;
 pub const MAX_HISTORY_SAMPLES: u32 = 100_000;
 /// ... and this many when the request says 0.
 pub const DEFAULT_HISTORY_SAMPLES: u32 = 10_000;
+/// The slowest subscription served, Hz.
+pub const MIN_SUBSCRIBE_HZ: f64 = 1.0 / 60.0;
 /// Occupancy series hold at most this many buckets.
 pub const MAX_BUCKETS: i64 = 100_000;
 
