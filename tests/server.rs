@@ -338,9 +338,16 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
         panic!("expected an IngestError");
     };
     assert_eq!(e.reason, v1::ErrorReason::StampOutOfRange as i32);
+    // Extreme stamps are refused, not overflowed.
+    let extreme = walker(1.0, i64::MAX, seq + 3);
+    node.send(node_message::Msg::ObjectList(extreme)).await;
+    let server_message::Msg::Error(e) = node.next_non_ack().await else {
+        panic!("expected an IngestError");
+    };
+    assert_eq!(e.reason, v1::ErrorReason::StampOutOfRange as i32);
     node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), seq)))
         .await;
-    seq += 2;
+    seq += 3;
     // An ack reports the duplicate and the highest contiguous sequence.
     let ack = loop {
         let m = node.rx.message().await.unwrap().unwrap().msg.unwrap();
@@ -351,7 +358,7 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
         }
     };
     assert_eq!(ack.highest_contiguous_sequence, seq);
-    assert_eq!(ack.lists_rejected, 2);
+    assert_eq!(ack.lists_rejected, 3);
 
     // A subscriber gets a stream of fresh snapshots.
     let mut sub = world
