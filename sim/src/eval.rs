@@ -684,3 +684,62 @@ mod fixtures {
         std::fs::write(path, s).unwrap();
     }
 }
+
+#[cfg(test)]
+mod id_diagnose {
+    use super::*;
+
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn id_runs_per_truth() {
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "four-people".into());
+        let n: usize = std::env::var("DIAG_NODE")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
+        let site = Site::hospital_hall();
+        let scene = Scene::build(site.clone(), ScenarioSpec::named(&name, 1).unwrap()).unwrap();
+        let renderer = Renderer::new(scene, RenderOptions::default());
+        let rig = renderer.rig(n);
+        let roi = learn_roi(&site, rig, 10, 1).unwrap();
+        let pipe = LocalPipeline {
+            geometry: rig.geometry.clone(),
+            lidar_to_map: rig.lidar_to_map,
+            roi: roi.clone(),
+            config: LocalConfig::default(),
+        };
+        let cameras = site.nodes[n].cameras();
+        let mut tracker = Tracker::new(TrackerConfig::default());
+        let mut runs: std::collections::BTreeMap<u64, Vec<(u64, u64, u64)>> = Default::default();
+        for k in 0..300 {
+            let nf = renderer.node_frame(n, k);
+            let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+            let out = pipe.process(&pts);
+            let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
+            tracker.step(renderer.time_s(k), &meas);
+            let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
+            for g in &gt {
+                let best = tracker
+                    .reported()
+                    .map(|t| (t.id, (t.state[0] - g.x_m).hypot(t.state[1] - g.y_m)))
+                    .filter(|(_, d)| *d < 0.5)
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map_or(0, |(id, _)| id);
+                let r = runs.entry(g.id).or_default();
+                match r.last_mut() {
+                    Some((id, _, end)) if *id == best && *end + 1 == k => *end = k,
+                    _ => r.push((best, k, k)),
+                }
+            }
+        }
+        for (g, r) in runs {
+            println!(
+                "truth {g}: {}",
+                r.iter()
+                    .map(|(id, a, b)| format!("{id}@{a}-{b}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+        }
+    }
+}
