@@ -302,6 +302,12 @@ fn main() -> ExitCode {
     }
 }
 
+/// Writes `value` as pretty JSON, the file named in any error.
+fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(value)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 /// Logs to stderr; `RUST_LOG` picks the level (default: info).
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
@@ -401,8 +407,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     .with_context(|| format!("writing {}", path.display()))?;
             }
             if let Some(path) = json {
-                std::fs::write(&path, serde_json::to_string_pretty(&t)? + "\n")
-                    .with_context(|| format!("writing {}", path.display()))?;
+                write_json(&path, &t)?;
             }
             ExitCode::SUCCESS
         }
@@ -419,8 +424,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let b = runtime.block_on(corridor_server::bench::run(dir.path(), samples, lists))?;
             print!("{}", b.render());
             if let Some(path) = json {
-                std::fs::write(&path, serde_json::to_string_pretty(&b)? + "\n")
-                    .with_context(|| format!("writing {}", path.display()))?;
+                write_json(&path, &b)?;
             }
             ExitCode::SUCCESS
         }
@@ -447,8 +451,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             bar.finish_and_clear();
             print!("{}", b.render());
             if let Some(path) = json {
-                std::fs::write(&path, serde_json::to_string_pretty(&b)? + "\n")
-                    .with_context(|| format!("writing {}", path.display()))?;
+                write_json(&path, &b)?;
             }
             ExitCode::SUCCESS
         }
@@ -481,10 +484,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             bar.finish_and_clear();
             print!("{}", corridor_sim::eval::render_local_table(&rows));
             if let Some(path) = json {
-                let text =
-                    serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))? + "\n";
-                std::fs::write(&path, text)
-                    .with_context(|| format!("writing {}", path.display()))?;
+                write_json(&path, &serde_json::json!({ "rows": rows }))?;
             }
             ExitCode::SUCCESS
         }
@@ -525,10 +525,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             bar.finish_and_clear();
             print!("{}", corridor_sim::eval_delay::render_delay_table(&rows));
             if let Some(path) = json {
-                let text =
-                    serde_json::to_string_pretty(&serde_json::json!({ "rows": rows }))? + "\n";
-                std::fs::write(&path, text)
-                    .with_context(|| format!("writing {}", path.display()))?;
+                write_json(&path, &serde_json::json!({ "rows": rows }))?;
             }
             ExitCode::SUCCESS
         }
@@ -734,8 +731,7 @@ fn run_metrics(args: &MetricsArgs) -> anyhow::Result<()> {
     let summary = metrics::evaluate_tables(args.gate, &read(&args.gt)?, &read(&args.hyp)?)?;
     print!("{}", metrics::render_summary(&summary, args.gate));
     if let Some(path) = &args.json {
-        let text = serde_json::to_string_pretty(&summary)? + "\n";
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        write_json(path, &summary)?;
     }
     Ok(())
 }

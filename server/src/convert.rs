@@ -211,6 +211,18 @@ pub fn default_covariance() -> Cov {
     p
 }
 
+/// The contract's `ObjectState` of a state vector.
+#[must_use]
+pub fn state_to_proto(s: &[f64; 5]) -> v1::ObjectState {
+    v1::ObjectState {
+        x_m: s[0],
+        y_m: s[1],
+        yaw_rad: s[2],
+        speed_mps: s[3],
+        yaw_rate_radps: s[4],
+    }
+}
+
 /// A world object as the contract's `TrackedObject`.
 #[must_use]
 pub fn world_object_to_proto(
@@ -227,13 +239,7 @@ pub fn world_object_to_proto(
         object_class: class_to_proto(o.class) as i32,
         class_probability: 1.0,
         existence_probability: o.existence_probability,
-        state: Some(v1::ObjectState {
-            x_m: o.state[0],
-            y_m: o.state[1],
-            yaw_rad: o.state[2],
-            speed_mps: o.state[3],
-            yaw_rate_radps: o.state[4],
-        }),
+        state: Some(state_to_proto(&o.state)),
         covariance: Some(v1::Covariance {
             row_major: o.covariance.iter().flatten().copied().collect(),
         }),

@@ -111,12 +111,12 @@ impl FusionLoop {
                         .iter()
                         .map(|o| o.sources.iter().filter_map(|(n, _)| captures.get(n)).copied().max().unwrap_or(now))
                         .collect();
-                    let level_of = objects
+                    let level_of: Vec<u32> = objects
                         .iter()
                         .map(|o| o.sources.first().and_then(|(n, _)| self.node_levels.get(*n as usize)).copied().unwrap_or(0))
                         .collect();
                     if cycle.is_multiple_of(u64::from(self.sample_every_cycles)) {
-                        self.store_samples(&objects, now);
+                        self.store_samples(&objects, &level_of, now);
                     }
                     if now.saturating_sub(last_occupancy_ns) >= occupancy_ns {
                         last_occupancy_ns = now;
@@ -150,15 +150,9 @@ impl FusionLoop {
         }
     }
 
-    fn store_samples(&self, objects: &[WorldObject], now: i64) {
+    fn store_samples(&self, objects: &[WorldObject], level_of: &[u32], now: i64) {
         let mut by_level: HashMap<u32, Vec<Sample>> = HashMap::new();
-        for o in objects {
-            let level = o
-                .sources
-                .first()
-                .and_then(|(n, _)| self.node_levels.get(*n as usize))
-                .copied()
-                .unwrap_or(0);
+        for (o, &level) in objects.iter().zip(level_of) {
             by_level.entry(level).or_default().push(Sample {
                 track_id: o.id,
                 stamp_unix_ns: now,

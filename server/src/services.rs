@@ -345,13 +345,7 @@ impl v1::world_state_server::WorldState for World {
                 .into_iter()
                 .map(|s| v1::TrackSample {
                     stamp_unix_ns: s.stamp_unix_ns,
-                    state: Some(v1::ObjectState {
-                        x_m: s.state[0],
-                        y_m: s.state[1],
-                        yaw_rad: s.state[2],
-                        speed_mps: s.state[3],
-                        yaw_rate_radps: s.state[4],
-                    }),
+                    state: Some(crate::convert::state_to_proto(&s.state)),
                     object_class: s.object_class,
                     existence_probability: s.existence_probability,
                     var_x_m2: s.var_x_m2,

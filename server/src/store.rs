@@ -200,7 +200,6 @@ pub struct Store {
     pub path: PathBuf,
     read: SqlitePool,
     writer: StoreWriter,
-    task: tokio::task::JoinHandle<()>,
 }
 
 fn options(path: &Path) -> SqliteConnectOptions {
@@ -253,7 +252,8 @@ impl Store {
             .await
             .map_err(open_err)?;
         let (tx, rx) = mpsc::channel(WRITE_QUEUE);
-        let task = tokio::spawn(writer_task(write, rx, retention));
+        // Detached: `close` waits for it through its Close message.
+        tokio::spawn(writer_task(write, rx, retention));
         Ok(Self {
             path: path.to_path_buf(),
             read,
@@ -261,7 +261,6 @@ impl Store {
                 tx,
                 dropped: std::sync::Arc::default(),
             },
-            task,
         })
     }
 
@@ -278,12 +277,6 @@ impl Store {
             let _ = rx.await;
         }
         self.read.close().await;
-    }
-
-    /// Whether the writer task has ended.
-    #[must_use]
-    pub fn is_closed(&self) -> bool {
-        self.task.is_finished()
     }
 
     /// The largest track id ever stored (0 if none), so that ids stay
