@@ -18,8 +18,12 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run the whole system live on this machine (the default command).
-    Demo,
+    /// Run the whole system live on this machine (the default command): the
+    /// server and two edge agents over gRPC on loopback, a simulated scene.
+    Demo(DemoArgs),
+    /// A sensor node: soft-triggered capture, local perception, uplink to
+    /// the server (reconnects and resends on its own).
+    Edge(EdgeArgs),
     /// List the gRPC services and methods of the corridor.v1 contract.
     Api,
     /// The center server: gRPC ingest, delay-aware fusion, world state,
@@ -41,6 +45,77 @@ enum Command {
     /// numbers: see BENCHMARKS.md).
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+#[derive(Debug, clap::Args)]
+struct DemoArgs {
+    /// Scene to simulate.
+    #[arg(long, default_value = "nine-people")]
+    scenario: String,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// The server's gRPC address (127.0.0.1:0 picks a free port).
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    grpc_addr: std::net::SocketAddr,
+    /// Where the SQLite store lives.
+    #[arg(long, default_value = "corridor-data")]
+    data_dir: PathBuf,
+    /// Add this network delay to every list (mean, ms) — see the
+    /// compensation at work in the status lines.
+    #[arg(long, default_value_t = 0.0)]
+    inject_delay_ms: f64,
+    #[arg(long, default_value_t = 0.0)]
+    inject_sd_ms: f64,
+    /// Seconds between status lines.
+    #[arg(long, default_value_t = 5.0)]
+    status_every: f64,
+}
+
+#[derive(Debug, clap::Args)]
+struct EdgeArgs {
+    /// TOML configuration (see `edge-agent/src/config.rs` for every key).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override `node.id`.
+    #[arg(long)]
+    node_id: Option<String>,
+    /// Override `node.token`.
+    #[arg(long)]
+    token: Option<String>,
+    /// Override `node.server` (e.g. http://127.0.0.1:50051).
+    #[arg(long)]
+    server: Option<String>,
+    /// Override the simulated scenario / seed / scene epoch.
+    #[arg(long)]
+    scenario: Option<String>,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long)]
+    epoch_unix_ns: Option<i64>,
+    /// Override `uplink.inject_delay_ms` / `uplink.inject_sd_ms`.
+    #[arg(long)]
+    inject_delay_ms: Option<f64>,
+    #[arg(long)]
+    inject_sd_ms: Option<f64>,
+    /// Replay this `corridor sim record` file instead of the live simulator.
+    #[arg(long)]
+    mcap: Option<PathBuf>,
+    /// With --mcap: no pacing, recorded spacing kept.
+    #[arg(long, requires = "mcap")]
+    as_fast_as_possible: bool,
+    /// With --mcap: start again at the end.
+    #[arg(long, requires = "mcap")]
+    r#loop: bool,
+    /// Detect camera boxes with this YOLOv8-layout ONNX model (ONNX Runtime
+    /// from ORT_DYLIB_PATH) instead of the simulator's detector model.
+    #[arg(long)]
+    onnx_model: Option<PathBuf>,
+    /// Stop after this many frames (once they are acknowledged).
+    #[arg(long)]
+    frames: Option<u64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -318,15 +393,139 @@ fn init_logging() {
         .try_init();
 }
 
+/// The demo's own lines are the output; logs only say what goes wrong
+/// (`RUST_LOG` overrides).
+fn init_logging_quiet() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+fn run_edge(args: EdgeArgs) -> anyhow::Result<()> {
+    use corridor_edge_agent::config::{EdgeConfig, SourceConfig};
+    let mut config = match &args.config {
+        Some(path) => EdgeConfig::load(path)?,
+        None => EdgeConfig::default(),
+    };
+    if let Some(v) = args.node_id {
+        config.node.id = v;
+    }
+    if let Some(v) = args.token {
+        config.node.token = v;
+    }
+    if let Some(v) = args.server {
+        config.node.server = v;
+    }
+    if let Some(path) = args.mcap {
+        config.source = SourceConfig::Mcap(corridor_edge_agent::config::McapSource {
+            path,
+            site: None,
+            site_node: None,
+            as_fast_as_possible: args.as_fast_as_possible,
+            looped: args.r#loop,
+        });
+    }
+    match &mut config.source {
+        SourceConfig::Sim(sim) => {
+            if let Some(v) = args.scenario {
+                sim.scenario = v;
+            }
+            if let Some(v) = args.seed {
+                sim.seed = v;
+            }
+            if let Some(v) = args.epoch_unix_ns {
+                sim.epoch_unix_ns = Some(v);
+            }
+        }
+        SourceConfig::Mcap(_) => anyhow::ensure!(
+            args.scenario.is_none() && args.seed.is_none() && args.epoch_unix_ns.is_none(),
+            "--scenario, --seed and --epoch-unix-ns are for the simulator source, not a recording"
+        ),
+    }
+    if let Some(model) = args.onnx_model {
+        config.detector = corridor_edge_agent::config::DetectorSection::Onnx {
+            model,
+            runtime: None,
+            yolo: corridor_edge_agent::detector::YoloConfig::default(),
+        };
+    }
+    if let Some(v) = args.inject_delay_ms {
+        config.uplink.inject_delay_ms = v;
+    }
+    if let Some(v) = args.inject_sd_ms {
+        config.uplink.inject_sd_ms = v;
+    }
+    config.validate()?;
+    init_logging();
+    let runtime = tokio::runtime::Runtime::new()?;
+    runtime.block_on(async move {
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        tokio::spawn(async move {
+            let _ = tokio::signal::ctrl_c().await;
+            let _ = stop_tx.send(true);
+        });
+        let stats = std::sync::Arc::new(corridor_edge_agent::AgentStats::default());
+        let result =
+            corridor_edge_agent::run(config, args.frames, std::sync::Arc::clone(&stats), stop_rx)
+                .await;
+        let c = stats.uplink.snapshot();
+        eprintln!(
+            "corridor edge: {} frames, {} lists sent ({} resent), acknowledged up to {}, dropped {} (buffer full) + {} (too old), {} reconnects",
+            stats.frames.load(std::sync::atomic::Ordering::Relaxed),
+            c.lists_sent,
+            c.lists_resent,
+            c.acked_sequence,
+            c.dropped_buffer_full,
+            c.dropped_too_old,
+            c.reconnects
+        );
+        result
+    })?;
+    Ok(())
+}
+
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
-    Ok(match cli.command.unwrap_or(Command::Demo) {
-        Command::Demo => {
-            eprintln!(
-                "corridor demo: not built yet. The live demo (server + two edge agents over \
-                 loopback gRPC) lands with issue #6. Until then, `corridor api` lists the \
-                 corridor.v1 contract."
+    let command = match cli.command {
+        Some(c) => c,
+        // no arguments: the demo with its defaults
+        None => Cli::parse_from(["corridor", "demo"])
+            .command
+            .expect("`demo` parses"),
+    };
+    Ok(match command {
+        Command::Demo(args) => {
+            init_logging_quiet();
+            let duration = match args.duration {
+                Some(d) if !(d.is_finite() && d > 0.0) => {
+                    anyhow::bail!("--duration must be a positive number of seconds")
+                }
+                d => d.map(std::time::Duration::from_secs_f64),
+            };
+            anyhow::ensure!(
+                args.status_every.is_finite() && args.status_every >= 0.1,
+                "--status-every must be at least 0.1 s"
             );
-            ExitCode::from(2)
+            let options = corridor::demo::DemoOptions {
+                scenario: args.scenario,
+                seed: args.seed,
+                duration,
+                grpc_addr: args.grpc_addr,
+                data_dir: args.data_dir,
+                inject_delay_ms: args.inject_delay_ms,
+                inject_sd_ms: args.inject_sd_ms,
+                status_every: std::time::Duration::from_secs_f64(args.status_every),
+            };
+            let runtime = tokio::runtime::Runtime::new()?;
+            let mut out = std::io::stdout();
+            runtime.block_on(corridor::demo::run(options, &mut out))?;
+            ExitCode::SUCCESS
+        }
+        Command::Edge(args) => {
+            run_edge(args)?;
+            ExitCode::SUCCESS
         }
         Command::Server(args) => {
             let mut config = match &args.config {

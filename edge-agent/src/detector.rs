@@ -65,6 +65,7 @@ pub trait Detector {
 
 /// Decoding settings of a YOLOv8 head.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct YoloConfig {
     /// Keep boxes whose best class score is at least this (the paper: 0.4).
     pub confidence: f32,

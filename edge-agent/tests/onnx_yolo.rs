@@ -30,12 +30,17 @@ fn tools() -> Option<(PathBuf, PathBuf)> {
 }
 
 fn make_model(python: &Path, dir: &Path) -> PathBuf {
-    let model = dir.join("test-yolo.onnx");
+    make_model_sized(python, dir, 64)
+}
+
+fn make_model_sized(python: &Path, dir: &Path, size: u32) -> PathBuf {
+    let model = dir.join(format!("test-yolo-{size}.onnx"));
     let script =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/crosscheck/make_yolo_onnx.py");
     let out = Command::new(python)
         .arg(script)
         .arg(&model)
+        .args(["--size", &size.to_string()])
         .output()
         .expect("python runs");
     assert!(
@@ -136,4 +141,43 @@ fn the_timing_harness_runs_real_detections() {
     assert_eq!((b.runs, seen, b.detections), (5, 5, 1));
     assert!(b.total_ms[0] >= b.inference_ms[0] && b.total_ms[1] >= b.total_ms[0]);
     assert!(b.render().contains("decode+nms"));
+}
+
+#[test]
+fn the_simulated_cameras_images_go_through_onnx_runtime() {
+    use corridor_edge_agent::config::SimSource as SimSourceConfig;
+    use corridor_edge_agent::source::SimSource;
+    use corridor_sim::detector::IMAGE_PERSON_RGB;
+    let Some((python, ort)) = tools() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let model = make_model_sized(&python, dir.path(), 640);
+    let mut det = OnnxYolo::load(Some(&ort), &model, YoloConfig::default()).expect("session");
+    let source = SimSource::new(&SimSourceConfig::default(), "node-a", 10.0, 0).unwrap();
+    let frame = source.capture(30, source.epoch_unix_ns() + 3_000_000_000);
+    let images = source.camera_images(&frame);
+    assert_eq!(images.len(), frame.cameras.len());
+    let mut people = 0;
+    for img in &images {
+        for d in det.detect(img).unwrap() {
+            if d.kind != BoxKind::Person {
+                continue;
+            }
+            people += 1;
+            // the box is centred on person-coloured pixels
+            let (cx, cy) = (
+                (d.bbox.x_min + d.bbox.x_max) / 2.0,
+                (d.bbox.y_min + d.bbox.y_max) / 2.0,
+            );
+            let (mut red, mut all) = (0, 0);
+            for y in (cy as i64 - 6).max(0)..(cy as i64 + 6).min(i64::from(img.height)) {
+                for x in (cx as i64 - 6).max(0)..(cx as i64 + 6).min(i64::from(img.width)) {
+                    let i = (y as usize * img.width as usize + x as usize) * 3;
+                    all += 1;
+                    red += usize::from(img.rgb[i..i + 3] == IMAGE_PERSON_RGB);
+                }
+            }
+            assert!(red * 2 >= all, "{d:?}: {red}/{all} person pixels");
+        }
+    }
+    assert!(people >= 2, "people seen by node-a's cameras: {people}");
 }

@@ -78,6 +78,7 @@ impl ClassModel {
 
 /// Tracker settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct TrackerConfig {
     pub person: ClassModel,
     pub bed: ClassModel,

@@ -4,11 +4,14 @@
 //! for every message that crosses a process boundary: node → server uplink,
 //! world-state queries, occupancy, fleet status, and the recorded sensor data
 //! of MCAP files. This crate only generates code from them; it holds no logic
-//! beyond small, contract-level helpers.
+//! beyond small, contract-level helpers ([`convert`]: how the algorithm
+//! types map onto the wire).
 //!
 //! Conventions (see `common.proto`): instants are `int64` nanoseconds since
 //! the Unix epoch (`*_unix_ns`), durations `int64` nanoseconds (`*_ns`),
 //! positions in the REP-105 `map` frame, SI units named in every field.
+
+pub mod convert;
 
 /// Generated messages and gRPC stubs of package `corridor.v1`.
 #[allow(

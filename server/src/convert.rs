@@ -2,7 +2,7 @@
 //! validation every incoming list goes through.
 
 use corridor_perception::fusion::{NodeObject, WorldObject};
-use corridor_perception::tracking::{Cov, N, TrackClass};
+use corridor_perception::tracking::{Cov, N};
 use corridor_proto::v1;
 
 /// The largest |x| or |y| accepted, metres (any building fits).
@@ -30,25 +30,9 @@ impl Rejection {
     }
 }
 
-#[must_use]
-pub fn class_from_proto(c: v1::ObjectClass) -> TrackClass {
-    match c {
-        v1::ObjectClass::Person => TrackClass::Person,
-        v1::ObjectClass::Bed => TrackClass::Bed,
-        v1::ObjectClass::Robot => TrackClass::Robot,
-        v1::ObjectClass::Unknown | v1::ObjectClass::Unspecified => TrackClass::Unknown,
-    }
-}
-
-#[must_use]
-pub fn class_to_proto(c: TrackClass) -> v1::ObjectClass {
-    match c {
-        TrackClass::Person => v1::ObjectClass::Person,
-        TrackClass::Bed => v1::ObjectClass::Bed,
-        TrackClass::Robot => v1::ObjectClass::Robot,
-        TrackClass::Unknown => v1::ObjectClass::Unknown,
-    }
-}
+pub use corridor_proto::convert::{
+    box_shape, class_from_proto, class_to_proto, covariance_to_proto, state_to_proto,
+};
 
 /// Checks a list's objects and converts them. Stamps and sequence numbers
 /// are the caller's (they need the node's state).
@@ -211,18 +195,6 @@ pub fn default_covariance() -> Cov {
     p
 }
 
-/// The contract's `ObjectState` of a state vector.
-#[must_use]
-pub fn state_to_proto(s: &[f64; 5]) -> v1::ObjectState {
-    v1::ObjectState {
-        x_m: s[0],
-        y_m: s[1],
-        yaw_rad: s[2],
-        speed_mps: s[3],
-        yaw_rate_radps: s[4],
-    }
-}
-
 /// A world object as the contract's `TrackedObject`.
 #[must_use]
 pub fn world_object_to_proto(
@@ -240,16 +212,8 @@ pub fn world_object_to_proto(
         class_probability: 1.0,
         existence_probability: o.existence_probability,
         state: Some(state_to_proto(&o.state)),
-        covariance: Some(v1::Covariance {
-            row_major: o.covariance.iter().flatten().copied().collect(),
-        }),
-        shape: Some(v1::Shape {
-            kind: Some(v1::shape::Kind::Box(v1::Box {
-                length_m: o.length_m,
-                width_m: o.width_m,
-                height_m: o.height_m,
-            })),
-        }),
+        covariance: Some(covariance_to_proto(&o.covariance)),
+        shape: Some(box_shape(o.length_m, o.width_m, o.height_m)),
         stamp_unix_ns,
         source_node_ids: sources,
         first_seen_unix_ns: o.first_seen_ns,

@@ -39,6 +39,9 @@ pub struct WorldView {
     pub stale: Vec<u32>,
     /// The newest counts of each zone (same order as the zones).
     pub occupancy: Vec<(i64, ClassCounts)>,
+    /// Wall time of this cycle's fusion step (prediction, association,
+    /// fusion, global ids), nanoseconds.
+    pub fuse_ns: i64,
 }
 
 /// What the task needs besides its channel.
@@ -89,7 +92,9 @@ impl FusionLoop {
                 _ = tick.tick() => {
                     cycle += 1;
                     let now = crate::now_unix_ns();
+                    let started = std::time::Instant::now();
                     self.fuser.fuse(now);
+                    let fuse_ns = i64::try_from(started.elapsed().as_nanos()).unwrap_or(i64::MAX);
                     let objects = self.fuser.world().to_vec();
                     let captures: HashMap<u32, i64> = self.fuser.nodes().collect();
                     let stale_ns = (self.fuser.config.stale_after_s * 1e9) as i64;
@@ -142,6 +147,7 @@ impl FusionLoop {
                         contributing,
                         stale,
                         occupancy: occupancy.clone(),
+                        fuse_ns,
                     };
                     world.send_replace(Arc::new(view));
                 }

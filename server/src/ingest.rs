@@ -229,7 +229,10 @@ impl NodeStream {
                     }
                 },
                 _ = ack_tick.tick() => {
-                    if unacked {
+                    // also while a gap waits to be given up: the ack after
+                    // it carries the sequences behind it
+                    let pending = self.shared.nodes[self.key as usize].lock().sequence.has_pending();
+                    if unacked || pending {
                         unacked = false;
                         if self.tx.send(Ok(self.ack())).await.is_err() {
                             break None;

@@ -36,6 +36,11 @@ use crate::occupancy::Zone;
 use crate::registry::{NodeRuntime, NodeSlot, SequenceTracker};
 use crate::store::{Store, StoreWriter, ZoneRow};
 
+/// HTTP/2 keepalive pings to every client (the edge agent's defaults
+/// match): a node whose link died is noticed within interval + timeout.
+pub const HTTP2_KEEPALIVE_INTERVAL: Duration = Duration::from_secs(10);
+pub const HTTP2_KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// Server clock, ns since the Unix epoch.
 #[must_use]
 pub fn now_unix_ns() -> i64 {
@@ -284,6 +289,8 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
     let serve_shared = shared.clone();
     let task = tokio::spawn(async move {
         let serve = tonic::transport::Server::builder()
+            .http2_keepalive_interval(Some(HTTP2_KEEPALIVE_INTERVAL))
+            .http2_keepalive_timeout(Some(HTTP2_KEEPALIVE_TIMEOUT))
             .add_service(health_service)
             .add_service(reflection)
             .add_service(reflection_alpha)

@@ -63,6 +63,13 @@ impl SequenceTracker {
         SeqVerdict::New { out_of_order }
     }
 
+    /// Whether lists above a gap wait to be settled (acks should go on until
+    /// the gap is given up).
+    #[must_use]
+    pub fn has_pending(&self) -> bool {
+        !self.pending.is_empty()
+    }
+
     /// Moves `contiguous` over what is settled, giving up gaps older than
     /// [`GAP_TIMEOUT_NS`].
     pub fn advance(&mut self, now_ns: i64) {

@@ -30,6 +30,18 @@ impl BoxClass {
             Self::Robot => v1::DetectionClass::Robot,
         }
     }
+
+    /// The class of a recorded detection; `None` for unspecified or unknown values.
+    #[must_use]
+    pub fn from_proto(c: i32) -> Option<Self> {
+        match v1::DetectionClass::try_from(c).ok()? {
+            v1::DetectionClass::Person => Some(Self::Person),
+            v1::DetectionClass::Foot => Some(Self::Foot),
+            v1::DetectionClass::Bed => Some(Self::Bed),
+            v1::DetectionClass::Robot => Some(Self::Robot),
+            v1::DetectionClass::Unspecified => None,
+        }
+    }
 }
 
 /// One simulated detection.
@@ -127,6 +139,67 @@ fn project_box(camera: &Camera, pts: &[Vec3; 8], owner: u32) -> Option<Projected
         depth_m: depth,
         owner,
     })
+}
+
+/// Colours of the flat-shaded camera image ([`render_image`]): each class in
+/// its own channel, so a detector trained on them (or the generated test
+/// model, which reads one class per channel) can find it.
+pub const IMAGE_BACKGROUND_RGB: [u8; 3] = [100, 100, 100];
+pub const IMAGE_PERSON_RGB: [u8; 3] = [230, 40, 40];
+pub const IMAGE_FOOT_RGB: [u8; 3] = [40, 230, 40];
+pub const IMAGE_BED_RGB: [u8; 3] = [40, 40, 230];
+pub const IMAGE_ROBOT_RGB: [u8; 3] = [200, 200, 40];
+pub const IMAGE_PILLAR_RGB: [u8; 3] = [80, 80, 80];
+
+/// A flat-shaded picture of what `camera` sees: every actor's box (and each
+/// person's feet) filled in its class colour, pillars in grey, nearest on
+/// top, over a grey background. `(width, height, rgb)`, row-major RGB8. An
+/// image source for image detectors (the ONNX path); the simulator's own
+/// detector model ([`detect`]) needs none.
+#[must_use]
+pub fn render_image(camera: &Camera, site: &Site, states: &[ActorState]) -> (u32, u32, Vec<u8>) {
+    let (w, h) = (camera.intrinsics.width_px, camera.intrinsics.height_px);
+    let mut rgb: Vec<u8> = IMAGE_BACKGROUND_RGB.repeat(w as usize * h as usize);
+    // (depth, box, colour); a person's feet sort just in front of them
+    let mut shapes: Vec<(f64, [f64; 4], [u8; 3])> = Vec::new();
+    for s in states {
+        let (colour, hl, hw) = match s.class {
+            ActorClass::Person => (IMAGE_PERSON_RGB, 0.25, 0.25),
+            ActorClass::Bed => (IMAGE_BED_RGB, s.length_m / 2.0, s.width_m / 2.0),
+            ActorClass::Robot => (IMAGE_ROBOT_RGB, s.length_m / 2.0, s.width_m / 2.0),
+        };
+        let body = corners(s.position, s.yaw_rad, hl, hw, 0.0, s.height_m);
+        let Some(p) = project_box(camera, &body, s.id) else {
+            continue;
+        };
+        shapes.push((p.depth_m, p.box_px, colour));
+        for foot in &s.feet {
+            let c = corners(*foot, s.yaw_rad, 0.13, 0.06, 0.0, 0.12);
+            if let Some(f) = project_box(camera, &c, s.id) {
+                shapes.push((p.depth_m - 1e-3, f.box_px, IMAGE_FOOT_RGB));
+            }
+        }
+    }
+    for pillar in &site.pillars {
+        let c = Vec2::new(pillar.center[0], pillar.center[1]);
+        let r = pillar.radius_m;
+        if let Some(p) = project_box(camera, &corners(c, 0.0, r, r, 0.0, pillar.height_m), 0) {
+            shapes.push((p.depth_m, p.box_px, IMAGE_PILLAR_RGB));
+        }
+    }
+    shapes.sort_by(|a, b| b.0.total_cmp(&a.0)); // far first
+    for (_, b, colour) in shapes {
+        let c = clip(&b, f64::from(w), f64::from(h));
+        let (x0, y0) = (c[0].max(0.0) as usize, c[1].max(0.0) as usize);
+        let (x1, y1) = (c[2].max(0.0) as usize, c[3].max(0.0) as usize);
+        for y in y0..y1.min(h as usize) {
+            let row = y * w as usize * 3;
+            for x in x0..x1.min(w as usize) {
+                rgb[row + x * 3..row + x * 3 + 3].copy_from_slice(&colour);
+            }
+        }
+    }
+    (w, h, rgb)
 }
 
 fn area(b: &[f64; 4]) -> f64 {

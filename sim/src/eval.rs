@@ -266,6 +266,21 @@ pub fn camera_classes(
     best.into_iter().map(|b| b.map(|(c, _)| c)).collect()
 }
 
+/// Returns per ground-truth id that pass the node's ROI.
+fn returns_in_roi(
+    roi: &Roi,
+    rig: &LidarRig,
+    points: &[LidarPoint],
+) -> std::collections::HashMap<u32, usize> {
+    let mut count = std::collections::HashMap::<u32, usize>::new();
+    for p in points {
+        if p.ground_truth_id != 0 && roi.keep(rig.lidar_to_map.apply(lidar_xyz(p))) {
+            *count.entry(p.ground_truth_id).or_insert(0) += 1;
+        }
+    }
+    count
+}
+
 /// Ground-truth objects with at least [`MIN_VISIBLE_RETURNS`] returns in the
 /// node's ROI.
 pub(crate) fn visible_ground_truth(
@@ -275,16 +290,39 @@ pub(crate) fn visible_ground_truth(
     points: &[LidarPoint],
     k: u64,
 ) -> Vec<Labeled> {
-    let mut count = std::collections::HashMap::<u32, usize>::new();
-    for p in points {
-        if p.ground_truth_id != 0 && roi.keep(rig.lidar_to_map.apply(lidar_xyz(p))) {
-            *count.entry(p.ground_truth_id).or_insert(0) += 1;
-        }
-    }
+    let count = returns_in_roi(roi, rig, points);
     renderer
         .ground_truth(k)
         .iter()
         .filter(|a| count.get(&a.id).copied().unwrap_or(0) >= MIN_VISIBLE_RETURNS)
+        .map(|a| Labeled {
+            id: u64::from(a.id),
+            x_m: a.position.x,
+            y_m: a.position.y,
+        })
+        .collect()
+}
+
+/// Ground truth at the instant `stamp_unix_ns` that at least one node sees
+/// (≥ [`MIN_VISIBLE_RETURNS`] returns in its ROI; `rois` by node): what a
+/// live system's fused world should hold then. `k` draws the scan noise.
+#[must_use]
+pub fn visible_at(renderer: &Renderer, rois: &[Roi], k: u64, stamp_unix_ns: i64) -> Vec<Labeled> {
+    let mut seen = std::collections::HashSet::new();
+    for (n, roi) in rois.iter().enumerate() {
+        let frame = renderer.node_frame_at(n, k, stamp_unix_ns);
+        for (id, c) in returns_in_roi(roi, renderer.rig(n), &frame.points) {
+            if c >= MIN_VISIBLE_RETURNS {
+                seen.insert(id);
+            }
+        }
+    }
+    let t_s = (stamp_unix_ns - renderer.options.start_unix_ns) as f64 * 1e-9;
+    renderer
+        .scene
+        .states_at(t_s)
+        .iter()
+        .filter(|a| seen.contains(&a.id))
         .map(|a| Labeled {
             id: u64::from(a.id),
             x_m: a.position.x,

@@ -211,8 +211,8 @@ pub fn to_point_cloud(
         z_m: points.iter().map(|p| p.z_m).collect(),
         intensity: points.iter().map(|p| p.intensity).collect(),
         ring: points.iter().map(|p| u32::from(p.ring)).collect(),
-        azimuth_rad: Vec::new(),
-        range_m: Vec::new(),
+        azimuth_rad: points.iter().map(|p| p.azimuth_rad).collect(),
+        range_m: points.iter().map(|p| p.range_m).collect(),
         ground_truth_id: if with_ground_truth {
             points.iter().map(|p| p.ground_truth_id).collect()
         } else {

@@ -18,8 +18,11 @@ use std::io::{Seek, Write};
 
 use prost::Message as _;
 
-use crate::lidar::to_point_cloud;
-use crate::render::{Renderer, to_ground_truth_frame};
+use corridor_proto::v1;
+
+use crate::detector::{BoxClass, SimDetection};
+use crate::lidar::{LidarPoint, to_point_cloud};
+use crate::render::{CameraFrame, NodeFrame, Renderer, to_ground_truth_frame};
 
 /// Name of the metadata record describing the scenario.
 pub const SCENARIO_METADATA: &str = "corridor.scenario";
@@ -49,6 +52,10 @@ pub enum RecordError {
     Mcap(#[from] mcap::McapError),
     #[error("the file is not a readable MCAP recording: {0}")]
     NotMcap(String),
+    #[error("the recording has no node `{node}` (its nodes: {known})")]
+    UnknownNode { node: String, known: String },
+    #[error("message on {topic}: {message}")]
+    Decode { topic: String, message: String },
 }
 
 /// What a recording holds.
@@ -338,5 +345,184 @@ impl std::fmt::Display for McapInfo {
             )?;
         }
         Ok(())
+    }
+}
+
+/// The returns of a recorded scan. Azimuth and range, when the recording
+/// leaves them out, are computed from the position.
+///
+/// # Errors
+/// When the per-point arrays differ in length.
+pub fn points_from_cloud(pc: &v1::PointCloud) -> Result<Vec<LidarPoint>, String> {
+    let n = pc.x_m.len();
+    if pc.y_m.len() != n || pc.z_m.len() != n || pc.ring.len() != n {
+        return Err(format!(
+            "x/y/z/ring arrays differ in length ({n}, {}, {}, {})",
+            pc.y_m.len(),
+            pc.z_m.len(),
+            pc.ring.len()
+        ));
+    }
+    let optional = |v: &[f32], name: &str| -> Result<bool, String> {
+        match v.len() {
+            0 => Ok(false),
+            l if l == n => Ok(true),
+            l => Err(format!("{name} has {l} values for {n} points")),
+        }
+    };
+    let (has_i, has_az, has_r) = (
+        optional(&pc.intensity, "intensity")?,
+        optional(&pc.azimuth_rad, "azimuth_rad")?,
+        optional(&pc.range_m, "range_m")?,
+    );
+    if !(pc.ground_truth_id.is_empty() || pc.ground_truth_id.len() == n) {
+        return Err("ground_truth_id length differs from the points'".into());
+    }
+    Ok((0..n)
+        .map(|i| {
+            let (x, y, z) = (pc.x_m[i], pc.y_m[i], pc.z_m[i]);
+            LidarPoint {
+                x_m: x,
+                y_m: y,
+                z_m: z,
+                intensity: if has_i { pc.intensity[i] } else { 0.0 },
+                ring: u16::try_from(pc.ring[i]).unwrap_or(u16::MAX),
+                azimuth_rad: if has_az {
+                    pc.azimuth_rad[i]
+                } else {
+                    y.atan2(x).rem_euclid(std::f32::consts::TAU)
+                },
+                range_m: if has_r {
+                    pc.range_m[i]
+                } else {
+                    (x * x + y * y + z * z).sqrt()
+                },
+                ground_truth_id: pc.ground_truth_id.get(i).copied().unwrap_or(0),
+            }
+        })
+        .collect())
+}
+
+fn detections_from_frame(df: &v1::DetectionFrame) -> Vec<SimDetection> {
+    df.detections
+        .iter()
+        .filter_map(|d| {
+            let b = d.r#box?;
+            Some(SimDetection {
+                class: BoxClass::from_proto(d.detection_class)?,
+                score: d.score,
+                box_px: [b.x_min_px, b.y_min_px, b.x_max_px, b.y_max_px],
+                ground_truth_id: d.ground_truth_id,
+            })
+        })
+        .collect()
+}
+
+/// One node's frames of a recording, in order, as `corridor sim record`
+/// wrote them (scan first, then its cameras' detections).
+///
+/// # Errors
+/// Not an MCAP file, no such node, or a message that does not decode.
+pub fn node_frames(
+    bytes: &[u8],
+    node_id: &str,
+    mut each: impl FnMut(NodeFrame) -> bool,
+) -> Result<(), RecordError> {
+    let not_mcap = |e: mcap::McapError| RecordError::NotMcap(e.to_string());
+    let lidar = lidar_topic(node_id);
+    let det_prefix = format!("/{node_id}/");
+    let mut current: Option<NodeFrame> = None;
+    let mut seen_node = false;
+    for m in mcap::MessageStream::new(bytes).map_err(not_mcap)? {
+        let m = m.map_err(not_mcap)?;
+        let topic = &m.channel.topic;
+        let decode = |e: prost::DecodeError| RecordError::Decode {
+            topic: topic.clone(),
+            message: e.to_string(),
+        };
+        if *topic == lidar {
+            seen_node = true;
+            let pc = v1::PointCloud::decode(&m.data[..]).map_err(decode)?;
+            let points = points_from_cloud(&pc).map_err(|message| RecordError::Decode {
+                topic: topic.clone(),
+                message,
+            })?;
+            if let Some(done) = current.take()
+                && !each(done)
+            {
+                return Ok(());
+            }
+            current = Some(NodeFrame {
+                node_id: node_id.to_owned(),
+                capture_unix_ns: pc.node_capture_unix_ns,
+                points,
+                cameras: Vec::new(),
+            });
+        } else if topic.starts_with(&det_prefix) && topic.ends_with("/detections") {
+            let df = v1::DetectionFrame::decode(&m.data[..]).map_err(decode)?;
+            if let Some(f) = current.as_mut() {
+                f.cameras.push(CameraFrame {
+                    camera_id: df.camera_id.clone(),
+                    capture_unix_ns: df.node_capture_unix_ns,
+                    detections: detections_from_frame(&df),
+                });
+            }
+        }
+    }
+    if !seen_node {
+        let known = info(bytes)?
+            .metadata
+            .get(SCENARIO_METADATA)
+            .and_then(|m| m.get("nodes").cloned())
+            .unwrap_or_default();
+        return Err(RecordError::UnknownNode {
+            node: node_id.to_owned(),
+            known,
+        });
+    }
+    if let Some(done) = current {
+        each(done);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::RenderOptions;
+    use crate::scenario::{ScenarioSpec, Scene};
+    use crate::site::Site;
+
+    #[test]
+    fn a_node_reads_back_exactly_what_was_recorded() {
+        let scene = Scene::build(
+            Site::hospital_hall(),
+            ScenarioSpec::named("four-people", 3).unwrap(),
+        )
+        .unwrap();
+        let renderer = Renderer::new(scene, RenderOptions::default());
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        record(&renderer, 4, &mut bytes, |_| {}).unwrap();
+        let bytes = bytes.into_inner();
+        let mut got = Vec::new();
+        node_frames(&bytes, "node-b", |f| {
+            got.push(f);
+            true
+        })
+        .unwrap();
+        assert_eq!(got.len(), 4);
+        for (k, f) in got.iter().enumerate() {
+            assert_eq!(*f, renderer.node_frame(1, k as u64), "frame {k}");
+        }
+        // stopping early, and an unknown node
+        let mut n = 0;
+        node_frames(&bytes, "node-a", |_| {
+            n += 1;
+            n < 2
+        })
+        .unwrap();
+        assert_eq!(n, 2);
+        let e = node_frames(&bytes, "node-z", |_| true).unwrap_err();
+        assert!(e.to_string().contains("node-a,node-b"), "{e}");
     }
 }

@@ -112,9 +112,18 @@ impl Renderer {
     /// One node's capture at frame `k`.
     #[must_use]
     pub fn node_frame(&self, node: usize, k: u64) -> NodeFrame {
+        self.node_frame_at(node, k, self.stamp_unix_ns(k))
+    }
+
+    /// One node's capture at the instant `stamp_unix_ns` (scene time counts
+    /// from `options.start_unix_ns`), its noise drawn for frame number `k`:
+    /// live sources that trigger at k·period of the clock render here, and
+    /// every node asked for the same instant sees the same world.
+    #[must_use]
+    pub fn node_frame_at(&self, node: usize, k: u64, stamp_unix_ns: i64) -> NodeFrame {
         let seed = self.scene.spec.seed;
-        let t = self.time_s(k);
-        let stamp = self.stamp_unix_ns(k);
+        let stamp = stamp_unix_ns;
+        let t = (stamp - self.options.start_unix_ns) as f64 * 1e-9;
         let parts = self.scene.parts_at(t);
         let mut rng = Rng::derive(seed, &[1, node as u64, k]);
         let points = self.rigs[node].scan(&parts, &self.options.noise, &mut rng);

@@ -1,0 +1,313 @@
+//! One edge agent: soft trigger → capture → local perception → uplink.
+//! The capture and perception run on their own thread (CPU work, paced by the
+//! node clock); the uplink is async.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use corridor_proto::v1;
+use tokio::sync::{mpsc, watch};
+
+use crate::config::{DetectorSection, EdgeConfig, SourceConfig};
+use crate::detector::{Detector as _, OnnxYolo};
+use crate::pipeline::{NodePipeline, PipelineError, StageTimes};
+use corridor_sim::detector::{BoxClass, SimDetection};
+use corridor_sim::render::NodeFrame;
+
+use crate::source::{ReplaySource, SimSource, SourceError, restamp};
+use crate::trigger::{SoftTrigger, node_now_ns};
+use crate::uplink::{Uplink, UplinkError, UplinkStats, delay_line};
+
+/// Why an agent stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+    #[error(transparent)]
+    Uplink(#[from] UplinkError),
+    #[error("the capture thread failed: {0}")]
+    Capture(String),
+    #[error("detector: {0}")]
+    Detector(crate::detector::DetectorError),
+}
+
+/// What an agent has done so far, readable while it runs.
+#[derive(Debug, Default)]
+pub struct AgentStats {
+    pub uplink: Arc<UplinkStats>,
+    /// Frames captured and processed.
+    pub frames: AtomicU64,
+    /// Trigger instants missed because the previous frame ran late.
+    pub frames_skipped: AtomicU64,
+    /// Objects in the latest list.
+    pub objects: AtomicU64,
+    /// Stage times of the latest frame.
+    pub times: Mutex<StageTimes>,
+    /// The trigger index (frame number) of the latest frame.
+    pub last_frame_index: AtomicU64,
+}
+
+/// Runs an agent until `shutdown` turns true (or, with `frames`, after that
+/// many frames once their lists are acknowledged).
+///
+/// # Errors
+/// The source or pipeline cannot start, or the server refuses the node.
+pub async fn run(
+    config: EdgeConfig,
+    max_frames: Option<u64>,
+    stats: Arc<AgentStats>,
+    shutdown: watch::Receiver<bool>,
+) -> Result<(), AgentError> {
+    let period_ns = config.period_ns();
+    let perception = config.perception.clone();
+    let (frames, pipeline) = match &config.source {
+        SourceConfig::Sim(sim) => {
+            let detector = match &config.detector {
+                DetectorSection::Sim => None,
+                DetectorSection::Onnx {
+                    model,
+                    runtime,
+                    yolo,
+                } => Some(
+                    OnnxYolo::load(runtime.as_deref(), model, yolo.clone())
+                        .map_err(AgentError::Detector)?,
+                ),
+            };
+            let source =
+                SimSource::new(sim, &config.node.id, config.trigger.rate_hz, node_now_ns())?;
+            tracing::info!(node = %config.node.id, scene_epoch_unix_ns = source.epoch_unix_ns(), "simulated scene");
+            tokio::task::spawn_blocking(move || {
+                NodePipeline::for_sim(&source, &perception)
+                    .map(|p| (Frames::Sim(Box::new(source), detector), p))
+            })
+            .await
+            .map_err(|e| AgentError::Capture(e.to_string()))??
+        }
+        SourceConfig::Mcap(mcap) => {
+            let replay = ReplaySource::open(mcap, &config.node.id)?;
+            let recorded_period = (1e9 / replay.rate_hz).round() as i64;
+            if !mcap.as_fast_as_possible && recorded_period != period_ns {
+                return Err(AgentError::Source(SourceError::Recording {
+                    path: mcap.path.display().to_string(),
+                    message: format!(
+                        "recorded at {} Hz, but trigger.rate_hz is {} (real-time replay plays one frame per trigger)",
+                        replay.rate_hz, config.trigger.rate_hz
+                    ),
+                }));
+            }
+            let afap = mcap.as_fast_as_possible;
+            // as fast as possible: recorded spacing, the last frame stamped now
+            let shift_ns = node_now_ns() - replay.span_unix_ns.1;
+            let epoch = if afap {
+                shift_ns + replay.span_unix_ns.0
+            } else {
+                0
+            };
+            tokio::task::spawn_blocking(move || {
+                NodePipeline::for_site(
+                    replay.site(),
+                    replay.node_index(),
+                    replay.seed(),
+                    epoch,
+                    &perception,
+                )
+                .map(|p| {
+                    let frames = if afap {
+                        Frames::ReplayFast { replay, shift_ns }
+                    } else {
+                        Frames::Replay(replay)
+                    };
+                    (frames, p)
+                })
+            })
+            .await
+            .map_err(|e| AgentError::Capture(e.to_string()))??
+        }
+    };
+    tracing::info!(node = %config.node.id, "agent ready");
+
+    let (list_tx, list_rx) = mpsc::channel::<v1::ObjectList>(64);
+    let stop = Arc::new(AtomicBool::new(false));
+    let trigger = SoftTrigger::new(config.period_ns());
+    let capture = {
+        let stats = Arc::clone(&stats);
+        let stop = Arc::clone(&stop);
+        std::thread::Builder::new()
+            .name(format!("capture-{}", config.node.id))
+            .spawn(move || {
+                capture_loop(
+                    frames, pipeline, trigger, max_frames, &list_tx, &stats, &stop,
+                )
+            })
+            .map_err(|e| AgentError::Capture(e.to_string()))?
+    };
+    let uplink_rx = if config.uplink.inject_delay_ms > 0.0 || config.uplink.inject_sd_ms > 0.0 {
+        let (tx, rx) = mpsc::channel(256);
+        tokio::spawn(delay_line(
+            list_rx,
+            tx,
+            config.uplink.inject_delay_ms,
+            config.uplink.inject_sd_ms,
+            node_now_ns() as u64,
+        ));
+        rx
+    } else {
+        list_rx
+    };
+    let uplink = Uplink {
+        node_id: config.node.id.clone(),
+        token: config.node.token.clone(),
+        server: config.node.server.clone(),
+        config: config.uplink.clone(),
+        software_version: format!("corridor-edge {}", env!("CARGO_PKG_VERSION")),
+    };
+    let result = uplink
+        .run(uplink_rx, Arc::clone(&stats.uplink), shutdown)
+        .await;
+    stop.store(true, Relaxed);
+    let _ = tokio::task::spawn_blocking(move || capture.join()).await;
+    result.map_err(AgentError::from)
+}
+
+/// The frames an agent captures.
+#[derive(Debug)]
+enum Frames {
+    /// The live simulator; with an image detector, its boxes replace the
+    /// simulator's detections.
+    Sim(Box<SimSource>, Option<OnnxYolo>),
+    /// Real time: one recorded frame per trigger, stamped with it.
+    Replay(ReplaySource),
+    /// As fast as possible: recorded stamps + `shift_ns`.
+    ReplayFast { replay: ReplaySource, shift_ns: i64 },
+}
+
+impl Frames {
+    /// The next frame, its trigger index and capture instant; `None` at the
+    /// end of a recording. Skipped trigger instants are counted.
+    fn next(
+        &mut self,
+        trigger: SoftTrigger,
+        last_k: Option<u64>,
+        stats: &AgentStats,
+    ) -> Option<(u64, i64, NodeFrame, f64)> {
+        let paced = |stats: &AgentStats| {
+            let (k, at) = trigger.next_after(node_now_ns());
+            if let Some(prev) = last_k
+                && k > prev + 1
+            {
+                stats.frames_skipped.fetch_add(k - prev - 1, Relaxed);
+            }
+            trigger.sleep_until(k);
+            (k, at)
+        };
+        match self {
+            Self::Sim(source, detector) => {
+                let (k, at) = paced(stats);
+                let mut frame = {
+                    let _span = tracing::debug_span!("capture", k).entered();
+                    source.capture(k, at)
+                };
+                let mut detector_ms = 0.0;
+                if let Some(yolo) = detector {
+                    let _span = tracing::debug_span!("detector", k).entered();
+                    let images = source.camera_images(&frame);
+                    let t0 = Instant::now();
+                    for (shot, image) in frame.cameras.iter_mut().zip(&images) {
+                        shot.detections = match yolo.detect(image) {
+                            Ok(d) => d.iter().map(to_sim_detection).collect(),
+                            Err(e) => {
+                                tracing::warn!(camera = %shot.camera_id, "detector: {e}");
+                                Vec::new()
+                            }
+                        };
+                    }
+                    detector_ms = t0.elapsed().as_secs_f64() * 1e3;
+                }
+                Some((k, at, frame, detector_ms))
+            }
+            Self::Replay(replay) => {
+                let (k, at) = paced(stats);
+                let mut frame = replay.next_frame()?;
+                restamp(&mut frame, at);
+                Some((k, at, frame, 0.0))
+            }
+            Self::ReplayFast { replay, shift_ns } => {
+                let mut frame = replay.next_frame()?;
+                let at = frame.capture_unix_ns + *shift_ns;
+                restamp(&mut frame, at);
+                let k = at.div_euclid(trigger.period_ns()).max(0) as u64;
+                // two frames in one trigger period keep distinct sequences
+                let k = last_k.map_or(k, |prev| k.max(prev + 1));
+                Some((k, at, frame, 0.0))
+            }
+        }
+    }
+}
+
+fn capture_loop(
+    mut frames: Frames,
+    mut pipeline: NodePipeline,
+    trigger: SoftTrigger,
+    max_frames: Option<u64>,
+    lists: &mpsc::Sender<v1::ObjectList>,
+    stats: &AgentStats,
+    stop: &AtomicBool,
+) {
+    let mut done = 0_u64;
+    let mut last_k: Option<u64> = None;
+    while !stop.load(Relaxed) && max_frames.is_none_or(|f| done < f) {
+        let t0 = Instant::now();
+        let Some((k, at, frame, detector_ms)) = frames.next(trigger, last_k, stats) else {
+            tracing::info!("end of the recording");
+            return;
+        };
+        let before = StageTimes {
+            capture_ms: t0.elapsed().as_secs_f64() * 1e3 - detector_ms,
+            detector_ms,
+            ..StageTimes::default()
+        };
+        let out = {
+            let _span = tracing::debug_span!("perception", k).entered();
+            pipeline.process(&frame, before)
+        };
+        let list = v1::ObjectList {
+            sequence: 0, // the uplink numbers the lists
+            node_capture_unix_ns: at,
+            node_send_unix_ns: 0,
+            frame_id: "map".into(),
+            processing_ns: node_now_ns() - at,
+            frame_index: k,
+            objects: out.objects,
+        };
+        stats.objects.store(list.objects.len() as u64, Relaxed);
+        if let Ok(mut t) = stats.times.lock() {
+            *t = out.times;
+        }
+        stats.last_frame_index.store(k, Relaxed);
+        stats.frames.fetch_add(1, Relaxed);
+        last_k = Some(k);
+        done += 1;
+        if lists.blocking_send(list).is_err() {
+            return; // the uplink ended
+        }
+    }
+}
+
+/// An image detector's box as the camera fusion takes the simulator's.
+fn to_sim_detection(d: &corridor_perception::camera_fusion::Detection) -> SimDetection {
+    use corridor_perception::camera_fusion::BoxKind;
+    SimDetection {
+        class: match d.kind {
+            BoxKind::Person => BoxClass::Person,
+            BoxKind::Foot => BoxClass::Foot,
+            BoxKind::Bed => BoxClass::Bed,
+            BoxKind::Robot => BoxClass::Robot,
+        },
+        score: d.score,
+        box_px: [d.bbox.x_min, d.bbox.y_min, d.bbox.x_max, d.bbox.y_max],
+        ground_truth_id: 0,
+    }
+}

@@ -1,0 +1,388 @@
+//! The node's configuration (`corridor edge --config node.toml`): who it is,
+//! where the server is, what it senses and how it perceives and uplinks.
+//! Every key has a default; unknown keys are errors that name the key.
+//!
+//! ```toml
+//! [node]
+//! id = "node-a"
+//! token = "node-a-secret"
+//! server = "http://127.0.0.1:50051"
+//!
+//! [source]            # the live simulator
+//! kind = "sim"
+//! scenario = "nine-people"
+//! seed = 1
+//! # epoch_unix_ns = 0  # scene time 0; default: 00:00 UTC of today, so
+//! #                    # agents started apart still see the same world
+//! # or a recording:    kind = "mcap", path = "scene.mcap",
+//! #                    as_fast_as_possible = false, loop = false
+//!
+//! [trigger]
+//! rate_hz = 10.0
+//!
+//! [uplink]
+//! buffer_lists = 300
+//! max_list_age_s = 5.0
+//! inject_delay_ms = 0.0
+//! inject_sd_ms = 0.0
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use corridor_perception::pipeline::LocalConfig;
+use corridor_perception::tracking::TrackerConfig;
+use serde::Deserialize;
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Parse(String),
+    #[error("`{key}`: {message}")]
+    Invalid { key: &'static str, message: String },
+}
+
+/// The whole node configuration.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EdgeConfig {
+    pub node: NodeSection,
+    pub source: SourceConfig,
+    pub trigger: TriggerSection,
+    pub perception: PerceptionSection,
+    pub detector: DetectorSection,
+    pub uplink: UplinkSection,
+}
+
+/// `[detector]`: where the camera boxes come from.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum DetectorSection {
+    /// The simulator's detector model (no images, no ONNX Runtime).
+    #[default]
+    Sim,
+    /// A YOLOv8-layout ONNX model run by ONNX Runtime on each camera image
+    /// (the live simulator renders flat-shaded images for it).
+    Onnx {
+        model: PathBuf,
+        /// `libonnxruntime.so`; default: `ORT_DYLIB_PATH`.
+        #[serde(default)]
+        runtime: Option<PathBuf>,
+        /// Confidence, NMS IoU, class mapping (default: person, foot, bed).
+        #[serde(default)]
+        yolo: crate::detector::YoloConfig,
+    },
+}
+
+/// `[node]`: identity and server.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NodeSection {
+    /// The node id the server's config knows (also the site node simulated).
+    pub id: String,
+    /// The node's token (as in the server's `[[node]]` entry).
+    pub token: String,
+    /// The server's gRPC endpoint.
+    pub server: String,
+}
+
+impl Default for NodeSection {
+    fn default() -> Self {
+        Self {
+            id: "node-a".into(),
+            token: String::new(),
+            server: "http://127.0.0.1:50051".into(),
+        }
+    }
+}
+
+/// `[source]`: where frames come from.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum SourceConfig {
+    /// The simulator, rendered live at the trigger instants.
+    Sim(SimSource),
+    /// A `corridor sim record` file, replayed.
+    Mcap(McapSource),
+}
+
+impl Default for SourceConfig {
+    fn default() -> Self {
+        Self::Sim(SimSource::default())
+    }
+}
+
+/// The live simulated scene. Agents with the same scenario, seed and epoch
+/// see the same world at the same instants.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSource {
+    pub scenario: String,
+    pub seed: u64,
+    /// Site description (YAML/JSON as `corridor sim site`); default: the
+    /// built-in hospital hall.
+    pub site: Option<PathBuf>,
+    /// The instant of scene time 0. Default: 00:00 UTC of the day the agent
+    /// starts.
+    pub epoch_unix_ns: Option<i64>,
+    /// Which of the site's nodes this agent is; default: `node.id`.
+    pub site_node: Option<String>,
+}
+
+impl Default for SimSource {
+    fn default() -> Self {
+        Self {
+            scenario: "nine-people".into(),
+            seed: 1,
+            site: None,
+            epoch_unix_ns: None,
+            site_node: None,
+        }
+    }
+}
+
+/// A recording replayed: in real time, one frame per trigger instant and
+/// stamped with it (the recording's rate must be the trigger's); or as fast
+/// as possible, keeping the recorded spacing, stamped so the last frame is
+/// the start instant.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct McapSource {
+    pub path: PathBuf,
+    /// The site it was recorded in (sensor mounting, cameras, walls for the
+    /// learned ROI); default: the built-in hospital hall.
+    #[serde(default)]
+    pub site: Option<PathBuf>,
+    /// Which of the recording's nodes this agent is; default: `node.id`.
+    #[serde(default)]
+    pub site_node: Option<String>,
+    #[serde(default)]
+    pub as_fast_as_possible: bool,
+    /// Start again at the end (real time only).
+    #[serde(default, rename = "loop")]
+    pub looped: bool,
+}
+
+/// `[trigger]`: the soft trigger.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TriggerSection {
+    /// Frames at k / rate_hz seconds of the node clock.
+    pub rate_hz: f64,
+}
+
+impl Default for TriggerSection {
+    fn default() -> Self {
+        Self { rate_hz: 10.0 }
+    }
+}
+
+/// `[perception]`: local perception settings.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerceptionSection {
+    /// ROI: a map_server YAML (mask image beside it), or learned from
+    /// `roi_learn_frames` scans of the empty scene when absent (sim only).
+    pub roi_map: Option<PathBuf>,
+    pub roi_learn_frames: u64,
+    pub local: LocalConfig,
+    pub tracker: TrackerConfig,
+}
+
+impl Default for PerceptionSection {
+    fn default() -> Self {
+        Self {
+            roi_map: None,
+            roi_learn_frames: 10,
+            local: LocalConfig::default(),
+            tracker: TrackerConfig::default(),
+        }
+    }
+}
+
+/// `[uplink]`: the gRPC stream to the server.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UplinkSection {
+    /// Unacknowledged lists kept for resending (oldest dropped beyond).
+    pub buffer_lists: usize,
+    /// Lists older than this are not resent (they no longer matter).
+    pub max_list_age_s: f64,
+    /// Reconnect backoff: first wait, doubling up to the maximum, ±50 % jitter.
+    pub backoff_initial_s: f64,
+    pub backoff_max_s: f64,
+    pub connect_timeout_s: f64,
+    /// HTTP/2 keepalive pings (the server's are 10 s / 5 s).
+    pub keepalive_interval_s: f64,
+    pub keepalive_timeout_s: f64,
+    /// Clock probes: this many at start, 200 ms apart, then one per interval.
+    pub clock_probe_burst: u32,
+    pub clock_probe_interval_s: f64,
+    /// Experiments: each list waits a normal(mean, sd) delay before it is
+    /// sent (in order), as over a slow network.
+    pub inject_delay_ms: f64,
+    pub inject_sd_ms: f64,
+}
+
+impl Default for UplinkSection {
+    fn default() -> Self {
+        Self {
+            buffer_lists: 300,
+            max_list_age_s: 5.0,
+            backoff_initial_s: 0.2,
+            backoff_max_s: 5.0,
+            connect_timeout_s: 2.0,
+            keepalive_interval_s: 10.0,
+            keepalive_timeout_s: 5.0,
+            clock_probe_burst: 5,
+            clock_probe_interval_s: 1.0,
+            inject_delay_ms: 0.0,
+            inject_sd_ms: 0.0,
+        }
+    }
+}
+
+impl EdgeConfig {
+    /// Reads and validates a TOML file.
+    ///
+    /// # Errors
+    /// Unreadable file, bad TOML or unknown key, invalid value.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text).map_err(|e| match e {
+            ConfigError::Parse(m) => ConfigError::Parse(format!("{}: {m}", path.display())),
+            other => other,
+        })
+    }
+
+    /// Parses and validates TOML text.
+    ///
+    /// # Errors
+    /// Bad TOML or unknown key, invalid value.
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks values a TOML type cannot.
+    ///
+    /// # Errors
+    /// The first invalid value, by key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid = |key, message: &str| {
+            Err(ConfigError::Invalid {
+                key,
+                message: message.to_owned(),
+            })
+        };
+        if self.node.id.is_empty() {
+            return invalid("node.id", "must not be empty");
+        }
+        if self.node.token.len() < 8 {
+            return invalid(
+                "node.token",
+                "must be at least 8 characters (the server's [[node]] token)",
+            );
+        }
+        if !(self.node.server.starts_with("http://") || self.node.server.starts_with("https://")) {
+            return invalid(
+                "node.server",
+                "must be a URL such as http://127.0.0.1:50051",
+            );
+        }
+        let t = &self.trigger;
+        if !(t.rate_hz.is_finite() && t.rate_hz > 0.0 && t.rate_hz <= 100.0) {
+            return invalid("trigger.rate_hz", "must be in (0, 100]");
+        }
+        let u = &self.uplink;
+        if u.buffer_lists == 0 {
+            return invalid("uplink.buffer_lists", "must be at least 1");
+        }
+        for (key, v) in [
+            ("uplink.max_list_age_s", u.max_list_age_s),
+            ("uplink.backoff_initial_s", u.backoff_initial_s),
+            ("uplink.backoff_max_s", u.backoff_max_s),
+            ("uplink.connect_timeout_s", u.connect_timeout_s),
+            ("uplink.keepalive_interval_s", u.keepalive_interval_s),
+            ("uplink.keepalive_timeout_s", u.keepalive_timeout_s),
+            ("uplink.clock_probe_interval_s", u.clock_probe_interval_s),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
+                return invalid(key, "must be a duration in (0, 86400] seconds");
+            }
+        }
+        if u.backoff_max_s < u.backoff_initial_s {
+            return invalid("uplink.backoff_max_s", "must be ≥ uplink.backoff_initial_s");
+        }
+        for (key, v) in [
+            ("uplink.inject_delay_ms", u.inject_delay_ms),
+            ("uplink.inject_sd_ms", u.inject_sd_ms),
+        ] {
+            if !(v.is_finite() && (0.0..=60_000.0).contains(&v)) {
+                return invalid(key, "must be in [0, 60000] ms");
+            }
+        }
+        if matches!(self.detector, DetectorSection::Onnx { .. })
+            && matches!(self.source, SourceConfig::Mcap(_))
+        {
+            return invalid(
+                "detector.kind",
+                "`onnx` needs camera images; a recording carries detections only (use `sim`)",
+            );
+        }
+        if self.perception.roi_learn_frames == 0 && self.perception.roi_map.is_none() {
+            return invalid(
+                "perception.roi_learn_frames",
+                "must be at least 1 when no perception.roi_map is given",
+            );
+        }
+        Ok(())
+    }
+
+    /// The trigger period in nanoseconds.
+    #[must_use]
+    pub fn period_ns(&self) -> i64 {
+        (1e9 / self.trigger.rate_hz).round() as i64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_need_only_a_token() {
+        let c = EdgeConfig::parse("[node]\ntoken = \"node-a-secret\"\n").unwrap();
+        assert_eq!(c.node.id, "node-a");
+        assert_eq!(c.period_ns(), 100_000_000);
+        assert!(matches!(c.source, SourceConfig::Sim(ref s) if s.scenario == "nine-people"));
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = EdgeConfig::parse("[node]\ntoken = \"short\"\n").unwrap_err();
+        assert!(e.to_string().contains("node.token"), "{e}");
+        let e = EdgeConfig::parse("[node]\ntoken = \"node-a-secret\"\n[trigger]\nrate_hz = -1\n")
+            .unwrap_err();
+        assert!(e.to_string().contains("trigger.rate_hz"), "{e}");
+        let e = EdgeConfig::parse("[node]\ntoken = \"node-a-secret\"\nbogus = 1\n").unwrap_err();
+        assert!(e.to_string().contains("bogus"), "{e}");
+        let e = EdgeConfig::parse(
+            "[node]\ntoken = \"node-a-secret\"\n[uplink]\ninject_delay_ms = nan\n",
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("uplink.inject_delay_ms"), "{e}");
+        let e = EdgeConfig::parse("[node]\ntoken = \"node-a-secret\"\n[source]\nkind = \"tape\"\n")
+            .unwrap_err();
+        assert!(e.to_string().contains("tape"), "{e}");
+    }
+}

@@ -1,0 +1,87 @@
+//! The soft trigger: frames are captured at k·period of the node clock, so
+//! every node with a synchronised clock samples the same instants, and each
+//! list carries that capture instant.
+
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+/// The node clock: nanoseconds since the Unix epoch.
+#[must_use]
+pub fn node_now_ns() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+}
+
+/// Trigger instants k·`period_ns` (k counts from the Unix epoch, so it is
+/// also a frame number that every node agrees on).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SoftTrigger {
+    period_ns: i64,
+}
+
+impl SoftTrigger {
+    /// # Panics
+    /// If `period_ns` is not positive (the configuration checks the rate).
+    #[must_use]
+    pub fn new(period_ns: i64) -> Self {
+        assert!(period_ns > 0, "trigger period must be positive");
+        Self { period_ns }
+    }
+
+    #[must_use]
+    pub fn period_ns(&self) -> i64 {
+        self.period_ns
+    }
+
+    /// The first trigger strictly after `now_ns`: (k, k·period).
+    #[must_use]
+    pub fn next_after(&self, now_ns: i64) -> (u64, i64) {
+        let k = now_ns.div_euclid(self.period_ns) + 1;
+        (k.max(0) as u64, k * self.period_ns)
+    }
+
+    /// The instant of trigger `k`.
+    #[must_use]
+    pub fn instant_ns(&self, k: u64) -> i64 {
+        (k as i64).saturating_mul(self.period_ns)
+    }
+
+    /// Sleeps the thread until trigger `k` on the node clock and returns
+    /// how late it woke (ns, ≥ 0).
+    pub fn sleep_until(&self, k: u64) -> i64 {
+        let at = self.instant_ns(k);
+        loop {
+            let now = node_now_ns();
+            if now >= at {
+                return now - at;
+            }
+            std::thread::sleep(Duration::from_nanos((at - now) as u64));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn triggers_are_multiples_of_the_period() {
+        let t = SoftTrigger::new(100_000_000);
+        assert_eq!(t.next_after(1_000_000_000), (11, 1_100_000_000));
+        assert_eq!(t.next_after(1_050_000_000), (11, 1_100_000_000));
+        assert_eq!(t.next_after(1_099_999_999), (11, 1_100_000_000));
+        assert_eq!(t.instant_ns(11), 1_100_000_000);
+        // two nodes starting at different moments meet on the same instants
+        let (ka, _) = t.next_after(5_012_345_678);
+        let (kb, _) = t.next_after(5_087_654_321);
+        assert_eq!(t.instant_ns(ka), t.instant_ns(kb));
+    }
+
+    #[test]
+    fn sleeping_wakes_at_or_after_the_instant() {
+        let t = SoftTrigger::new(20_000_000);
+        let (k, at) = t.next_after(node_now_ns());
+        let late = t.sleep_until(k);
+        assert!(late >= 0 && node_now_ns() >= at);
+    }
+}

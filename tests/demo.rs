@@ -1,0 +1,135 @@
+//! The live demo end to end: `corridor demo` (server + two edge agents over
+//! real gRPC on loopback, the nine-people scene in real time) is queried
+//! through gRPC while it runs, and its fused world is compared with the
+//! simulator's ground truth at the snapshot instants.
+
+use std::io::BufRead as _;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use corridor_perception::assignment::{CostMatrix, solve};
+use corridor_proto::v1;
+use corridor_proto::v1::world_state_client::WorldStateClient;
+use corridor_sim::eval::{learn_roi, visible_at};
+use corridor_sim::render::{RenderOptions, Renderer};
+use corridor_sim::scenario::{ScenarioSpec, Scene};
+use corridor_sim::site::Site;
+
+/// A fused object within this of a visible person counts as that person.
+const MATCH_M: f64 = 0.5;
+
+/// The next stdout line that starts with `prefix` (trimmed), within `wait`.
+fn line_starting(lines: &mpsc::Receiver<String>, prefix: &str, wait: Duration) -> String {
+    let until = Instant::now() + wait;
+    loop {
+        let left = until.saturating_duration_since(Instant::now());
+        match lines.recv_timeout(left) {
+            Ok(l) if l.trim_start().starts_with(prefix) => return l.trim().to_owned(),
+            Ok(_) => {}
+            Err(e) => panic!("no line starting with `{prefix}` in {wait:?}: {e}"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_demo_fuses_what_the_simulator_shows() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_corridor"))
+        .args(["demo", "--duration", "16", "--grpc-addr", "127.0.0.1:0"])
+        .arg("--data-dir")
+        .arg(dir.path())
+        .args(["--status-every", "1"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("the demo starts");
+    let stdout = child.stdout.take().unwrap();
+    let (tx, lines) = mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        let mut all = Vec::new();
+        for l in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            let _ = tx.send(l.clone());
+            all.push(l);
+        }
+        all
+    });
+    let grpc = line_starting(&lines, "gRPC", Duration::from_secs(120));
+    let addr = grpc.split_whitespace().nth(1).unwrap().to_owned();
+    let epoch: i64 = line_starting(&lines, "scene epoch", Duration::from_secs(5))
+        .split_whitespace()
+        .nth(2)
+        .unwrap()
+        .parse()
+        .unwrap();
+    // both nodes connected and tracks confirmed
+    let until = Instant::now() + Duration::from_secs(60);
+    loop {
+        let l = line_starting(&lines, "[", until.saturating_duration_since(Instant::now()));
+        if l.contains("nodes 2/2") && !l.contains("tracks  0") {
+            break;
+        }
+    }
+
+    // the same scene, as the agents render it
+    let site = Site::hospital_hall();
+    let scene = Scene::build(site.clone(), ScenarioSpec::named("nine-people", 1).unwrap()).unwrap();
+    let renderer = Renderer::new(
+        scene,
+        RenderOptions {
+            start_unix_ns: epoch,
+            ..RenderOptions::default()
+        },
+    );
+    let rois: Vec<_> = (0..site.nodes.len())
+        .map(|n| learn_roi(&site, renderer.rig(n), 10, 1).unwrap())
+        .collect();
+
+    let mut client = WorldStateClient::connect(addr.clone()).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(3)).await; // tracks settle
+    let (mut tp, mut fp, mut misses, mut snapshots) = (0_usize, 0_usize, 0_usize, 0);
+    for _ in 0..8 {
+        let snap = client
+            .get_snapshot(v1::SnapshotRequest::default())
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(snap.contributing_node_ids.len(), 2, "{snap:?}");
+        let k = (snap.stamp_unix_ns / 100_000_000) as u64;
+        let truth = visible_at(&renderer, &rois, k, snap.stamp_unix_ns);
+        let fused: Vec<(f64, f64)> = snap
+            .objects
+            .iter()
+            .map(|o| o.state.map(|s| (s.x_m, s.y_m)).unwrap())
+            .collect();
+        let costs = CostMatrix::from_fn(truth.len(), fused.len(), |i, j| {
+            let d = (truth[i].x_m - fused[j].0).hypot(truth[i].y_m - fused[j].1);
+            if d <= MATCH_M { d } else { f64::INFINITY }
+        });
+        let matched = solve(&costs).len();
+        tp += matched;
+        fp += fused.len() - matched;
+        misses += truth.len() - matched;
+        snapshots += 1;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    let precision = tp as f64 / (tp + fp) as f64;
+    let recall = tp as f64 / (tp + misses) as f64;
+    eprintln!(
+        "{snapshots} snapshots: tp {tp} fp {fp} fn {misses}: precision {precision:.3} recall {recall:.3}"
+    );
+    assert!(tp >= snapshots * 5, "people were in view: tp {tp}");
+    assert!(precision >= 0.9, "precision {precision:.3}");
+    assert!(recall >= 0.9, "recall {recall:.3}");
+
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let all = reader.join().unwrap();
+    assert!(
+        all.iter().any(|l| l.contains("storage flushed")),
+        "{all:#?}"
+    );
+    assert!(dir.path().join("corridor.db").exists());
+}
