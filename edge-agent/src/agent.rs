@@ -192,7 +192,7 @@ impl Frames {
         trigger: SoftTrigger,
         last_k: Option<u64>,
         stats: &AgentStats,
-    ) -> Option<(u64, i64, NodeFrame, f64)> {
+    ) -> Option<(u64, i64, NodeFrame, StageTimes)> {
         let paced = |stats: &AgentStats| {
             let (k, at) = trigger.next_after(node_now_ns());
             if let Some(prev) = last_k
@@ -206,6 +206,7 @@ impl Frames {
         match self {
             Self::Sim(source, detector) => {
                 let (k, at) = paced(stats);
+                let t0 = Instant::now();
                 let mut frame = {
                     let _span = tracing::debug_span!("capture", k).entered();
                     source.capture(k, at)
@@ -214,7 +215,7 @@ impl Frames {
                 if let Some(yolo) = detector {
                     let _span = tracing::debug_span!("detector", k).entered();
                     let images = source.camera_images(&frame);
-                    let t0 = Instant::now();
+                    let t_detect = Instant::now();
                     for (shot, image) in frame.cameras.iter_mut().zip(&images) {
                         shot.detections = match yolo.detect(image) {
                             Ok(d) => d.iter().map(to_sim_detection).collect(),
@@ -224,26 +225,41 @@ impl Frames {
                             }
                         };
                     }
-                    detector_ms = t0.elapsed().as_secs_f64() * 1e3;
+                    detector_ms = t_detect.elapsed().as_secs_f64() * 1e3;
                 }
-                Some((k, at, frame, detector_ms))
+                let times = StageTimes {
+                    capture_ms: t0.elapsed().as_secs_f64() * 1e3 - detector_ms,
+                    detector_ms,
+                    ..StageTimes::default()
+                };
+                Some((k, at, frame, times))
             }
             Self::Replay(replay) => {
                 let (k, at) = paced(stats);
+                let t0 = Instant::now();
                 let mut frame = replay.next_frame()?;
                 restamp(&mut frame, at);
-                Some((k, at, frame, 0.0))
+                Some((k, at, frame, decoded(t0)))
             }
             Self::ReplayFast { replay, shift_ns } => {
+                let t0 = Instant::now();
                 let mut frame = replay.next_frame()?;
                 let at = frame.capture_unix_ns + *shift_ns;
                 restamp(&mut frame, at);
                 let k = at.div_euclid(trigger.period_ns()).max(0) as u64;
                 // two frames in one trigger period keep distinct sequences
                 let k = last_k.map_or(k, |prev| k.max(prev + 1));
-                Some((k, at, frame, 0.0))
+                Some((k, at, frame, decoded(t0)))
             }
         }
+    }
+}
+
+/// Capture time of a recorded frame read since `t0`.
+fn decoded(t0: Instant) -> StageTimes {
+    StageTimes {
+        capture_ms: t0.elapsed().as_secs_f64() * 1e3,
+        ..StageTimes::default()
     }
 }
 
@@ -259,15 +275,9 @@ fn capture_loop(
     let mut done = 0_u64;
     let mut last_k: Option<u64> = None;
     while !stop.load(Relaxed) && max_frames.is_none_or(|f| done < f) {
-        let t0 = Instant::now();
-        let Some((k, at, frame, detector_ms)) = frames.next(trigger, last_k, stats) else {
+        let Some((k, at, frame, before)) = frames.next(trigger, last_k, stats) else {
             tracing::info!("end of the recording");
             return;
-        };
-        let before = StageTimes {
-            capture_ms: t0.elapsed().as_secs_f64() * 1e3 - detector_ms,
-            detector_ms,
-            ..StageTimes::default()
         };
         let out = {
             let _span = tracing::debug_span!("perception", k).entered();
