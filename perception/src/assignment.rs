@@ -11,7 +11,10 @@
 //! `linear_sum_assignment`, which replaces forbidden costs by a constant so
 //! large that using one is always worse than any allowed alternative.
 //!
-//! The algorithm is the O(n²·m) shortest-augmenting-path form of the
+//! The allowed pairs split a problem into independent parts (the connected
+//! components of the bipartite graph they form), each solved alone: the
+//! same optimum, at the cost of the parts. Within a part the algorithm is
+//! the O(n²·m) shortest-augmenting-path form of the
 //! Hungarian method with potentials (Kuhn–Munkres, as in Jonker–Volgenant).
 //! Forbidden pairs are given a finite cost above any allowed total before the
 //! search, so the inner loop never meets NaN or ∞ and always terminates.
@@ -98,11 +101,100 @@ pub struct Pair {
     pub cost: f64,
 }
 
+/// Matrices with a side this short are solved whole.
+const SMALL_SIDE: usize = 2;
+
 /// Solves the assignment problem; returns the allowed pairs sorted by row.
 ///
-/// Rows and columns left out of the result are unassigned.
+/// Rows and columns left out of the result are unassigned. The allowed pairs
+/// split the problem into independent parts (connected components of the
+/// bipartite graph they form: gating leaves many), each solved on its own —
+/// the same optimum, at the cost of the parts instead of the whole.
 #[must_use]
 pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
+    let (rows, cols) = (costs.rows, costs.cols);
+    if rows == 1 || cols == 1 {
+        // one pair at most: the cheapest allowed one
+        let best = (0..rows * cols)
+            .map(|k| (k / cols, k % cols))
+            .filter(|&(r, c)| costs.get(r, c).is_finite())
+            .min_by(|a, b| costs.get(a.0, a.1).total_cmp(&costs.get(b.0, b.1)));
+        return best
+            .map(|(row, col)| Pair {
+                row,
+                col,
+                cost: costs.get(row, col),
+            })
+            .into_iter()
+            .collect();
+    }
+    if rows.min(cols) <= SMALL_SIDE {
+        return solve_dense(costs); // cheaper than splitting
+    }
+    // components over rows 0..rows and columns rows..rows + cols
+    let mut parent: Vec<usize> = (0..rows + cols).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for r in 0..rows {
+        for c in 0..cols {
+            if costs.get(r, c).is_finite() {
+                let (a, b) = (root(&mut parent, r), root(&mut parent, rows + c));
+                if a != b {
+                    parent[a.max(b)] = a.min(b);
+                }
+            }
+        }
+    }
+    let mut members: Vec<(usize, usize)> = (0..rows + cols)
+        .map(|i| (root(&mut parent, i), i))
+        .collect();
+    members.sort_unstable();
+    let mut out = Vec::new();
+    let mut at = 0;
+    while at < members.len() {
+        let mut end = at;
+        while end < members.len() && members[end].0 == members[at].0 {
+            end += 1;
+        }
+        let part = &members[at..end];
+        at = end;
+        let split = part.partition_point(|&(_, i)| i < rows);
+        let (part_rows, part_cols) = (&part[..split], &part[split..]);
+        match (part_rows, part_cols) {
+            ([], _) | (_, []) => {}
+            ([(_, r)], [(_, c)]) => out.push(Pair {
+                row: *r,
+                col: *c - rows,
+                cost: costs.get(*r, *c - rows),
+            }),
+            _ if part_rows.len() == rows && part_cols.len() == cols => {
+                return solve_dense(costs);
+            }
+            _ => {
+                let sub = CostMatrix::from_fn(part_rows.len(), part_cols.len(), |i, j| {
+                    costs.get(part_rows[i].1, part_cols[j].1 - rows)
+                });
+                for p in solve_dense(&sub) {
+                    out.push(Pair {
+                        row: part_rows[p.row].1,
+                        col: part_cols[p.col].1 - rows,
+                        cost: p.cost,
+                    });
+                }
+            }
+        }
+    }
+    out.sort_by_key(|p| p.row);
+    out
+}
+
+/// [`solve`] on the whole matrix at once.
+fn solve_dense(costs: &CostMatrix) -> Vec<Pair> {
     let (rows, cols) = (costs.rows, costs.cols);
     if rows == 0 || cols == 0 {
         return Vec::new();

@@ -619,28 +619,103 @@ fn gated_distance(
     (d2 <= cfg.gate_chi2).then_some(d2)
 }
 
+/// Most cells per item the [`FloorGrid`] allocates; past it cells grow
+/// (exact still, only more candidates).
+const GRID_CELLS_PER_ITEM: usize = 4;
+
+/// Item indices binned by floor cell (a counting sort into a dense grid).
+struct FloorGrid {
+    x0_m: f64,
+    y0_m: f64,
+    per_cell: f64,
+    nx: usize,
+    ny: usize,
+    /// Items of cell c are `items[start[c]..start[c + 1]]`.
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl FloorGrid {
+    fn new(items: &[Item<'_>], min_cell_m: f64) -> Self {
+        let (mut x0, mut y0, mut x1, mut y1) = (0.0_f64, 0.0_f64, 0.0_f64, 0.0_f64);
+        for (k, it) in items.iter().enumerate() {
+            let (x, y) = (it.state[0], it.state[1]);
+            if k == 0 {
+                (x0, y0, x1, y1) = (x, y, x, y);
+            }
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        let cells = |c: f64, span: f64| ((span / c) as usize).saturating_add(1);
+        let budget = items.len() * GRID_CELLS_PER_ITEM + 64;
+        let mut cell_m = min_cell_m.max(1e-3);
+        while cells(cell_m, x1 - x0).saturating_mul(cells(cell_m, y1 - y0)) > budget {
+            cell_m *= 2.0;
+        }
+        let (nx, ny) = (cells(cell_m, x1 - x0), cells(cell_m, y1 - y0));
+        let mut grid = Self {
+            x0_m: x0,
+            y0_m: y0,
+            per_cell: 1.0 / cell_m,
+            nx,
+            ny,
+            start: vec![0; nx * ny + 1],
+            items: vec![0; items.len()],
+        };
+        let cell_of: Vec<usize> = items
+            .iter()
+            .map(|it| {
+                let (cx, cy) = grid.cell(it.state[0], it.state[1]);
+                cy * nx + cx
+            })
+            .collect();
+        for &c in &cell_of {
+            grid.start[c + 1] += 1;
+        }
+        for c in 0..nx * ny {
+            grid.start[c + 1] += grid.start[c];
+        }
+        let mut fill = grid.start.clone();
+        for (i, &c) in cell_of.iter().enumerate() {
+            grid.items[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        grid
+    }
+
+    fn cell(&self, x: f64, y: f64) -> (usize, usize) {
+        // `as` saturates: NaN and negatives give 0
+        (
+            (((x - self.x0_m) * self.per_cell) as usize).min(self.nx - 1),
+            (((y - self.y0_m) * self.per_cell) as usize).min(self.ny - 1),
+        )
+    }
+
+    /// Every item in the 3×3 cells around (x, y).
+    fn for_each_near(&self, x: f64, y: f64, mut f: impl FnMut(usize)) {
+        let (cx, cy) = self.cell(x, y);
+        for gy in cy.saturating_sub(1)..=(cy + 1).min(self.ny - 1) {
+            let row = gy * self.nx;
+            let (lo, hi) = (cx.saturating_sub(1), (cx + 1).min(self.nx - 1));
+            let (from, to) = (
+                self.start[row + lo] as usize,
+                self.start[row + hi + 1] as usize,
+            );
+            for &j in &self.items[from..to] {
+                f(j as usize);
+            }
+        }
+    }
+}
+
 /// Groups the items: pairs within the gates (different nodes) form connected
 /// components; inside one, nodes join in key order, each by Hungarian
 /// assignment to the groups built so far.
 fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
     let n = items.len();
-    // Candidate pairs through a floor grid with cells of the Euclidean gate.
-    let cell_m = cfg.gate_m.max(cfg.bed_gate_m);
-    let cell = |p: f64| (p / cell_m).floor() as i64;
-    // Items sorted by cell; each cell a run, found through a map.
-    let mut by_cell: Vec<((i64, i64), usize)> = items
-        .iter()
-        .enumerate()
-        .map(|(i, it)| ((cell(it.state[0]), cell(it.state[1])), i))
-        .collect();
-    by_cell.sort_unstable();
-    let mut grid: HashMap<(i64, i64), (usize, usize)> = HashMap::default();
-    grid.reserve(by_cell.len());
-    for (k, &(c, _)) in by_cell.iter().enumerate() {
-        grid.entry(c)
-            .and_modify(|r| r.1 = k + 1)
-            .or_insert((k, k + 1));
-    }
+    // Candidate pairs through a dense floor grid with cells at least the
+    // Euclidean gate (grown if the items spread far), filled by counting
+    // sort: each item meets the items of its 3×3 cells.
+    let grid = FloorGrid::new(items, cfg.gate_m.max(cfg.bed_gate_m));
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(parent: &mut [usize], mut i: usize) -> usize {
         while parent[i] != i {
@@ -650,53 +725,64 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
         i
     }
     for (i, it) in items.iter().enumerate() {
-        let (cx, cy) = (cell(it.state[0]), cell(it.state[1]));
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                let Some(&(from, to)) = grid.get(&(cx + dx, cy + dy)) else {
-                    continue;
-                };
-                for &(_, j) in &by_cell[from..to] {
-                    if j <= i || items[j].node == it.node {
-                        continue;
-                    }
-                    let (a, b) = (it, &items[j]);
-                    if compatible(a.object.class, b.object.class)
-                        && gated_distance(
-                            &a.state,
-                            &a.covariance,
-                            &b.state,
-                            &b.covariance,
-                            cfg.gate_m(a.object.class, b.object.class),
-                            cfg,
-                        )
-                        .is_some()
-                    {
-                        let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
-                        if ri != rj {
-                            parent[ri.max(rj)] = ri.min(rj);
-                        }
-                    }
+        grid.for_each_near(it.state[0], it.state[1], |j| {
+            if j <= i || items[j].node == it.node {
+                return;
+            }
+            let b = &items[j];
+            if compatible(it.object.class, b.object.class)
+                && gated_distance(
+                    &it.state,
+                    &it.covariance,
+                    &b.state,
+                    &b.covariance,
+                    cfg.gate_m(it.object.class, b.object.class),
+                    cfg,
+                )
+                .is_some()
+            {
+                let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                if ri != rj {
+                    parent[ri.max(rj)] = ri.min(rj);
                 }
             }
-        }
+        });
     }
-    // Components as runs of (root, index): no map, one sort.
-    let mut order: Vec<(usize, usize)> = (0..n).map(|i| (find(&mut parent, i), i)).collect();
-    order.sort_unstable();
+    // Components by root, members in index order (a counting sort).
+    let roots: Vec<usize> = (0..n).map(|i| find(&mut parent, i)).collect();
+    let mut start = vec![0_usize; n + 1];
+    for &r in &roots {
+        start[r + 1] += 1;
+    }
+    for r in 0..n {
+        start[r + 1] += start[r];
+    }
+    let mut by_root = vec![0_usize; n];
+    let mut fill = start.clone();
+    for (i, &r) in roots.iter().enumerate() {
+        by_root[fill[r]] = i;
+        fill[r] += 1;
+    }
     let mut out = Vec::with_capacity(n);
-    let mut members: Vec<usize> = Vec::new();
-    let mut at = 0;
-    while at < order.len() {
-        let root = order[at].0;
-        members.clear();
-        while at < order.len() && order[at].0 == root {
-            members.push(order[at].1);
-            at += 1;
-        }
-        if let [only] = members[..] {
-            out.push(Group::of(&items[only]));
+    for root in 0..n {
+        let members = &by_root[start[root]..start[root + 1]];
+        if members.is_empty() {
             continue;
+        }
+        match members[..] {
+            [only] => {
+                out.push(Group::of(&items[only]));
+                continue;
+            }
+            // two items of different nodes, linked through the gates: the
+            // 1 × 1 assignment below would join them
+            [a, b] if items[a].node != items[b].node => {
+                let mut g = Group::of(&items[a]);
+                g.absorb(&items[b]);
+                out.push(g);
+                continue;
+            }
+            _ => {}
         }
         // Items are in node order already (nodes were visited sorted).
         let mut groups: Vec<Group> = Vec::new();
