@@ -302,3 +302,51 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
         assert!(rows[0].get(key).is_some(), "{key}");
     }
 }
+
+#[test]
+fn edge_and_demo_refuse_bad_settings_clearly() {
+    let out = corridor()
+        .args(["edge", "--token", "short"])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("node.token"), "{err}");
+
+    let out = corridor()
+        .args([
+            "edge",
+            "--token",
+            "long-enough-token",
+            "--as-fast-as-possible",
+        ])
+        .output()
+        .expect("runs");
+    assert_eq!(out.status.code(), Some(2), "a usage error");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--mcap"));
+
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.mcap");
+    let out = corridor()
+        .args([
+            "edge",
+            "--token",
+            "long-enough-token",
+            "--server",
+            "http://127.0.0.1:9",
+        ])
+        .arg("--mcap")
+        .arg(&missing)
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("nope.mcap"), "{err}");
+
+    let out = corridor()
+        .args(["demo", "--duration", "0"])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
+}
