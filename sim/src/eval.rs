@@ -513,6 +513,109 @@ mod track_diagnose {
     /// What the tracker's false positives are.
     /// `cargo test -p corridor-sim --release track_diagnose -- --ignored --nocapture`
     #[test]
+    #[ignore = "diagnostic"]
+    fn where_do_misses_come_from() {
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
+        let site = Site::hospital_hall();
+        let scene = Scene::build(site.clone(), ScenarioSpec::named(&name, 1).unwrap()).unwrap();
+        let renderer = Renderer::new(scene, RenderOptions::default());
+        for n in 0..2 {
+            let rig = renderer.rig(n);
+            let roi = learn_roi(&site, rig, 10, 1).unwrap();
+            let pipe = LocalPipeline {
+                geometry: rig.geometry.clone(),
+                lidar_to_map: rig.lidar_to_map,
+                roi: roi.clone(),
+                config: LocalConfig::default(),
+            };
+            let cameras = site.nodes[n].cameras();
+            let mut tracker = Tracker::new(TrackerConfig::default());
+            let mut tally = std::collections::BTreeMap::<String, usize>::new();
+            for k in 0..300 {
+                let nf = renderer.node_frame(n, k);
+                let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+                let out = pipe.process(&pts);
+                let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
+                tracker.step(renderer.time_s(k), &meas);
+                let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
+                for g in &gt {
+                    let gp = Vec2::new(g.x_m, g.y_m);
+                    let dt = tracker
+                        .reported()
+                        .map(|t| gp.distance(Vec2::new(t.state[0], t.state[1])))
+                        .fold(f64::INFINITY, f64::min);
+                    if dt <= 0.5 {
+                        // is that track nearer another visible truth?
+                        let t = tracker
+                            .reported()
+                            .min_by(|a, b| {
+                                gp.distance(Vec2::new(a.state[0], a.state[1]))
+                                    .total_cmp(&gp.distance(Vec2::new(b.state[0], b.state[1])))
+                            })
+                            .unwrap();
+                        let tp = Vec2::new(t.state[0], t.state[1]);
+                        let other = gt
+                            .iter()
+                            .filter(|o| o.id != g.id)
+                            .map(|o| tp.distance(Vec2::new(o.x_m, o.y_m)))
+                            .fold(f64::INFINITY, f64::min);
+                        if other < tp.distance(gp) {
+                            let sep = gt
+                                .iter()
+                                .filter(|o| o.id != g.id)
+                                .map(|o| gp.distance(Vec2::new(o.x_m, o.y_m)))
+                                .fold(f64::INFINITY, f64::min);
+                            let cands = out
+                                .candidates
+                                .iter()
+                                .filter(|c| gp.distance(c.position) < 0.5)
+                                .count();
+                            *tally
+                                .entry(format!(
+                                    "shared track, people {:.1} m apart, candidates near {cands}",
+                                    (sep * 5.0).round() / 5.0
+                                ))
+                                .or_insert(0) += 1;
+                        }
+                        continue;
+                    }
+                    let dc = out
+                        .candidates
+                        .iter()
+                        .map(|c| gp.distance(c.position))
+                        .fold(f64::INFINITY, f64::min);
+                    let band = |d: f64| {
+                        if d < 0.5 {
+                            "<0.5"
+                        } else if d < 1.0 {
+                            "0.5-1"
+                        } else {
+                            ">1"
+                        }
+                    };
+                    let any_track = tracker
+                        .tracks()
+                        .iter()
+                        .map(|t| gp.distance(Vec2::new(t.state[0], t.state[1])))
+                        .fold(f64::INFINITY, f64::min);
+                    let key = format!(
+                        "k<10:{} candidate {} reported {} any-track {}",
+                        k < 10,
+                        band(dc),
+                        band(dt),
+                        band(any_track)
+                    );
+                    *tally.entry(key).or_insert(0) += 1;
+                }
+            }
+            println!("{name} node {n} misses:");
+            for (k, v) in &tally {
+                println!("   {v:5}  {k}");
+            }
+        }
+    }
+
+    #[test]
     #[ignore = "diagnostic printout"]
     fn where_do_track_false_positives_come_from() {
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "three-people-bed".into());
