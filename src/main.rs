@@ -250,8 +250,10 @@ struct EvalArgs {
     /// Frames per scenario.
     #[arg(long, default_value_t = 300)]
     frames: u64,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// Seeds (comma-separated): with several, the table shows the mean over
+    /// them and the JSON holds each seed's rows too.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    seed: Vec<u64>,
     /// Matching gate, metres.
     #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
     gate: f64,
@@ -375,6 +377,32 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// With several seeds, says that the table is their mean.
+fn print_seeds_header(seeds: &[u64]) {
+    if seeds.len() > 1 {
+        let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+        println!("mean over seeds {}", list.join(","));
+    }
+}
+
+/// `{"rows": mean rows, "seeds": [...], "per_seed": [{"seed", "rows"}]}`
+/// (one seed: `rows` alone, as before).
+fn seeded_json<R: serde::Serialize>(
+    rows: &[R],
+    seeds: &[u64],
+    runs: &[Vec<R>],
+) -> serde_json::Value {
+    if seeds.len() == 1 {
+        return serde_json::json!({ "rows": rows });
+    }
+    let per_seed: Vec<serde_json::Value> = seeds
+        .iter()
+        .zip(runs)
+        .map(|(s, r)| serde_json::json!({ "seed": s, "rows": r }))
+        .collect();
+    serde_json::json!({ "rows": rows, "seeds": seeds, "per_seed": per_seed })
 }
 
 /// Writes `value` as pretty JSON, the file named in any error.
@@ -668,22 +696,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         })) => {
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
-            let total = (scenarios.len() * site.nodes.len()) as u64;
-            let bar = progress_bar(quiet, total, "scenario x node")?;
-            let rows = corridor_sim::eval::eval_local(
-                &site,
-                &scenarios,
-                frames,
-                seed,
-                gate,
-                |done, _| {
-                    bar.set_position(done as u64);
-                },
-            )?;
+            let total = (scenarios.len() * site.nodes.len() * seed.len()) as u64;
+            let bar = progress_bar(quiet, total, "scenario x node x seed")?;
+            let mut runs = Vec::new();
+            for (k, &s) in seed.iter().enumerate() {
+                let before = (k * scenarios.len() * site.nodes.len()) as u64;
+                runs.push(corridor_sim::eval::eval_local(
+                    &site,
+                    &scenarios,
+                    frames,
+                    s,
+                    gate,
+                    |done, _| {
+                        bar.set_position(before + done as u64);
+                    },
+                )?);
+            }
             bar.finish_and_clear();
+            let rows = corridor_sim::eval::mean_local_rows(&runs);
+            print_seeds_header(&seed);
             print!("{}", corridor_sim::eval::render_local_table(&rows));
             if let Some(path) = json {
-                write_json(&path, &serde_json::json!({ "rows": rows }))?;
+                write_json(&path, &seeded_json(&rows, &seed, &runs))?;
             }
             ExitCode::SUCCESS
         }
@@ -707,24 +741,35 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     .all(|d| d.is_finite() && *d >= 0.0),
                 "delays must be finite and >= 0 ms"
             );
-            let eval = corridor_sim::eval_delay::DelayEval {
+            let mut eval = corridor_sim::eval_delay::DelayEval {
                 scenarios: scenario_names(scenario),
                 delays_ms: delay_ms,
                 sd_ms,
                 frames,
-                seed,
+                seed: seed[0],
                 gate_m: gate,
                 fusion: corridor_perception::fusion::FusionConfig::default(),
             };
             let site = corridor_sim::site::Site::hospital_hall();
-            let bar = progress_bar(quiet, eval.scenarios.len() as u64, "scenarios")?;
-            let rows = corridor_sim::eval_delay::eval_delay(&site, &eval, |done, _| {
-                bar.set_position(done as u64);
-            })?;
+            let per_seed = eval.scenarios.len() as u64;
+            let bar = progress_bar(quiet, per_seed * seed.len() as u64, "scenarios x seeds")?;
+            let mut runs = Vec::new();
+            for (k, &s) in seed.iter().enumerate() {
+                eval.seed = s;
+                runs.push(corridor_sim::eval_delay::eval_delay(
+                    &site,
+                    &eval,
+                    |done, _| {
+                        bar.set_position(k as u64 * per_seed + done as u64);
+                    },
+                )?);
+            }
             bar.finish_and_clear();
+            let rows = corridor_sim::eval_delay::mean_delay_rows(&runs);
+            print_seeds_header(&seed);
             print!("{}", corridor_sim::eval_delay::render_delay_table(&rows));
             if let Some(path) = json {
-                write_json(&path, &serde_json::json!({ "rows": rows }))?;
+                write_json(&path, &seeded_json(&rows, &seed, &runs))?;
             }
             ExitCode::SUCCESS
         }

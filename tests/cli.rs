@@ -304,6 +304,43 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
 }
 
 #[test]
+fn eval_delay_over_several_seeds_reports_their_mean() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("delay.json");
+    let out = corridor()
+        .args([
+            "eval",
+            "delay",
+            "--scenario",
+            "four-people",
+            "--delay-ms",
+            "150",
+        ])
+        .args(["--frames", "30", "--seed", "1,2", "-q", "--json"])
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("mean over seeds 1,2"));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let per_seed = v["per_seed"].as_array().unwrap();
+    assert_eq!(v["seeds"], serde_json::json!([1, 2]));
+    assert_eq!(per_seed.len(), 2);
+    for (i, row) in v["rows"].as_array().unwrap().iter().enumerate() {
+        for key in ["precision", "recall", "avg_de_m", "idf1"] {
+            let a = per_seed[0]["rows"][i][key].as_f64().unwrap();
+            let b = per_seed[1]["rows"][i][key].as_f64().unwrap();
+            let mean = row[key].as_f64().unwrap();
+            assert!(
+                (mean - (a + b) / 2.0).abs() < 1e-12,
+                "{key}: {mean} vs {a}, {b}"
+            );
+        }
+    }
+}
+
+#[test]
 fn edge_and_demo_refuse_bad_settings_clearly() {
     let out = corridor()
         .args(["edge", "--token", "short"])

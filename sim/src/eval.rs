@@ -331,6 +331,40 @@ pub fn visible_at(renderer: &Renderer, rois: &[Roi], k: u64, stamp_unix_ns: i64)
         .collect()
 }
 
+/// The mean of the same rows over several seeds (rows matched by scenario,
+/// node and method; all runs must hold the same rows, in the same order).
+///
+/// # Panics
+/// If the runs hold different rows.
+#[must_use]
+pub fn mean_local_rows(runs: &[Vec<LocalRow>]) -> Vec<LocalRow> {
+    let Some(first) = runs.first() else {
+        return Vec::new();
+    };
+    let k = runs.len() as f64;
+    first
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let same: Vec<&LocalRow> = runs.iter().map(|r| &r[i]).collect();
+            assert!(
+                same.iter().all(|r| (&r.scenario, &r.node, &r.method)
+                    == (&row.scenario, &row.node, &row.method))
+            );
+            let mean = |f: fn(&LocalRow) -> f64| same.iter().map(|r| f(r)).sum::<f64>() / k;
+            LocalRow {
+                precision: mean(|r| r.precision),
+                recall: mean(|r| r.recall),
+                avg_de_m: mean(|r| r.avg_de_m),
+                f1: mean(|r| r.f1),
+                mota: mean(|r| r.mota),
+                idf1: mean(|r| r.idf1),
+                ..row.clone()
+            }
+        })
+        .collect()
+}
+
 /// Table II as text.
 #[must_use]
 pub fn render_local_table(rows: &[LocalRow]) -> String {

@@ -215,6 +215,39 @@ pub fn eval_delay(
     Ok(rows)
 }
 
+/// The mean of the same rows over several seeds (switches summed); see
+/// [`crate::eval::mean_local_rows`].
+///
+/// # Panics
+/// If the runs hold different rows.
+#[must_use]
+pub fn mean_delay_rows(runs: &[Vec<DelayRow>]) -> Vec<DelayRow> {
+    let Some(first) = runs.first() else {
+        return Vec::new();
+    };
+    let k = runs.len() as f64;
+    first
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let same: Vec<&DelayRow> = runs.iter().map(|r| &r[i]).collect();
+            assert!(same.iter().all(|r| r.scenario == row.scenario
+                && r.method == row.method
+                && r.delay_ms.to_bits() == row.delay_ms.to_bits()));
+            let mean = |f: fn(&DelayRow) -> f64| same.iter().map(|r| f(r)).sum::<f64>() / k;
+            DelayRow {
+                precision: mean(|r| r.precision),
+                recall: mean(|r| r.recall),
+                avg_de_m: mean(|r| r.avg_de_m),
+                mota: mean(|r| r.mota),
+                idf1: mean(|r| r.idf1),
+                switches: same.iter().map(|r| r.switches).sum(),
+                ..row.clone()
+            }
+        })
+        .collect()
+}
+
 /// Table III as text.
 #[must_use]
 pub fn render_delay_table(rows: &[DelayRow]) -> String {
