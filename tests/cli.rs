@@ -262,8 +262,9 @@ fn server_refuses_a_bad_configuration_with_the_key_named() {
     );
 }
 
-#[test]
-fn eval_delay_prints_table_iii_and_writes_json_rows() {
+/// `corridor eval delay` on four-people at 150 ms with `extra` arguments:
+/// (stdout, the JSON written).
+fn eval_delay(extra: &[&str]) -> (String, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("delay.json");
     let out = corridor()
@@ -275,18 +276,23 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
             "--delay-ms",
             "150",
         ])
-        .args(["--frames", "40", "-q", "--json"])
+        .args(extra)
+        .args(["-q", "--json"])
         .arg(&json)
         .output()
         .expect("runs");
     assert!(out.status.success(), "{out:?}");
-    let text = String::from_utf8_lossy(&out.stdout);
+    let v = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (String::from_utf8_lossy(&out.stdout).into_owned(), v)
+}
+
+#[test]
+fn eval_delay_prints_table_iii_and_writes_json_rows() {
+    let (text, v) = eval_delay(&["--frames", "40"]);
     assert!(
         text.contains("baseline") && text.contains("delay-aware"),
         "{text}"
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let rows = v["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
     for key in [
@@ -305,25 +311,8 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
 
 #[test]
 fn eval_delay_over_several_seeds_reports_their_mean() {
-    let dir = tempfile::tempdir().unwrap();
-    let json = dir.path().join("delay.json");
-    let out = corridor()
-        .args([
-            "eval",
-            "delay",
-            "--scenario",
-            "four-people",
-            "--delay-ms",
-            "150",
-        ])
-        .args(["--frames", "30", "--seed", "1,2", "-q", "--json"])
-        .arg(&json)
-        .output()
-        .expect("runs");
-    assert!(out.status.success(), "{out:?}");
-    assert!(String::from_utf8_lossy(&out.stdout).contains("mean over seeds 1,2"));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (text, v) = eval_delay(&["--frames", "30", "--seed", "1,2"]);
+    assert!(text.contains("mean over seeds 1,2"), "{text}");
     let per_seed = v["per_seed"].as_array().unwrap();
     assert_eq!(v["seeds"], serde_json::json!([1, 2]));
     assert_eq!(per_seed.len(), 2);

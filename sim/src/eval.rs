@@ -331,38 +331,59 @@ pub fn visible_at(renderer: &Renderer, rois: &[Roi], k: u64, stamp_unix_ns: i64)
         .collect()
 }
 
-/// The mean of the same rows over several seeds (rows matched by scenario,
-/// node and method; all runs must hold the same rows, in the same order).
+/// Rows of several seeds' runs combined row by row (all runs must hold the
+/// same rows, in the same order: `same` checks; `combine` gets the first
+/// run's row and that row of every run).
+///
+/// # Panics
+/// If `same` says the runs hold different rows.
+pub fn combine_runs<R: Clone>(
+    runs: &[Vec<R>],
+    same: impl Fn(&R, &R) -> bool,
+    combine: impl Fn(&R, &[&R]) -> R,
+) -> Vec<R> {
+    let Some(first) = runs.first() else {
+        return Vec::new();
+    };
+    first
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            let rows: Vec<&R> = runs.iter().map(|r| &r[i]).collect();
+            assert!(
+                rows.iter().all(|r| same(r, row)),
+                "runs hold different rows"
+            );
+            combine(row, &rows)
+        })
+        .collect()
+}
+
+/// Mean of `f` over rows.
+pub(crate) fn mean_of<R>(rows: &[&R], f: impl Fn(&R) -> f64) -> f64 {
+    rows.iter().map(|r| f(r)).sum::<f64>() / rows.len().max(1) as f64
+}
+
+/// The mean of the same rows over several seeds (matched by scenario, node
+/// and method).
 ///
 /// # Panics
 /// If the runs hold different rows.
 #[must_use]
 pub fn mean_local_rows(runs: &[Vec<LocalRow>]) -> Vec<LocalRow> {
-    let Some(first) = runs.first() else {
-        return Vec::new();
-    };
-    let k = runs.len() as f64;
-    first
-        .iter()
-        .enumerate()
-        .map(|(i, row)| {
-            let same: Vec<&LocalRow> = runs.iter().map(|r| &r[i]).collect();
-            assert!(
-                same.iter().all(|r| (&r.scenario, &r.node, &r.method)
-                    == (&row.scenario, &row.node, &row.method))
-            );
-            let mean = |f: fn(&LocalRow) -> f64| same.iter().map(|r| f(r)).sum::<f64>() / k;
-            LocalRow {
-                precision: mean(|r| r.precision),
-                recall: mean(|r| r.recall),
-                avg_de_m: mean(|r| r.avg_de_m),
-                f1: mean(|r| r.f1),
-                mota: mean(|r| r.mota),
-                idf1: mean(|r| r.idf1),
-                ..row.clone()
-            }
-        })
-        .collect()
+    combine_runs(
+        runs,
+        |a, b| (&a.scenario, &a.node, &a.method) == (&b.scenario, &b.node, &b.method),
+        |row, rows| LocalRow {
+            precision: mean_of(rows, |r| r.precision),
+            recall: mean_of(rows, |r| r.recall),
+            avg_de_m: mean_of(rows, |r| r.avg_de_m),
+            f1: mean_of(rows, |r| r.f1),
+            mota: mean_of(rows, |r| r.mota),
+            idf1: mean_of(rows, |r| r.idf1),
+            ..row.clone()
+        },
+    )
 }
 
 /// Table II as text.

@@ -215,37 +215,31 @@ pub fn eval_delay(
     Ok(rows)
 }
 
-/// The mean of the same rows over several seeds (switches summed); see
-/// [`crate::eval::mean_local_rows`].
+/// The mean of the same rows over several seeds (matched by scenario, delay
+/// and method; switches summed).
 ///
 /// # Panics
 /// If the runs hold different rows.
 #[must_use]
 pub fn mean_delay_rows(runs: &[Vec<DelayRow>]) -> Vec<DelayRow> {
-    let Some(first) = runs.first() else {
-        return Vec::new();
-    };
-    let k = runs.len() as f64;
-    first
-        .iter()
-        .enumerate()
-        .map(|(i, row)| {
-            let same: Vec<&DelayRow> = runs.iter().map(|r| &r[i]).collect();
-            assert!(same.iter().all(|r| r.scenario == row.scenario
-                && r.method == row.method
-                && r.delay_ms.to_bits() == row.delay_ms.to_bits()));
-            let mean = |f: fn(&DelayRow) -> f64| same.iter().map(|r| f(r)).sum::<f64>() / k;
-            DelayRow {
-                precision: mean(|r| r.precision),
-                recall: mean(|r| r.recall),
-                avg_de_m: mean(|r| r.avg_de_m),
-                mota: mean(|r| r.mota),
-                idf1: mean(|r| r.idf1),
-                switches: same.iter().map(|r| r.switches).sum(),
-                ..row.clone()
-            }
-        })
-        .collect()
+    use crate::eval::{combine_runs, mean_of};
+    combine_runs(
+        runs,
+        |a, b| {
+            a.scenario == b.scenario
+                && a.method == b.method
+                && a.delay_ms.to_bits() == b.delay_ms.to_bits()
+        },
+        |row, rows| DelayRow {
+            precision: mean_of(rows, |r| r.precision),
+            recall: mean_of(rows, |r| r.recall),
+            avg_de_m: mean_of(rows, |r| r.avg_de_m),
+            mota: mean_of(rows, |r| r.mota),
+            idf1: mean_of(rows, |r| r.idf1),
+            switches: rows.iter().map(|r| r.switches).sum(),
+            ..row.clone()
+        },
+    )
 }
 
 /// Table III as text.
