@@ -386,6 +386,15 @@ pub fn mean_local_rows(runs: &[Vec<LocalRow>]) -> Vec<LocalRow> {
     )
 }
 
+/// The scenario seed of the diagnostics (ignored tests): `DIAG_SEED`, default 1.
+#[cfg(test)]
+pub(crate) fn diag_seed() -> u64 {
+    std::env::var("DIAG_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1)
+}
+
 /// Table II as text.
 #[must_use]
 pub fn render_local_table(rows: &[LocalRow]) -> String {
@@ -419,7 +428,7 @@ mod diagnose {
             let renderer = Renderer::new(scene, RenderOptions::default());
             for n in 0..2 {
                 let rig = renderer.rig(n);
-                let roi = learn_roi(&site, rig, 10, 1).unwrap();
+                let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
                 let eps: f64 = std::env::var("DIAG_EPS")
                     .ok()
                     .and_then(|v| v.parse().ok())
@@ -572,11 +581,15 @@ mod track_diagnose {
     fn where_do_misses_come_from() {
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
         let site = Site::hospital_hall();
-        let scene = Scene::build(site.clone(), ScenarioSpec::named(&name, 1).unwrap()).unwrap();
+        let scene = Scene::build(
+            site.clone(),
+            ScenarioSpec::named(&name, crate::eval::diag_seed()).unwrap(),
+        )
+        .unwrap();
         let renderer = Renderer::new(scene, RenderOptions::default());
         for n in 0..2 {
             let rig = renderer.rig(n);
-            let roi = learn_roi(&site, rig, 10, 1).unwrap();
+            let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
             let pipe = LocalPipeline {
                 geometry: rig.geometry.clone(),
                 lidar_to_map: rig.lidar_to_map,
@@ -675,11 +688,15 @@ mod track_diagnose {
     fn where_do_track_false_positives_come_from() {
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "three-people-bed".into());
         let site = Site::hospital_hall();
-        let scene = Scene::build(site.clone(), ScenarioSpec::named(&name, 1).unwrap()).unwrap();
+        let scene = Scene::build(
+            site.clone(),
+            ScenarioSpec::named(&name, crate::eval::diag_seed()).unwrap(),
+        )
+        .unwrap();
         let renderer = Renderer::new(scene, RenderOptions::default());
         for n in 0..2 {
             let rig = renderer.rig(n);
-            let roi = learn_roi(&site, rig, 10, 1).unwrap();
+            let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
             let pipe = LocalPipeline {
                 geometry: rig.geometry.clone(),
                 lidar_to_map: rig.lidar_to_map,
@@ -864,7 +881,7 @@ mod fixtures {
             Scene::build(site.clone(), ScenarioSpec::named("nine-people", 1).unwrap()).unwrap();
         let renderer = Renderer::new(scene, RenderOptions::default());
         let rig = renderer.rig(0);
-        let roi = learn_roi(&site, rig, 10, 1).unwrap();
+        let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
         let nf = renderer.node_frame(0, 40);
         let mut s = String::from("x,y,z\n");
         for p in &nf.points {
@@ -894,10 +911,14 @@ mod id_diagnose {
             .and_then(|v| v.parse().ok())
             .unwrap_or(1);
         let site = Site::hospital_hall();
-        let scene = Scene::build(site.clone(), ScenarioSpec::named(&name, 1).unwrap()).unwrap();
+        let scene = Scene::build(
+            site.clone(),
+            ScenarioSpec::named(&name, crate::eval::diag_seed()).unwrap(),
+        )
+        .unwrap();
         let renderer = Renderer::new(scene, RenderOptions::default());
         let rig = renderer.rig(n);
-        let roi = learn_roi(&site, rig, 10, 1).unwrap();
+        let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
         let pipe = LocalPipeline {
             geometry: rig.geometry.clone(),
             lidar_to_map: rig.lidar_to_map,
