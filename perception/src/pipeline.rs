@@ -163,6 +163,7 @@ impl LocalPipeline {
         let sensor = self.lidar_to_map.translation.xy();
         let f = &self.config.filter;
         let members = merge_stacked(&map, members, self.config.stack_merge_m);
+        let members = split_pushers(&map, members, &self.config.large);
         let raw: Vec<Candidate> = members
             .into_iter()
             .filter_map(|m| summarise(&map, m, sensor, &self.config))
@@ -185,6 +186,53 @@ impl LocalPipeline {
         }
     }
 }
+
+/// A person standing at a bed's end (its pusher) often shares the bed's
+/// cluster: too tall to be a bed, too long to be a person. Such a cluster is
+/// split: the returns above any bed ([`LargeObjectModel::max_height_m`])
+/// mark the person; those returns' footprint, widened by
+/// [`PUSHER_RADIUS_M`], is the person, the rest the bed. Only when the high
+/// returns are compact (one upright body, not two people side by side) and
+/// the cluster reaches [`PUSHER_MIN_LENGTH_M`] beyond them.
+fn split_pushers(map: &[Vec3], members: Vec<Vec<u32>>, large: &LargeObjectModel) -> Vec<Vec<u32>> {
+    let mut out = Vec::with_capacity(members.len());
+    for m in members {
+        let high: Vec<Vec2> = m
+            .iter()
+            .map(|&i| map[i as usize])
+            .filter(|p| p.z > large.max_height_m)
+            .map(|p| p.xy())
+            .collect();
+        if high.len() < 3 {
+            out.push(m);
+            continue;
+        }
+        let c = high.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / high.len() as f64);
+        let compact = high.iter().all(|p| p.distance(c) <= PUSHER_RADIUS_M);
+        let reach = m
+            .iter()
+            .map(|&i| map[i as usize].xy().distance(c))
+            .fold(0.0, f64::max);
+        if !compact || reach < PUSHER_MIN_LENGTH_M {
+            out.push(m);
+            continue;
+        }
+        let (person, rest): (Vec<u32>, Vec<u32>) = m
+            .into_iter()
+            .partition(|&i| map[i as usize].xy().distance(c) <= PUSHER_RADIUS_M);
+        out.push(person);
+        if !rest.is_empty() {
+            out.push(rest);
+        }
+    }
+    out
+}
+
+/// A standing person's returns lie within this of their upper body's centre.
+pub const PUSHER_RADIUS_M: f64 = 0.4;
+/// A cluster reaching this far from a compact upper body holds something
+/// else beside the person (a bed they push).
+pub const PUSHER_MIN_LENGTH_M: f64 = 1.0;
 
 /// Merges clusters whose footprint centres lie within `radius_m` of each
 /// other (union–find over cluster pairs).
@@ -258,9 +306,10 @@ fn bed_shape(length_m: f64, width_m: f64, z_max_m: f64, large: &LargeObjectModel
 }
 
 /// Low pieces side by side are one low object: an end board that a pusher,
-/// a patient's feet or a railing cut into stretches. Candidates no taller
-/// than a bed whose centroids lie within [`LOW_PIECE_JOIN_M`] of each other
-/// join (union–find), and the union is summarised again, so a board split in
+/// a patient's feet or a railing cut into stretches, or the two corners of a
+/// far bed's end. Candidates no taller than a bed whose centroids lie within
+/// a bed's width ([`LargeObjectModel::width_m`]) of each other join
+/// (union–find), and the union is summarised again, so a board split in
 /// three becomes one board-thin, bed-like candidate. Nobody stands that low.
 fn join_low_pieces(
     cands: Vec<Candidate>,
@@ -284,7 +333,7 @@ fn join_low_pieces(
     }
     for (a, &i) in low.iter().enumerate() {
         for &j in &low[a + 1..] {
-            if cands[i].centroid.distance(cands[j].centroid) <= LOW_PIECE_JOIN_M {
+            if cands[i].centroid.distance(cands[j].centroid) <= cfg.large.width_m {
                 let (ri, rj) = (root(&mut parent, i), root(&mut parent, j));
                 if ri != rj {
                     parent[ri.max(rj)] = ri.min(rj);
@@ -314,9 +363,6 @@ fn join_low_pieces(
     }
     out
 }
-
-/// Low pieces whose centroids are this close are one object, metres.
-pub const LOW_PIECE_JOIN_M: f64 = 0.45;
 
 /// Merges low candidates lying within a bed's box into the bed.
 fn absorb_bed_pieces(
@@ -574,6 +620,73 @@ mod tests {
         assert!(is_bed_like(bed, &cfg.large), "{bed:?}");
         let p = joined.iter().find(|c| c.z_max_m > 1.5).unwrap();
         assert_eq!(p.points, 12);
+    }
+
+    #[test]
+    fn a_far_beds_two_end_corners_become_one_bed_end() {
+        let cfg = LocalConfig::default();
+        // the two corners of a bed's end 0.7 m apart, 14 m away: legs and
+        // board ends, each too short and too thick to be a bed on its own
+        let mut map = Vec::new();
+        let mut corner = |y0: f64| -> Vec<u32> {
+            let start = map.len() as u32;
+            for k in 0..12 {
+                let t = f64::from(k) / 11.0;
+                map.push(Vec3::new(13.9 + 0.15 * t, y0 + 0.3 * t, 0.15 + 0.7 * t));
+            }
+            (start..map.len() as u32).collect()
+        };
+        let pieces = [corner(-0.95), corner(-0.25)];
+        let sensor = Vec2::new(0.4, -0.6);
+        let cands: Vec<Candidate> = pieces
+            .iter()
+            .filter_map(|m| summarise(&map, m.clone(), sensor, &cfg))
+            .collect();
+        assert!(cands.iter().all(|c| !is_bed_like(c, &cfg.large)));
+        let joined = join_low_pieces(cands, &map, sensor, &cfg);
+        assert_eq!(joined.len(), 1);
+        assert!(is_bed_like(&joined[0], &cfg.large), "{:?}", joined[0]);
+    }
+
+    #[test]
+    fn a_pusher_sharing_the_beds_cluster_is_split_off_but_two_walkers_are_not() {
+        fn column(map: &mut Vec<Vec3>, x: f64, y: f64, z1: f64) -> Vec<u32> {
+            let start = map.len() as u32;
+            for k in 0..10 {
+                let a = f64::from(k) * 0.6;
+                map.push(Vec3::new(
+                    x + 0.15 * a.cos(),
+                    y + 0.15 * a.sin(),
+                    z1 * f64::from(k) / 9.0,
+                ));
+            }
+            (start..map.len() as u32).collect()
+        }
+        let large = LargeObjectModel::default();
+        let mut map = Vec::new();
+        // a bed (low returns over 2.1 m) and its pusher just behind its end
+        let mut bed_and_pusher: Vec<u32> = Vec::new();
+        for x in [0.0, 0.5, 1.0, 1.5, 2.0] {
+            bed_and_pusher.extend(column(&mut map, x, 0.0, 0.9));
+        }
+        bed_and_pusher.extend(column(&mut map, 2.5, 0.0, 1.8));
+        // two people side by side in one cluster; one person alone
+        let mut two = column(&mut map, 5.0, 0.0, 1.8);
+        two.extend(column(&mut map, 5.0, 0.7, 1.7));
+        let one = column(&mut map, 8.0, 0.0, 1.8);
+
+        let out = split_pushers(&map, vec![bed_and_pusher], &large);
+        assert_eq!(out.len(), 2, "{out:?}");
+        let person = out
+            .iter()
+            .find(|m| m.iter().any(|&i| map[i as usize].z > 1.5))
+            .unwrap();
+        assert!(
+            person.iter().all(|&i| map[i as usize].x > 1.9),
+            "only the pusher's end"
+        );
+        assert_eq!(split_pushers(&map, vec![two], &large).len(), 1);
+        assert_eq!(split_pushers(&map, vec![one], &large).len(), 1);
     }
 
     #[test]
