@@ -193,6 +193,76 @@ pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
     out
 }
 
+/// One independent part of a sparse problem: its rows, its columns, and its
+/// pairs in local numbering.
+type SparsePart = (Vec<usize>, Vec<usize>, Vec<(usize, usize, f64)>);
+
+/// [`solve`] for a problem given by its allowed pairs `(row, col, cost)` (all
+/// others forbidden): never builds the `rows × cols` matrix, only one per
+/// independent part. Non-finite costs count as forbidden; a pair listed twice
+/// keeps its lower cost.
+#[must_use]
+pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> Vec<Pair> {
+    let allowed: Vec<(usize, usize, f64)> = pairs
+        .iter()
+        .copied()
+        .filter(|&(r, c, cost)| r < rows && c < cols && cost.is_finite())
+        .collect();
+    let mut parent: Vec<usize> = (0..rows + cols).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for &(r, c, _) in &allowed {
+        let (a, b) = (root(&mut parent, r), root(&mut parent, rows + c));
+        if a != b {
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    // each part: its rows and columns, numbered locally
+    let mut local = vec![usize::MAX; rows + cols];
+    let mut parts: Vec<SparsePart> = Vec::new();
+    let mut part_of_root = std::collections::HashMap::new();
+    for &(r, c, cost) in &allowed {
+        let k = *part_of_root.entry(root(&mut parent, r)).or_insert_with(|| {
+            parts.push((Vec::new(), Vec::new(), Vec::new()));
+            parts.len() - 1
+        });
+        let part = &mut parts[k];
+        if local[r] == usize::MAX {
+            local[r] = part.0.len();
+            part.0.push(r);
+        }
+        if local[rows + c] == usize::MAX {
+            local[rows + c] = part.1.len();
+            part.1.push(c);
+        }
+        part.2.push((local[r], local[rows + c], cost));
+    }
+    let mut out = Vec::new();
+    for (part_rows, part_cols, edges) in parts {
+        let mut sub = CostMatrix::forbidden(part_rows.len(), part_cols.len());
+        for (r, c, cost) in edges {
+            // forbidden (∞) or dearer than this listing
+            if sub.get(r, c).is_infinite() || cost < sub.get(r, c) {
+                sub.set(r, c, cost);
+            }
+        }
+        for p in solve(&sub) {
+            out.push(Pair {
+                row: part_rows[p.row],
+                col: part_cols[p.col],
+                cost: p.cost,
+            });
+        }
+    }
+    out.sort_by_key(|p| p.row);
+    out
+}
+
 /// [`solve`] on the whole matrix at once.
 fn solve_dense(costs: &CostMatrix) -> Vec<Pair> {
     let (rows, cols) = (costs.rows, costs.cols);
@@ -392,6 +462,19 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn sparse_input_gives_the_same_optimum(c in matrix()) {
+            let pairs: Vec<(usize, usize, f64)> = (0..c.rows())
+                .flat_map(|r| (0..c.cols()).map(move |col| (r, col)))
+                .map(|(r, col)| (r, col, c.get(r, col)))
+                .collect();
+            let sparse = solve_sparse(c.rows(), c.cols(), &pairs);
+            let dense = solve(&c);
+            prop_assert_eq!(sparse.len(), dense.len());
+            let (a, b): (f64, f64) = (sparse.iter().map(|p| p.cost).sum(), dense.iter().map(|p| p.cost).sum());
+            prop_assert!((a - b).abs() < 1e-9, "{} vs {}", a, b);
+        }
+
         #[test]
         fn optimal_against_brute_force(c in matrix()) {
             let pairs = solve(&c);

@@ -459,10 +459,67 @@ impl Fuser {
 
     fn assign_ids(&mut self, groups: Vec<Group>, t_ns: i64) {
         let cfg = self.config;
-        // 1. Claims through the node tracks a group is made of: most votes
-        //    first, each id once.
+        // 1. People to recently seen tracks by position (predicted to now,
+        //    gated), each vote of a group's node tracks for a track's id
+        //    lowering that pair's cost: positions decide where the nodes'
+        //    ids disagree (one node swapped two people), votes where the
+        //    positions are ambiguous. Beds keep the votes' id (step 2): their
+        //    fused centre jumps as their visible sides change.
+        let predicted: Vec<(TrackClass, State, Cov)> = self
+            .tracks
+            .iter()
+            .map(|t| {
+                let dt = ((t_ns - t.last_seen_ns) as f64 * 1e-9).clamp(0.0, cfg.coast_s);
+                let (x, p) = tracking::predict(&t.state, &t.covariance, dt, cfg.model(t.class));
+                (t.class, x, p)
+            })
+            .collect();
+        let positions: Vec<(f64, f64)> = predicted.iter().map(|(_, x, _)| (x[0], x[1])).collect();
+        let grid = FloorGrid::new(&positions, cfg.gate_m.max(cfg.bed_gate_m));
+        let mut edges: Vec<(usize, usize, f64)> = Vec::new();
+        for (g, group) in groups.iter().enumerate() {
+            if group.class == TrackClass::Bed {
+                continue;
+            }
+            grid.for_each_near(group.state[0], group.state[1], |ti| {
+                let (class, x, p) = &predicted[ti];
+                if !compatible(group.class, *class) || *class == TrackClass::Bed {
+                    return;
+                }
+                let Some(d2) = gated_distance(
+                    &group.state,
+                    &group.covariance,
+                    x,
+                    p,
+                    cfg.gate_m(group.class, *class),
+                    &cfg,
+                ) else {
+                    return;
+                };
+                let id = self.tracks[ti].id;
+                let votes = group
+                    .sources
+                    .iter()
+                    .filter(|s| self.by_source.get(s) == Some(&id))
+                    .count();
+                let bonus = VOTE_BONUS * votes as f64 / group.sources.len().max(1) as f64;
+                edges.push((g, ti, d2 - bonus));
+            });
+        }
+        let mut id_of: Vec<Option<u64>> = vec![None; groups.len()];
+        let mut taken: HashSet<u64> = HashSet::default();
+        for p in assignment::solve_sparse(groups.len(), self.tracks.len(), &edges) {
+            let id = self.tracks[p.col].id;
+            id_of[p.row] = Some(id);
+            taken.insert(id);
+        }
+        // 2. The rest (beds, people outside every track's gate) keep the id
+        //    their node tracks vote for: most votes first, each id once.
         let mut claims: Vec<(usize, u64, usize)> = Vec::new(); // (votes, id, group)
         for (g, group) in groups.iter().enumerate() {
+            if id_of[g].is_some() {
+                continue;
+            }
             let start = claims.len();
             for s in &group.sources {
                 if let Some(&id) = self.by_source.get(s) {
@@ -474,49 +531,9 @@ impl Fuser {
             }
         }
         claims.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-        let mut id_of: Vec<Option<u64>> = vec![None; groups.len()];
-        let mut taken: HashSet<u64> = HashSet::default();
         for (_, id, g) in claims {
             if id_of[g].is_none() && !taken.contains(&id) {
                 id_of[g] = Some(id);
-                taken.insert(id);
-            }
-        }
-        // 2. Unclaimed groups against unclaimed, recently seen tracks, by
-        //    position.
-        let free_groups: Vec<usize> = (0..groups.len()).filter(|&g| id_of[g].is_none()).collect();
-        let free_tracks: Vec<usize> = (0..self.tracks.len())
-            .filter(|&i| !taken.contains(&self.tracks[i].id))
-            .collect();
-        if !free_groups.is_empty() && !free_tracks.is_empty() {
-            let predicted: Vec<(TrackClass, State, Cov)> = free_tracks
-                .iter()
-                .map(|&i| {
-                    let t = &self.tracks[i];
-                    let dt = ((t_ns - t.last_seen_ns) as f64 * 1e-9).clamp(0.0, cfg.coast_s);
-                    let (x, p) = tracking::predict(&t.state, &t.covariance, dt, cfg.model(t.class));
-                    (t.class, x, p)
-                })
-                .collect();
-            let costs = CostMatrix::from_fn(free_groups.len(), free_tracks.len(), |r, c| {
-                let g = &groups[free_groups[r]];
-                let (class, x, p) = &predicted[c];
-                if !compatible(g.class, *class) {
-                    return f64::INFINITY;
-                }
-                gated_distance(
-                    &g.state,
-                    &g.covariance,
-                    x,
-                    p,
-                    cfg.gate_m(g.class, *class),
-                    &cfg,
-                )
-                .unwrap_or(f64::INFINITY)
-            });
-            for p in assignment::solve(&costs) {
-                let id = self.tracks[free_tracks[p.col]].id;
-                id_of[free_groups[p.row]] = Some(id);
                 taken.insert(id);
             }
         }
@@ -619,11 +636,16 @@ fn gated_distance(
     (d2 <= cfg.gate_chi2).then_some(d2)
 }
 
+/// How much a unanimous vote of a group's node tracks for a track's id
+/// lowers that pair's cost (a squared Mahalanobis distance, gated at
+/// `gate_chi2`).
+const VOTE_BONUS: f64 = 6.0;
+
 /// Most cells per item the [`FloorGrid`] allocates; past it cells grow
 /// (exact still, only more candidates).
 const GRID_CELLS_PER_ITEM: usize = 4;
 
-/// Item indices binned by floor cell (a counting sort into a dense grid).
+/// Point (item, track) indices binned by floor cell (a counting sort into a dense grid).
 struct FloorGrid {
     x0_m: f64,
     y0_m: f64,
@@ -636,17 +658,16 @@ struct FloorGrid {
 }
 
 impl FloorGrid {
-    fn new(items: &[Item<'_>], min_cell_m: f64) -> Self {
+    fn new(points: &[(f64, f64)], min_cell_m: f64) -> Self {
         let (mut x0, mut y0, mut x1, mut y1) = (0.0_f64, 0.0_f64, 0.0_f64, 0.0_f64);
-        for (k, it) in items.iter().enumerate() {
-            let (x, y) = (it.state[0], it.state[1]);
+        for (k, &(x, y)) in points.iter().enumerate() {
             if k == 0 {
                 (x0, y0, x1, y1) = (x, y, x, y);
             }
             (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
         }
         let cells = |c: f64, span: f64| ((span / c) as usize).saturating_add(1);
-        let budget = items.len() * GRID_CELLS_PER_ITEM + 64;
+        let budget = points.len() * GRID_CELLS_PER_ITEM + 64;
         let mut cell_m = min_cell_m.max(1e-3);
         while cells(cell_m, x1 - x0).saturating_mul(cells(cell_m, y1 - y0)) > budget {
             cell_m *= 2.0;
@@ -659,12 +680,12 @@ impl FloorGrid {
             nx,
             ny,
             start: vec![0; nx * ny + 1],
-            items: vec![0; items.len()],
+            items: vec![0; points.len()],
         };
-        let cell_of: Vec<usize> = items
+        let cell_of: Vec<usize> = points
             .iter()
-            .map(|it| {
-                let (cx, cy) = grid.cell(it.state[0], it.state[1]);
+            .map(|&(x, y)| {
+                let (cx, cy) = grid.cell(x, y);
                 cy * nx + cx
             })
             .collect();
@@ -715,7 +736,8 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
     // Candidate pairs through a dense floor grid with cells at least the
     // Euclidean gate (grown if the items spread far), filled by counting
     // sort: each item meets the items of its 3×3 cells.
-    let grid = FloorGrid::new(items, cfg.gate_m.max(cfg.bed_gate_m));
+    let positions: Vec<(f64, f64)> = items.iter().map(|it| (it.state[0], it.state[1])).collect();
+    let grid = FloorGrid::new(&positions, cfg.gate_m.max(cfg.bed_gate_m));
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(parent: &mut [usize], mut i: usize) -> usize {
         while parent[i] != i {
