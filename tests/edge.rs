@@ -81,6 +81,18 @@ async fn server_in_process(dir: &std::path::Path) -> corridor_server::RunningSer
     corridor_server::start(config).await.unwrap()
 }
 
+/// The server's `Fleet.ListNodes`.
+async fn list_nodes(addr: &str) -> Vec<v1::NodeStatus> {
+    FleetClient::connect(addr.to_owned())
+        .await
+        .unwrap()
+        .list_nodes(v1::ListNodesRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .nodes
+}
+
 /// node-a's agent configuration for the server at `addr`.
 fn node_a(addr: &str, token: &str) -> EdgeConfig {
     EdgeConfig {
@@ -158,14 +170,7 @@ async fn the_agent_reconnects_and_delivers_what_it_buffered() {
     assert_eq!(c.dropped_buffer_full, 0, "{c:?}");
     assert_eq!(c.dropped_too_old, 0, "{c:?}");
     // the new server holds every list the agent kept while it was down
-    let nodes = FleetClient::connect(addr.clone())
-        .await
-        .unwrap()
-        .list_nodes(v1::ListNodesRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .nodes;
+    let nodes = list_nodes(&addr).await;
     let node = &nodes[0];
     assert_eq!(node.state, v1::NodeState::Connected as i32, "{node:?}");
     let counters = node.counters.unwrap();
@@ -276,14 +281,7 @@ async fn a_recording_replays_as_fast_as_possible_and_in_real_time() {
     );
     eprintln!("30 frames as fast as possible: {fast_s:.2} s; 10 in real time: {real_s:.2} s");
 
-    let nodes = FleetClient::connect(addr)
-        .await
-        .unwrap()
-        .list_nodes(v1::ListNodesRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .nodes;
+    let nodes = list_nodes(&addr).await;
     let counters = nodes[0].counters.unwrap();
     assert_eq!(counters.lists_accepted, 40, "{counters:?}");
     assert_eq!(counters.lists_rejected, 0, "{counters:?}");

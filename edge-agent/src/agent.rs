@@ -131,7 +131,7 @@ pub async fn run(
 
     let (list_tx, list_rx) = mpsc::channel::<v1::ObjectList>(64);
     let stop = Arc::new(AtomicBool::new(false));
-    let trigger = SoftTrigger::new(config.period_ns());
+    let trigger = SoftTrigger::new(period_ns);
     let capture = {
         let stats = Arc::clone(&stats);
         let stop = Arc::clone(&stop);

@@ -90,8 +90,8 @@ impl SimSource {
     #[must_use]
     pub fn camera_images(&self, frame: &NodeFrame) -> Vec<crate::detector::Image> {
         let site = &self.renderer.scene.site;
-        self.site_node()
-            .cameras()
+        self.renderer
+            .cameras(self.node)
             .iter()
             .zip(&frame.cameras)
             .map(|(camera, shot)| {

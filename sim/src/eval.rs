@@ -395,6 +395,48 @@ pub(crate) fn diag_seed() -> u64 {
         .unwrap_or(1)
 }
 
+/// One node of a diagnostic's scenario (`DIAG_SEED`): frames 0..300 through
+/// the default local pipeline and tracker; `each(k, renderer, frame, tracker,
+/// visible truth)` after every tracker step.
+#[cfg(test)]
+pub(crate) fn diag_track_node(
+    name: &str,
+    n: usize,
+    mut each: impl FnMut(
+        u64,
+        &Renderer,
+        &corridor_perception::pipeline::LocalFrame,
+        &Tracker,
+        &[Labeled],
+    ),
+) {
+    let site = Site::hospital_hall();
+    let spec = ScenarioSpec::named(name, diag_seed()).expect("a known scenario");
+    let renderer = Renderer::new(
+        Scene::build(site.clone(), spec).expect("the scene builds"),
+        RenderOptions::default(),
+    );
+    let rig = renderer.rig(n);
+    let roi = learn_roi(&site, rig, 10, diag_seed()).expect("site walls bound the grid");
+    let pipe = LocalPipeline {
+        geometry: rig.geometry.clone(),
+        lidar_to_map: rig.lidar_to_map,
+        roi: roi.clone(),
+        config: LocalConfig::default(),
+    };
+    let cameras = site.nodes[n].cameras();
+    let mut tracker = Tracker::new(TrackerConfig::default());
+    for k in 0..300 {
+        let nf = renderer.node_frame(n, k);
+        let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+        let out = pipe.process(&pts);
+        let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
+        tracker.step(renderer.time_s(k), &meas);
+        let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
+        each(k, &renderer, &out, &tracker, &gt);
+    }
+}
+
 /// Table II as text.
 #[must_use]
 pub fn render_local_table(rows: &[LocalRow]) -> String {
@@ -580,33 +622,10 @@ mod track_diagnose {
     #[ignore = "diagnostic"]
     fn where_do_misses_come_from() {
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
-        let site = Site::hospital_hall();
-        let scene = Scene::build(
-            site.clone(),
-            ScenarioSpec::named(&name, crate::eval::diag_seed()).unwrap(),
-        )
-        .unwrap();
-        let renderer = Renderer::new(scene, RenderOptions::default());
         for n in 0..2 {
-            let rig = renderer.rig(n);
-            let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
-            let pipe = LocalPipeline {
-                geometry: rig.geometry.clone(),
-                lidar_to_map: rig.lidar_to_map,
-                roi: roi.clone(),
-                config: LocalConfig::default(),
-            };
-            let cameras = site.nodes[n].cameras();
-            let mut tracker = Tracker::new(TrackerConfig::default());
             let mut tally = std::collections::BTreeMap::<String, usize>::new();
-            for k in 0..300 {
-                let nf = renderer.node_frame(n, k);
-                let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
-                let out = pipe.process(&pts);
-                let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
-                tracker.step(renderer.time_s(k), &meas);
-                let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
-                for g in &gt {
+            crate::eval::diag_track_node(&name, n, |k, _, out, tracker, gt| {
+                for g in gt {
                     let gp = Vec2::new(g.x_m, g.y_m);
                     let dt = tracker
                         .reported()
@@ -675,7 +694,7 @@ mod track_diagnose {
                     );
                     *tally.entry(key).or_insert(0) += 1;
                 }
-            }
+            });
             println!("{name} node {n} misses:");
             for (k, v) in &tally {
                 println!("   {v:5}  {k}");
@@ -687,32 +706,9 @@ mod track_diagnose {
     #[ignore = "diagnostic printout"]
     fn where_do_track_false_positives_come_from() {
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "three-people-bed".into());
-        let site = Site::hospital_hall();
-        let scene = Scene::build(
-            site.clone(),
-            ScenarioSpec::named(&name, crate::eval::diag_seed()).unwrap(),
-        )
-        .unwrap();
-        let renderer = Renderer::new(scene, RenderOptions::default());
         for n in 0..2 {
-            let rig = renderer.rig(n);
-            let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
-            let pipe = LocalPipeline {
-                geometry: rig.geometry.clone(),
-                lidar_to_map: rig.lidar_to_map,
-                roi: roi.clone(),
-                config: LocalConfig::default(),
-            };
-            let cameras = site.nodes[n].cameras();
-            let mut tracker = Tracker::new(TrackerConfig::default());
             let mut tally = std::collections::BTreeMap::<String, usize>::new();
-            for k in 0..300 {
-                let nf = renderer.node_frame(n, k);
-                let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
-                let out = pipe.process(&pts);
-                let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
-                tracker.step(renderer.time_s(k), &meas);
-                let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
+            crate::eval::diag_track_node(&name, n, |k, renderer, _, tracker, gt| {
                 let all = renderer.ground_truth(k);
                 for t in tracker.reported() {
                     let p = Vec2::new(t.state[0], t.state[1]);
@@ -750,7 +746,7 @@ mod track_diagnose {
                     );
                     *tally.entry(key).or_insert(0) += 1;
                 }
-            }
+            });
             println!("{name} node {n}:");
             for (k, v) in &tally {
                 println!("   {v:5}  {k}");
@@ -900,8 +896,6 @@ mod fixtures {
 
 #[cfg(test)]
 mod id_diagnose {
-    use super::*;
-
     #[test]
     #[ignore = "diagnostic printout"]
     fn id_runs_per_truth() {
@@ -910,32 +904,9 @@ mod id_diagnose {
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(1);
-        let site = Site::hospital_hall();
-        let scene = Scene::build(
-            site.clone(),
-            ScenarioSpec::named(&name, crate::eval::diag_seed()).unwrap(),
-        )
-        .unwrap();
-        let renderer = Renderer::new(scene, RenderOptions::default());
-        let rig = renderer.rig(n);
-        let roi = learn_roi(&site, rig, 10, crate::eval::diag_seed()).unwrap();
-        let pipe = LocalPipeline {
-            geometry: rig.geometry.clone(),
-            lidar_to_map: rig.lidar_to_map,
-            roi: roi.clone(),
-            config: LocalConfig::default(),
-        };
-        let cameras = site.nodes[n].cameras();
-        let mut tracker = Tracker::new(TrackerConfig::default());
         let mut runs: std::collections::BTreeMap<u64, Vec<(u64, u64, u64)>> = Default::default();
-        for k in 0..300 {
-            let nf = renderer.node_frame(n, k);
-            let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
-            let out = pipe.process(&pts);
-            let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
-            tracker.step(renderer.time_s(k), &meas);
-            let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
-            for g in &gt {
+        crate::eval::diag_track_node(&name, n, |k, _, _, tracker, gt| {
+            for g in gt {
                 let best = tracker
                     .reported()
                     .map(|t| (t.id, (t.state[0] - g.x_m).hypot(t.state[1] - g.y_m)))
@@ -948,7 +919,7 @@ mod id_diagnose {
                     _ => r.push((best, k, k)),
                 }
             }
-        }
+        });
         for (g, r) in runs {
             println!(
                 "truth {g}: {}",

@@ -163,6 +163,12 @@ impl Renderer {
         }
     }
 
+    /// The cameras of node `node`.
+    #[must_use]
+    pub fn cameras(&self, node: usize) -> &[Camera] {
+        &self.cameras[node]
+    }
+
     /// The LiDAR rig of node `node`.
     #[must_use]
     pub fn rig(&self, node: usize) -> &LidarRig {
