@@ -17,7 +17,7 @@ use corridor_edge_agent::config::{
 use corridor_edge_agent::{AgentStats, trigger};
 use corridor_perception::geometry::Pose2;
 use corridor_proto::v1;
-use corridor_server::config::{NodeEntry, ServerConfig, ZoneEntry};
+use corridor_server::config::{NodeEntry, ServerConfig, WallEntry, ZoneEntry};
 use corridor_sim::site::Site;
 use tokio::sync::watch;
 
@@ -36,6 +36,8 @@ pub struct DemoOptions {
     /// Stop after this long (default: until Ctrl-C).
     pub duration: Option<Duration>,
     pub grpc_addr: SocketAddr,
+    /// REST, `/metrics` and the dashboard.
+    pub http_addr: SocketAddr,
     pub data_dir: PathBuf,
     /// Delay added to every list on its way to the server (experiments).
     pub inject_delay_ms: f64,
@@ -50,6 +52,7 @@ impl Default for DemoOptions {
             seed: 1,
             duration: None,
             grpc_addr: ([127, 0, 0, 1], 50051).into(),
+            http_addr: ([127, 0, 0, 1], 8080).into(),
             data_dir: PathBuf::from("corridor-data"),
             inject_delay_ms: 0.0,
             inject_sd_ms: 0.0,
@@ -76,11 +79,20 @@ fn demo_token(node_id: &str) -> String {
     out
 }
 
+/// Coverage drawn for the demo's nodes: the range within which the
+/// simulated nodes see people well (clusters keep enough returns).
+const DEMO_COVERAGE_RADIUS_M: f64 = 14.0;
+
+/// Segments drawn for a pillar's outline on the floor plan.
+const PILLAR_SEGMENTS: usize = 12;
+
 /// The server configuration of the demo: the site's nodes with fresh
-/// tokens, one zone over each walkable area.
+/// tokens, one zone over each walkable area, the walls and pillars as the
+/// floor plan.
 fn server_config(site: &Site, options: &DemoOptions, tokens: &[String]) -> ServerConfig {
     let mut config = ServerConfig::default();
     config.server.grpc_addr = options.grpc_addr;
+    config.server.http_addr = options.http_addr;
     config.server.data_dir.clone_from(&options.data_dir);
     config.server.level_name.clone_from(&site.level_name);
     config.nodes = site
@@ -97,7 +109,33 @@ fn server_config(site: &Site, options: &DemoOptions, tokens: &[String]) -> Serve
             },
             level: None,
             description: format!("simulated {} node", n.lidar),
+            coverage_radius_m: DEMO_COVERAGE_RADIUS_M,
         })
+        .collect();
+    config.walls = site
+        .walls
+        .iter()
+        .map(|w| WallEntry {
+            from: w.from,
+            to: w.to,
+            level: None,
+        })
+        .chain(site.pillars.iter().flat_map(|p| {
+            (0..PILLAR_SEGMENTS).map(move |k| {
+                let at = |k: usize| {
+                    let a = std::f64::consts::TAU * k as f64 / PILLAR_SEGMENTS as f64;
+                    [
+                        p.center[0] + p.radius_m * a.cos(),
+                        p.center[1] + p.radius_m * a.sin(),
+                    ]
+                };
+                WallEntry {
+                    from: at(k),
+                    to: at(k + 1),
+                    level: None,
+                }
+            })
+        }))
         .collect();
     config.zones = site
         .walkable
@@ -130,8 +168,8 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
     let config = server_config(&site, &options, &tokens);
     let server = corridor_server::start(config).await.with_context(|| {
         format!(
-            "starting the server on {} (another corridor running? try --grpc-addr 127.0.0.1:0)",
-            options.grpc_addr
+            "starting the server on {} and {} (another corridor running? try --grpc-addr 127.0.0.1:0 --http-addr 127.0.0.1:0)",
+            options.grpc_addr, options.http_addr
         )
     })?;
     let addr = server.grpc_addr;
@@ -150,9 +188,10 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
         out,
         "  gRPC        http://{addr}   (health + reflection: grpcurl -plaintext {addr} list)"
     )?;
+    let http = server.http_addr;
     writeln!(
         out,
-        "  REST/dashboard  not served yet (issue #7); robots use the gRPC API above"
+        "  dashboard   http://{http}/   (REST http://{http}/api/v1, OpenAPI /api/v1/openapi.json, /metrics)"
     )?;
     writeln!(
         out,

@@ -1,4 +1,6 @@
 //! The `corridor` package: the CLI binary (`src/main.rs`) and what it runs
-//! that spans several crates — the live [`demo`] (server + edge agents).
+//! that spans several crates — the live [`demo`] (server + edge agents) and
+//! [`watch`], the Rust example client of the world state.
 
 pub mod demo;
+pub mod watch;

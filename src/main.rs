@@ -24,6 +24,9 @@ enum Command {
     /// A sensor node: soft-triggered capture, local perception, uplink to
     /// the server (reconnects and resends on its own).
     Edge(EdgeArgs),
+    /// A robot's view: the world state near a point, printed live (a Rust
+    /// example client of WorldState: GetSnapshot, then Subscribe).
+    Watch(WatchArgs),
     /// List the gRPC services and methods of the corridor.v1 contract.
     Api,
     /// The center server: gRPC ingest, delay-aware fusion, world state,
@@ -60,6 +63,9 @@ struct DemoArgs {
     /// The server's gRPC address (127.0.0.1:0 picks a free port).
     #[arg(long, default_value = "127.0.0.1:50051")]
     grpc_addr: std::net::SocketAddr,
+    /// The dashboard, REST API and /metrics (127.0.0.1:0 picks a free port).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    http_addr: std::net::SocketAddr,
     /// Where the SQLite store lives.
     #[arg(long, default_value = "corridor-data")]
     data_dir: PathBuf,
@@ -72,6 +78,25 @@ struct DemoArgs {
     /// Seconds between status lines.
     #[arg(long, default_value_t = 5.0)]
     status_every: f64,
+}
+
+#[derive(Debug, clap::Args)]
+struct WatchArgs {
+    /// The server's gRPC address.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    server: String,
+    /// Only objects within this circle, `x_m,y_m,radius_m` (map frame).
+    #[arg(long, allow_hyphen_values = true)]
+    region: Option<String>,
+    /// Only these classes, comma-separated: person,bed,robot,unknown.
+    #[arg(long)]
+    classes: Option<String>,
+    /// At most this many updates a second (0: every fusion cycle).
+    #[arg(long, default_value_t = 2.0)]
+    rate_hz: f64,
+    /// Stop after this many updates.
+    #[arg(long)]
+    count: Option<u64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -127,6 +152,10 @@ struct ServerArgs {
     /// Override `server.grpc_addr` (default 127.0.0.1:50051).
     #[arg(long)]
     grpc_addr: Option<std::net::SocketAddr>,
+    /// Override `server.http_addr` (default 127.0.0.1:8080): REST, /metrics,
+    /// the dashboard.
+    #[arg(long)]
+    http_addr: Option<std::net::SocketAddr>,
     /// Override `server.data_dir` (default ./corridor-data).
     #[arg(long)]
     data_dir: Option<PathBuf>,
@@ -541,6 +570,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 seed: args.seed,
                 duration,
                 grpc_addr: args.grpc_addr,
+                http_addr: args.http_addr,
                 data_dir: args.data_dir,
                 inject_delay_ms: args.inject_delay_ms,
                 inject_sd_ms: args.inject_sd_ms,
@@ -555,6 +585,33 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_edge(args)?;
             ExitCode::SUCCESS
         }
+        Command::Watch(args) => {
+            anyhow::ensure!(
+                args.rate_hz.is_finite() && args.rate_hz >= 0.0,
+                "--rate-hz must be a number >= 0"
+            );
+            let options = corridor::watch::WatchOptions {
+                server: args.server,
+                region: args
+                    .region
+                    .as_deref()
+                    .map(corridor::watch::parse_region)
+                    .transpose()?,
+                classes: args
+                    .classes
+                    .as_deref()
+                    .map(corridor::watch::parse_classes)
+                    .transpose()?
+                    .unwrap_or_default(),
+                rate_hz: args.rate_hz,
+                count: args.count,
+                connect_timeout: std::time::Duration::from_secs(5),
+            };
+            let runtime = tokio::runtime::Runtime::new()?;
+            let mut out = std::io::stdout();
+            runtime.block_on(corridor::watch::run(options, &mut out))?;
+            ExitCode::SUCCESS
+        }
         Command::Server(args) => {
             let mut config = match &args.config {
                 Some(path) => corridor_server::config::ServerConfig::load(path)?,
@@ -562,6 +619,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             if let Some(a) = args.grpc_addr {
                 config.server.grpc_addr = a;
+            }
+            if let Some(a) = args.http_addr {
+                config.server.http_addr = a;
             }
             if let Some(d) = args.data_dir {
                 config.server.data_dir = d;

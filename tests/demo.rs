@@ -3,9 +3,6 @@
 //! through gRPC while it runs, and its fused world is compared with the
 //! simulator's ground truth at the snapshot instants.
 
-use std::io::BufRead as _;
-use std::process::{Command, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use corridor_perception::assignment::{CostMatrix, solve};
@@ -16,49 +13,19 @@ use corridor_sim::render::{RenderOptions, Renderer};
 use corridor_sim::scenario::{ScenarioSpec, Scene};
 use corridor_sim::site::Site;
 
+mod common;
+use common::line_starting;
+
 /// A fused object within this of a visible person counts as that person.
 const MATCH_M: f64 = 0.5;
-
-/// The next stdout line that starts with `prefix` (trimmed), within `wait`.
-fn line_starting(lines: &mpsc::Receiver<String>, prefix: &str, wait: Duration) -> String {
-    let until = Instant::now() + wait;
-    loop {
-        let left = until.saturating_duration_since(Instant::now());
-        match lines.recv_timeout(left) {
-            Ok(l) if l.trim_start().starts_with(prefix) => return l.trim().to_owned(),
-            Ok(_) => {}
-            Err(e) => panic!("no line starting with `{prefix}` in {wait:?}: {e}"),
-        }
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_demo_fuses_what_the_simulator_shows() {
     let dir = tempfile::tempdir().unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_corridor"))
-        .args(["demo", "--duration", "16", "--grpc-addr", "127.0.0.1:0"])
-        .arg("--data-dir")
-        .arg(dir.path())
-        .args(["--status-every", "1"])
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("the demo starts");
-    let stdout = child.stdout.take().unwrap();
-    let (tx, lines) = mpsc::channel();
-    let reader = std::thread::spawn(move || {
-        let mut all = Vec::new();
-        for l in std::io::BufReader::new(stdout)
-            .lines()
-            .map_while(Result::ok)
-        {
-            let _ = tx.send(l.clone());
-            all.push(l);
-        }
-        all
-    });
-    let grpc = line_starting(&lines, "gRPC", Duration::from_secs(120));
-    let addr = grpc.split_whitespace().nth(1).unwrap().to_owned();
-    let epoch: i64 = line_starting(&lines, "scene epoch", Duration::from_secs(5))
+    let mut demo = common::Demo::start(dir.path(), &["--duration", "16", "--status-every", "1"]);
+    let lines = &demo.lines;
+    let addr = format!("http://{}", demo.grpc_addr);
+    let epoch: i64 = line_starting(lines, "scene epoch", Duration::from_secs(5))
         .split_whitespace()
         .nth(2)
         .unwrap()
@@ -67,7 +34,7 @@ async fn the_demo_fuses_what_the_simulator_shows() {
     // both nodes connected and tracks confirmed
     let until = Instant::now() + Duration::from_secs(60);
     loop {
-        let l = line_starting(&lines, "[", until.saturating_duration_since(Instant::now()));
+        let l = line_starting(lines, "[", until.saturating_duration_since(Instant::now()));
         if l.contains("nodes 2/2") && !l.contains("tracks  0") {
             break;
         }
@@ -124,12 +91,12 @@ async fn the_demo_fuses_what_the_simulator_shows() {
     assert!(precision >= 0.9, "precision {precision:.3}");
     assert!(recall >= 0.9, "recall {recall:.3}");
 
-    let status = child.wait().unwrap();
+    let status = demo.child.wait().unwrap();
     assert!(status.success(), "{status:?}");
-    let all = reader.join().unwrap();
-    assert!(
-        all.iter().any(|l| l.contains("storage flushed")),
-        "{all:#?}"
+    let _ = line_starting(
+        lines,
+        "corridor demo: stopped; storage flushed",
+        Duration::from_secs(10),
     );
     assert!(dir.path().join("corridor.db").exists());
 }

@@ -59,7 +59,7 @@ async fn wait_serving(addr: &str) {
 /// The server configuration of these tests: node-a with [`TOKEN`].
 fn server_toml(dir: &std::path::Path, port: u16) -> String {
     format!(
-        "[server]\ngrpc_addr = \"127.0.0.1:{port}\"\ndata_dir = \"{}\"\n\n[[node]]\nid = \"node-a\"\ntoken = \"{TOKEN}\"\n",
+        "[server]\ngrpc_addr = \"127.0.0.1:{port}\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\n[[node]]\nid = \"node-a\"\ntoken = \"{TOKEN}\"\n",
         dir.join("data").display()
     )
 }

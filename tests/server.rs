@@ -36,6 +36,7 @@ fn config(dir: &std::path::Path) -> ServerConfig {
         r#"
 [server]
 grpc_addr = "127.0.0.1:0"
+http_addr = "127.0.0.1:0"
 data_dir = "{}"
 fusion_hz = 20.0
 
@@ -445,7 +446,16 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
         .await
         .unwrap()
         .into_inner();
-    assert!(!series.buckets.is_empty());
+    // Consecutive buckets over the whole range, empty ones included.
+    let span = t_end + 1_000 * MS - (t0 - 10_000 * MS);
+    assert_eq!(
+        series.buckets.len() as i64,
+        (span + 999 * MS) / (1_000 * MS)
+    );
+    for (k, b) in series.buckets.iter().enumerate() {
+        assert_eq!(b.start_unix_ns, t0 - 10_000 * MS + k as i64 * 1_000 * MS);
+    }
+    assert_eq!(series.buckets[0].samples, 0, "before the first sample");
     assert!(
         series
             .buckets

@@ -130,7 +130,7 @@ pub async fn run(
 
     // 3. Ingest over gRPC: one node streams lists as fast as the server acks.
     let mut config = ServerConfig::parse(&format!(
-        "[server]\ngrpc_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\
+        "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\
          [[node]]\nid = \"bench\"\ntoken = \"bench-token-123\"\n",
         dir.join("ingest").display()
     ))

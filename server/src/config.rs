@@ -3,6 +3,7 @@
 //! ```toml
 //! [server]
 //! grpc_addr = "127.0.0.1:50051"   # where gRPC listens
+//! http_addr = "127.0.0.1:8080"     # REST API, /metrics and the dashboard
 //! data_dir = "./corridor-data"     # SQLite file corridor.db lives here
 //! level_name = "ground"            # the level nodes and zones default to
 //! fusion_hz = 10.0                 # fusion cycles per second
@@ -25,12 +26,18 @@
 //! token = "secret-a"               # the node's Hello must carry it
 //! pose = { x_m = 0.4, y_m = -0.6, yaw_rad = 0.0 }
 //! level = "ground"                 # default: server.level_name
+//! coverage_radius_m = 15.0         # drawn on the dashboard
 //!
 //! [[zone]]
 //! id = "hall"
 //! name = "Main hall"
 //! polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
 //! capacity = 20                    # optional
+//!
+//! [[wall]]                         # the floor plan the dashboard draws
+//! from = [0.0, -5.0]
+//! to = [26.0, -5.0]
+//! level = "ground"                 # default: server.level_name
 //! ```
 
 use std::net::SocketAddr;
@@ -67,12 +74,15 @@ pub struct ServerConfig {
     pub nodes: Vec<NodeEntry>,
     #[serde(default, rename = "zone")]
     pub zones: Vec<ZoneEntry>,
+    #[serde(default, rename = "wall")]
+    pub walls: Vec<WallEntry>,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ServerSection {
     pub grpc_addr: SocketAddr,
+    pub http_addr: SocketAddr,
     pub data_dir: PathBuf,
     pub level_name: String,
     pub fusion_hz: f64,
@@ -86,6 +96,7 @@ impl Default for ServerSection {
     fn default() -> Self {
         Self {
             grpc_addr: SocketAddr::from(([127, 0, 0, 1], 50051)),
+            http_addr: SocketAddr::from(([127, 0, 0, 1], 8080)),
             data_dir: PathBuf::from("./corridor-data"),
             level_name: "ground".into(),
             fusion_hz: 10.0,
@@ -127,6 +138,27 @@ pub struct NodeEntry {
     pub level: Option<String>,
     #[serde(default)]
     pub description: String,
+    /// How far from the node its tracks are trusted; the dashboard draws
+    /// this circle as the node's coverage.
+    #[serde(default = "default_coverage_radius_m")]
+    pub coverage_radius_m: f64,
+}
+
+/// The coverage drawn for a node when its entry names none.
+pub const DEFAULT_COVERAGE_RADIUS_M: f64 = 15.0;
+
+fn default_coverage_radius_m() -> f64 {
+    DEFAULT_COVERAGE_RADIUS_M
+}
+
+/// One wall of the floor plan (for display; fusion does not use walls).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WallEntry {
+    pub from: [f64; 2],
+    pub to: [f64; 2],
+    #[serde(default)]
+    pub level: Option<String>,
 }
 
 /// A named floor area whose occupancy is recorded.
@@ -269,6 +301,12 @@ impl ServerConfig {
             if ![p.x_m, p.y_m, p.yaw_rad].iter().all(|v| v.is_finite()) {
                 return bad(format!("node `{}`: pose must be finite", n.id));
             }
+            if !(n.coverage_radius_m.is_finite() && n.coverage_radius_m > 0.0) {
+                return bad(format!(
+                    "node `{}`: coverage_radius_m must be a finite number > 0, not {}",
+                    n.id, n.coverage_radius_m
+                ));
+            }
         }
         let mut zone_ids = std::collections::HashSet::new();
         for (i, z) in self.zones.iter().enumerate() {
@@ -293,6 +331,17 @@ impl ServerConfig {
             if crate::occupancy::polygon_area_m2(&z.vertices()).abs() < 1e-6 {
                 return bad(format!("zone `{}`: polygon has no area", z.id));
             }
+        }
+        for (i, w) in self.walls.iter().enumerate() {
+            if !w.from.iter().chain(&w.to).all(|v| v.is_finite()) {
+                return bad(format!("wall[{i}]: end points must be finite"));
+            }
+        }
+        if s.http_addr == s.grpc_addr && s.http_addr.port() != 0 {
+            return bad(format!(
+                "server.http_addr and server.grpc_addr are both {}",
+                s.http_addr
+            ));
         }
         Ok(())
     }
@@ -379,5 +428,18 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
                 .contains("no area")
         );
         assert!(e("[fusion]\ngate_m = -1.0").contains("fusion.gate_m"));
+        assert!(
+            e("[[wall]]\nfrom = [0.0, nan]\nto = [1.0, 1.0]").contains("wall[0]"),
+            "{}",
+            e("[[wall]]\nfrom = [0.0, nan]\nto = [1.0, 1.0]")
+        );
+        assert!(
+            e("[server]\ngrpc_addr = \"127.0.0.1:9000\"\nhttp_addr = \"127.0.0.1:9000\"")
+                .contains("both")
+        );
+        assert!(
+            e("[[node]]\nid = \"a\"\ntoken = \"long-enough\"\ncoverage_radius_m = 0.0")
+                .contains("coverage_radius_m")
+        );
     }
 }

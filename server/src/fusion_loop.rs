@@ -58,6 +58,7 @@ pub struct FusionLoop {
     pub occupancy_period: Duration,
     /// Lists a node sent that a newer one had already replaced.
     pub superseded: Arc<Vec<std::sync::atomic::AtomicU64>>,
+    pub metrics: Arc<crate::metrics::FusionMetrics>,
 }
 
 impl FusionLoop {
@@ -95,6 +96,7 @@ impl FusionLoop {
                     let started = std::time::Instant::now();
                     self.fuser.fuse(now);
                     let fuse_ns = i64::try_from(started.elapsed().as_nanos()).unwrap_or(i64::MAX);
+                    self.metrics.observe(fuse_ns);
                     let objects = self.fuser.world().to_vec();
                     let captures: HashMap<u32, i64> = self.fuser.nodes().collect();
                     let stale_ns = (self.fuser.config.stale_after_s * 1e9) as i64;

@@ -15,7 +15,9 @@ pub mod clock;
 pub mod config;
 pub mod convert;
 pub mod fusion_loop;
+pub mod http;
 pub mod ingest;
+pub mod metrics;
 pub mod occupancy;
 pub mod registry;
 pub mod services;
@@ -64,6 +66,11 @@ pub enum ServerError {
         addr: SocketAddr,
         source: std::io::Error,
     },
+    #[error("binding HTTP (REST, dashboard) to {addr}: {source}")]
+    BindHttp {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),
     #[error("reflection: {0}")]
@@ -89,6 +96,9 @@ pub struct Shared {
     /// Snapshots replaced unsent, over all subscribers.
     pub subscriber_drops: std::sync::atomic::AtomicU64,
     pub superseded: Arc<Vec<std::sync::atomic::AtomicU64>>,
+    /// World-state subscriptions open now.
+    pub subscribers: std::sync::atomic::AtomicU64,
+    pub fusion_metrics: Arc<metrics::FusionMetrics>,
 }
 
 impl Shared {
@@ -107,6 +117,8 @@ impl Shared {
 pub struct RunningServer {
     /// Where gRPC listens (the real port when the config said `:0`).
     pub grpc_addr: SocketAddr,
+    /// Where REST, `/metrics` and the dashboard listen.
+    pub http_addr: SocketAddr,
     pub shared: Arc<Shared>,
     task: tokio::task::JoinHandle<Result<(), ServerError>>,
 }
@@ -199,6 +211,19 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
     let grpc_addr = listener
         .local_addr()
         .map_err(|source| ServerError::Bind { addr, source })?;
+    let http_want = config.server.http_addr;
+    let http_listener = tokio::net::TcpListener::bind(http_want)
+        .await
+        .map_err(|source| ServerError::BindHttp {
+            addr: http_want,
+            source,
+        })?;
+    let http_addr = http_listener
+        .local_addr()
+        .map_err(|source| ServerError::BindHttp {
+            addr: http_want,
+            source,
+        })?;
 
     let (fusion_tx, fusion_rx) = mpsc::channel(4096);
     let (world_tx, world_rx) = watch::channel(Arc::new(WorldView::default()));
@@ -208,6 +233,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
             .map(|_| std::sync::atomic::AtomicU64::new(0))
             .collect(),
     );
+    let fusion_metrics = Arc::new(metrics::FusionMetrics::default());
     let mut fuser = Fuser::new(config.fusion);
     fuser.start_ids_at(first_id);
     let writer = store.writer();
@@ -221,6 +247,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         sample_every_cycles: config.storage.sample_every_cycles,
         occupancy_period: Duration::from_secs_f64(config.storage.occupancy_period_s),
         superseded: superseded.clone(),
+        metrics: fusion_metrics.clone(),
     };
     let fusion_task = tokio::spawn(fusion.run(fusion_rx, world_tx, shutdown_tx.subscribe()));
 
@@ -245,6 +272,8 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         shutdown: shutdown_tx,
         subscriber_drops: std::sync::atomic::AtomicU64::new(0),
         superseded,
+        subscribers: std::sync::atomic::AtomicU64::new(0),
+        fusion_metrics,
     });
 
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -284,6 +313,14 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         shared: shared.clone(),
     });
 
+    let mut http_stop = shared.shutdown.subscribe();
+    let http_task = tokio::spawn(
+        axum::serve(http_listener, http::router(shared.clone()))
+            .with_graceful_shutdown(async move {
+                let _ = http_stop.wait_for(|s| *s).await;
+            })
+            .into_future(),
+    );
     let mut stop = shared.shutdown.subscribe();
     let mut stop_grace = shared.shutdown.subscribe();
     let serve_shared = shared.clone();
@@ -318,6 +355,14 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         };
         // Serving is over: stop fusion, then drain storage.
         let _ = serve_shared.shutdown.send(true);
+        match tokio::time::timeout(SHUTDOWN_GRACE, http_task).await {
+            Ok(Ok(Ok(()))) => {}
+            Ok(Ok(Err(e))) => tracing::error!("HTTP server: {e}"),
+            Ok(Err(e)) => tracing::error!("HTTP task: {e}"),
+            Err(_) => tracing::warn!(
+                "HTTP connections still open {SHUTDOWN_GRACE:?} after shutdown: closed"
+            ),
+        }
         if let Err(e) = fusion_task.await {
             tracing::error!("fusion task: {e}");
         }
@@ -328,9 +373,10 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         drop(serve_shared);
         served.map_err(ServerError::from)
     });
-    tracing::info!("corridor server: gRPC on {grpc_addr}");
+    tracing::info!("corridor server: gRPC on {grpc_addr}, HTTP on {http_addr}");
     Ok(RunningServer {
         grpc_addr,
+        http_addr,
         shared,
         task,
     })
@@ -348,8 +394,9 @@ pub fn run_blocking(config: ServerConfig) -> Result<(), ServerError> {
     runtime.block_on(async {
         let server = start(config).await?;
         eprintln!(
-            "corridor server: gRPC on {} (health, reflection); storage {}; Ctrl-C to stop",
+            "corridor server: gRPC on {} (health, reflection); dashboard http://{}/ (REST /api/v1, /metrics); storage {}; Ctrl-C to stop",
             server.grpc_addr,
+            server.http_addr,
             server.shared.read.path.display()
         );
         wait_for_signal().await;

@@ -261,6 +261,7 @@ impl v1::world_state_server::WorldState for World {
         let mut shutdown = shared.shutdown.subscribe();
         let horizon = req.horizon_ns;
         tokio::spawn(async move {
+            let _counted = crate::metrics::SubscriberGuard::new(shared.clone());
             let mut last_cycle: Option<u64> = None;
             loop {
                 tokio::select! {
@@ -445,6 +446,32 @@ fn stats(s: (u32, f64, u32)) -> v1::CountStats {
     }
 }
 
+/// The contract's series: consecutive buckets over `[from, to)`, the store's
+/// (which holds only buckets with samples) and empty ones between them.
+fn with_empty_buckets(
+    stored: Vec<crate::store::OccupancyBucket>,
+    from_ns: i64,
+    to_ns: i64,
+    bucket_ns: i64,
+) -> Vec<crate::store::OccupancyBucket> {
+    let span = i128::from(to_ns) - i128::from(from_ns);
+    let n = ((span + i128::from(bucket_ns) - 1) / i128::from(bucket_ns)).max(0) as i64;
+    let mut stored = stored.into_iter().peekable();
+    (0..n)
+        .map(|k| {
+            let start = from_ns + k * bucket_ns;
+            stored
+                .next_if(|b| b.start_unix_ns == start)
+                .unwrap_or(crate::store::OccupancyBucket {
+                    start_unix_ns: start,
+                    samples: 0,
+                    per_class: [(0, 0.0, 0); 4],
+                    total: (0, 0.0, 0),
+                })
+        })
+        .collect()
+}
+
 #[tonic::async_trait]
 impl v1::occupancy_server::Occupancy for OccupancyService {
     async fn list_zones(
@@ -537,7 +564,7 @@ impl v1::occupancy_server::Occupancy for OccupancyService {
                 wanted[ClassCounts::index(class_from_proto(c))] = true;
             }
         }
-        let buckets = self
+        let stored = self
             .shared
             .read
             .occupancy_buckets(
@@ -548,6 +575,7 @@ impl v1::occupancy_server::Occupancy for OccupancyService {
             )
             .await
             .map_err(|e| Status::internal(e.to_string()))?;
+        let buckets = with_empty_buckets(stored, req.from_unix_ns, req.to_unix_ns, req.bucket_ns);
         Ok(Response::new(v1::OccupancySeries {
             zone_id: req.zone_id,
             bucket_ns: req.bucket_ns,

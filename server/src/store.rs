@@ -174,6 +174,18 @@ impl StoreWriter {
         });
     }
 
+    /// Batches queued and not yet taken by the writer.
+    #[must_use]
+    pub fn queue_depth(&self) -> usize {
+        self.tx.max_capacity() - self.tx.capacity()
+    }
+
+    /// Whether the writer task still runs.
+    #[must_use]
+    pub fn is_open(&self) -> bool {
+        !self.tx.is_closed()
+    }
+
     /// Batches dropped because the writer fell behind.
     #[must_use]
     pub fn dropped(&self) -> u64 {

@@ -55,3 +55,188 @@ pub fn crosscheck(python: &Path, script: &str, args: &[&std::ffi::OsStr]) -> ser
     );
     serde_json::from_slice(&out.stdout).expect("JSON from the script")
 }
+
+/// The next line from `lines` that starts with `prefix` (trimmed), within
+/// `wait`.
+pub fn line_starting(
+    lines: &std::sync::mpsc::Receiver<String>,
+    prefix: &str,
+    wait: std::time::Duration,
+) -> String {
+    let until = std::time::Instant::now() + wait;
+    loop {
+        let left = until.saturating_duration_since(std::time::Instant::now());
+        match lines.recv_timeout(left) {
+            Ok(l) if l.trim_start().starts_with(prefix) => return l.trim().to_owned(),
+            Ok(_) => {}
+            Err(e) => panic!("no line starting with `{prefix}` in {wait:?}: {e}"),
+        }
+    }
+}
+
+/// A `corridor demo` process on free ports, its stdout lines forwarded.
+pub struct Demo {
+    pub child: std::process::Child,
+    pub lines: std::sync::mpsc::Receiver<String>,
+    pub grpc_addr: String,
+    pub http_addr: String,
+}
+
+impl Demo {
+    /// Starts the demo with `args` added; waits for its addresses.
+    pub fn start(data_dir: &Path, args: &[&str]) -> Self {
+        let mut child = corridor()
+            .args([
+                "demo",
+                "--grpc-addr",
+                "127.0.0.1:0",
+                "--http-addr",
+                "127.0.0.1:0",
+            ])
+            .arg("--data-dir")
+            .arg(data_dir)
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .expect("the demo starts");
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            use std::io::BufRead as _;
+            for l in std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(Result::ok)
+            {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        let wait = std::time::Duration::from_secs(120);
+        let grpc = line_starting(&lines, "gRPC", wait);
+        let grpc_addr = grpc
+            .split_whitespace()
+            .nth(1)
+            .unwrap()
+            .trim_start_matches("http://")
+            .to_owned();
+        let http = line_starting(&lines, "dashboard", wait);
+        let http_addr = http
+            .split_whitespace()
+            .nth(1)
+            .unwrap()
+            .trim_start_matches("http://")
+            .trim_end_matches('/')
+            .to_owned();
+        Self {
+            child,
+            lines,
+            grpc_addr,
+            http_addr,
+        }
+    }
+}
+
+impl Drop for Demo {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// An HTTP/1.1 response: status, lower-cased headers, body.
+#[derive(Debug)]
+pub struct HttpResponse {
+    pub status: u16,
+    pub headers: Vec<(String, String)>,
+    pub body: String,
+}
+
+impl HttpResponse {
+    pub fn header(&self, name: &str) -> Option<&str> {
+        self.headers
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| v.as_str())
+    }
+
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::from_str(&self.body).unwrap_or_else(|e| panic!("not JSON ({e}): {}", self.body))
+    }
+}
+
+/// Sends a request over a fresh connection and reads the whole answer
+/// (`Connection: close`; chunked bodies are decoded).
+pub fn http_get(addr: &str, path: &str) -> HttpResponse {
+    use std::io::{Read as _, Write as _};
+    let mut s = std::net::TcpStream::connect(addr).expect("HTTP connects");
+    s.set_read_timeout(Some(std::time::Duration::from_secs(10)))
+        .unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw).expect("HTTP response");
+    parse_response(&raw)
+}
+
+fn parse_response(raw: &[u8]) -> HttpResponse {
+    let text = String::from_utf8_lossy(raw);
+    let (head, body) = text.split_once("\r\n\r\n").expect("a header block");
+    let mut lines = head.lines();
+    let status = lines
+        .next()
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|c| c.parse().ok())
+        .expect("a status line");
+    let headers: Vec<(String, String)> = lines
+        .filter_map(|l| l.split_once(':'))
+        .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_owned()))
+        .collect();
+    let chunked = headers
+        .iter()
+        .any(|(k, v)| k == "transfer-encoding" && v.contains("chunked"));
+    let body = if chunked {
+        let mut out = String::new();
+        let mut rest = body;
+        while let Some((size, after)) = rest.split_once("\r\n") {
+            let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
+            if n == 0 {
+                break;
+            }
+            out.push_str(&after[..n.min(after.len())]);
+            rest = after.get(n + 2..).unwrap_or("");
+        }
+        out
+    } else {
+        body.to_owned()
+    };
+    HttpResponse {
+        status,
+        headers,
+        body,
+    }
+}
+
+/// Where `scripts/test` installed the browser driver (playwright-core), or
+/// none outside CI (the browser test is then skipped with a note).
+pub fn browser_driver() -> Option<PathBuf> {
+    let modules = repo_root().join("tests/browser/node_modules/playwright-core");
+    let chromium = std::env::var_os("CORRIDOR_CHROMIUM")
+        .map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from);
+    if modules.is_dir() && chromium.exists() {
+        return Some(repo_root().join("tests/browser"));
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI must run the browser test: scripts/test installs playwright-core ({}) and Chromium ({})",
+        modules.display(),
+        chromium.display()
+    );
+    eprintln!(
+        "playwright-core or Chromium missing: browser test skipped (scripts/test installs both)"
+    );
+    None
+}
