@@ -17,7 +17,8 @@ use corridor_edge_agent::config::{
 use corridor_edge_agent::{AgentStats, trigger};
 use corridor_perception::geometry::Pose2;
 use corridor_proto::v1;
-use corridor_server::config::{NodeEntry, ServerConfig, WallEntry, ZoneEntry};
+use corridor_server::auth::Role;
+use corridor_server::config::{ClientEntry, NodeEntry, ServerConfig, WallEntry, ZoneEntry};
 use corridor_sim::site::Site;
 use tokio::sync::watch;
 
@@ -61,22 +62,24 @@ impl Default for DemoOptions {
     }
 }
 
-/// A token nobody can guess from outside this process: time, pid and the
-/// node id mixed (the demo's server and agents share it in memory).
-fn demo_token(node_id: &str) -> String {
-    let mut h = trigger::node_now_ns() as u64 ^ (u64::from(std::process::id()) << 32);
-    for b in node_id.bytes() {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+/// The tokens of one demo run: fresh from the system's random source.
+#[derive(Debug, Clone)]
+struct DemoTokens {
+    nodes: Vec<String>,
+    operator: String,
+    robot: String,
+}
+
+impl DemoTokens {
+    fn new(nodes: usize) -> anyhow::Result<Self> {
+        let token =
+            || corridor_server::auth::random_token().context("reading /dev/urandom for tokens");
+        Ok(Self {
+            nodes: (0..nodes).map(|_| token()).collect::<Result<_, _>>()?,
+            operator: token()?,
+            robot: token()?,
+        })
     }
-    let mut x = h;
-    let mut out = String::from("demo-");
-    for _ in 0..4 {
-        x ^= x >> 33;
-        x = x.wrapping_mul(0xff51_afd7_ed55_8ccd);
-        x ^= x >> 33;
-        out.push_str(&format!("{x:016x}"));
-    }
-    out
 }
 
 /// Coverage drawn for the demo's nodes: the range within which the
@@ -89,7 +92,7 @@ const PILLAR_SEGMENTS: usize = 12;
 /// The server configuration of the demo: the site's nodes with fresh
 /// tokens, one zone over each walkable area, the walls and pillars as the
 /// floor plan.
-fn server_config(site: &Site, options: &DemoOptions, tokens: &[String]) -> ServerConfig {
+fn server_config(site: &Site, options: &DemoOptions, tokens: &DemoTokens) -> ServerConfig {
     let mut config = ServerConfig::default();
     config.server.grpc_addr = options.grpc_addr;
     config.server.http_addr = options.http_addr;
@@ -98,10 +101,11 @@ fn server_config(site: &Site, options: &DemoOptions, tokens: &[String]) -> Serve
     config.nodes = site
         .nodes
         .iter()
-        .zip(tokens)
+        .zip(&tokens.nodes)
         .map(|(n, token)| NodeEntry {
             id: n.id.clone(),
             token: token.clone(),
+            token_sha256: String::new(),
             pose: Pose2 {
                 x_m: n.x_m,
                 y_m: n.y_m,
@@ -112,6 +116,20 @@ fn server_config(site: &Site, options: &DemoOptions, tokens: &[String]) -> Serve
             coverage_radius_m: DEMO_COVERAGE_RADIUS_M,
         })
         .collect();
+    config.clients = vec![
+        ClientEntry {
+            id: "demo-operator".into(),
+            role: Role::Operator,
+            token: tokens.operator.clone(),
+            token_sha256: String::new(),
+        },
+        ClientEntry {
+            id: "demo-robot".into(),
+            role: Role::Robot,
+            token: tokens.robot.clone(),
+            token_sha256: String::new(),
+        },
+    ];
     config.walls = site
         .walls
         .iter()
@@ -164,7 +182,7 @@ fn server_config(site: &Site, options: &DemoOptions, tokens: &[String]) -> Serve
 /// or an agent fails.
 pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
     let site = Site::hospital_hall();
-    let tokens: Vec<String> = site.nodes.iter().map(|n| demo_token(&n.id)).collect();
+    let tokens = DemoTokens::new(site.nodes.len())?;
     let config = server_config(&site, &options, &tokens);
     let server = corridor_server::start(config).await.with_context(|| {
         format!(
@@ -191,7 +209,13 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
     let http = server.http_addr;
     writeln!(
         out,
-        "  dashboard   http://{http}/   (REST http://{http}/api/v1, OpenAPI /api/v1/openapi.json, /metrics)"
+        "  dashboard   http://{http}/#token={}   (REST http://{http}/api/v1, OpenAPI /api/v1/openapi.json, /metrics)",
+        tokens.operator
+    )?;
+    writeln!(
+        out,
+        "  tokens      operator {} · robot {}   (fresh each run; send `authorization: Bearer <token>`)",
+        tokens.operator, tokens.robot
     )?;
     writeln!(
         out,
@@ -204,7 +228,7 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
 
     let (stop_tx, stop_rx) = watch::channel(false);
     let mut agents = Vec::new();
-    for (n, token) in site.nodes.iter().zip(&tokens) {
+    for (n, token) in site.nodes.iter().zip(&tokens.nodes) {
         let config = EdgeConfig {
             node: NodeSection {
                 id: n.id.clone(),

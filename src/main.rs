@@ -27,6 +27,9 @@ enum Command {
     /// A robot's view: the world state near a point, printed live (a Rust
     /// example client of WorldState: GetSnapshot, then Subscribe).
     Watch(WatchArgs),
+    /// Tokens for nodes and clients: make one, or hash one for the config.
+    #[command(subcommand)]
+    Token(TokenCommand),
     /// List the gRPC services and methods of the corridor.v1 contract.
     Api,
     /// The center server: gRPC ingest, delay-aware fusion, world state,
@@ -97,6 +100,18 @@ struct WatchArgs {
     /// Stop after this many updates.
     #[arg(long)]
     count: Option<u64>,
+    /// Client token (robot or operator); default: $CORRIDOR_TOKEN.
+    #[arg(long)]
+    token: Option<String>,
+}
+
+#[derive(Debug, Subcommand)]
+enum TokenCommand {
+    /// A fresh random token and its SHA-256, for `token_sha256` in the
+    /// server's configuration (the server then never holds the token).
+    New,
+    /// The SHA-256 of a token read from standard input.
+    Hash,
 }
 
 #[derive(Debug, clap::Args)]
@@ -585,6 +600,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_edge(args)?;
             ExitCode::SUCCESS
         }
+        Command::Token(TokenCommand::New) => {
+            let token = corridor_server::auth::random_token()?;
+            let digest = corridor_server::auth::Secret::of(&token).to_hex();
+            println!("token        {token}");
+            println!(
+                "token_sha256 \"{digest}\"   # for [[node]] or [[client]] in the server's configuration"
+            );
+            ExitCode::SUCCESS
+        }
+        Command::Token(TokenCommand::Hash) => {
+            let mut line = String::new();
+            std::io::stdin().read_line(&mut line)?;
+            let token = line.trim_end_matches(['\r', '\n']);
+            anyhow::ensure!(
+                token.chars().count() >= corridor_server::auth::MIN_TOKEN_CHARS,
+                "a token has at least {} characters",
+                corridor_server::auth::MIN_TOKEN_CHARS
+            );
+            println!("{}", corridor_server::auth::Secret::of(token).to_hex());
+            ExitCode::SUCCESS
+        }
         Command::Watch(args) => {
             anyhow::ensure!(
                 args.rate_hz.is_finite() && args.rate_hz >= 0.0,
@@ -606,6 +642,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 rate_hz: args.rate_hz,
                 count: args.count,
                 connect_timeout: std::time::Duration::from_secs(5),
+                token: args
+                    .token
+                    .or_else(|| std::env::var("CORRIDOR_TOKEN").ok())
+                    .filter(|t| !t.is_empty()),
             };
             let runtime = tokio::runtime::Runtime::new()?;
             let mut out = std::io::stdout();

@@ -23,6 +23,8 @@ pub struct WatchOptions {
     pub count: Option<u64>,
     /// How long to wait for the server.
     pub connect_timeout: Duration,
+    /// The client token (robot or operator), when the server needs one.
+    pub token: Option<String>,
 }
 
 /// Parses `x,y,r`.
@@ -110,7 +112,19 @@ pub async fn run(options: WatchOptions, out: &mut (dyn Write + Send)) -> anyhow:
         .connect()
         .await
         .with_context(|| format!("connecting to {}", options.server))?;
-    let mut client = WorldStateClient::new(channel);
+    let bearer: Option<tonic::metadata::MetadataValue<_>> = options
+        .token
+        .as_deref()
+        .map(|t| format!("Bearer {t}").parse())
+        .transpose()
+        .context("--token holds characters a header cannot carry")?;
+    let mut client =
+        WorldStateClient::with_interceptor(channel, move |mut req: tonic::Request<()>| {
+            if let Some(b) = &bearer {
+                req.metadata_mut().insert("authorization", b.clone());
+            }
+            Ok(req)
+        });
     let filter = v1::WorldFilter {
         region: options.region.map(|(x, y, r)| v1::Region {
             shape: Some(v1::region::Shape::Circle(v1::Circle {

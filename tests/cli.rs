@@ -376,3 +376,53 @@ fn edge_and_demo_refuse_bad_settings_clearly() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
 }
+
+#[test]
+fn token_new_and_hash_agree() {
+    let out = corridor().args(["token", "new"]).output().expect("runs");
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let token = text
+        .lines()
+        .find_map(|l| l.strip_prefix("token        "))
+        .expect("a token line")
+        .trim()
+        .to_owned();
+    assert_eq!(token.len(), 64);
+    let digest = text
+        .lines()
+        .find_map(|l| l.strip_prefix("token_sha256 \""))
+        .and_then(|l| l.split('"').next())
+        .expect("a digest line");
+    let mut child = corridor()
+        .args(["token", "hash"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write as _;
+        writeln!(child.stdin.take().unwrap(), "{token}").unwrap();
+    }
+    let hashed = child.wait_with_output().unwrap();
+    assert!(hashed.status.success());
+    assert_eq!(String::from_utf8_lossy(&hashed.stdout).trim(), digest);
+    // The digest is what the server accepts in place of the token.
+    let config = format!("[[node]]\nid = \"n\"\ntoken_sha256 = \"{digest}\"\n");
+    let c = corridor_server::config::ServerConfig::parse(&config).unwrap();
+    assert!(c.nodes[0].secret().matches(&token));
+    // Too short to be a token.
+    let mut child = corridor()
+        .args(["token", "hash"])
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write as _;
+        writeln!(child.stdin.take().unwrap(), "short").unwrap();
+    }
+    let short = child.wait_with_output().unwrap();
+    assert!(!short.status.success());
+    assert!(String::from_utf8_lossy(&short.stderr).contains("at least 8"));
+}

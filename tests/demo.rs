@@ -54,7 +54,18 @@ async fn the_demo_fuses_what_the_simulator_shows() {
         .map(|n| learn_roi(&site, renderer.rig(n), 10, 1).unwrap())
         .collect();
 
-    let mut client = WorldStateClient::connect(addr.clone()).await.unwrap();
+    let channel = tonic::transport::Endpoint::from_shared(addr.clone())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let bearer: tonic::metadata::MetadataValue<_> =
+        format!("Bearer {}", demo.robot_token).parse().unwrap();
+    let mut client =
+        WorldStateClient::with_interceptor(channel, move |mut r: tonic::Request<()>| {
+            r.metadata_mut().insert("authorization", bearer.clone());
+            Ok(r)
+        });
     tokio::time::sleep(Duration::from_secs(3)).await; // tracks settle
     let (mut tp, mut fp, mut misses, mut snapshots) = (0_usize, 0_usize, 0_usize, 0);
     for _ in 0..8 {

@@ -578,3 +578,115 @@ async fn health_and_reflection_are_served() {
     drop((tx, tx1));
     server.shutdown().await.unwrap();
 }
+
+/// With `[[client]]` entries, every read needs a token and its role decides
+/// what it reads; node tokens may be stored as digests.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn client_tokens_and_roles() {
+    use corridor_server::auth::Secret;
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        r#"
+[server]
+grpc_addr = "127.0.0.1:0"
+http_addr = "127.0.0.1:0"
+data_dir = "{}"
+
+[[node]]
+id = "node-a"
+token_sha256 = "{}"
+
+[[client]]
+id = "bed-12"
+role = "robot"
+token = "robot-token-123"
+
+[[client]]
+id = "ops"
+role = "operator"
+token_sha256 = "{}"
+"#,
+        dir.path().display(),
+        Secret::of("hashed-node-token").to_hex(),
+        Secret::of("operator-token-456").to_hex(),
+    );
+    let server = corridor_server::start(ServerConfig::parse(&text).unwrap())
+        .await
+        .unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let with = |token: Option<&'static str>| {
+        move |mut r: tonic::Request<()>| {
+            if let Some(t) = token {
+                r.metadata_mut()
+                    .insert("authorization", format!("Bearer {t}").parse().unwrap());
+            }
+            Ok(r)
+        }
+    };
+    let snapshot = |token| {
+        let ch = ch.clone();
+        async move {
+            WorldStateClient::with_interceptor(ch, with(token))
+                .get_snapshot(v1::SnapshotRequest::default())
+                .await
+                .map(|_| ())
+                .map_err(|s| s.code())
+        }
+    };
+    assert_eq!(snapshot(None).await, Err(Code::Unauthenticated));
+    assert_eq!(
+        snapshot(Some("guessed-token")).await,
+        Err(Code::Unauthenticated)
+    );
+    assert_eq!(
+        snapshot(Some("hashed-node-token")).await,
+        Err(Code::Unauthenticated),
+        "a node's token is not a client's"
+    );
+    assert_eq!(snapshot(Some("robot-token-123")).await, Ok(()));
+    assert_eq!(snapshot(Some("operator-token-456")).await, Ok(()));
+
+    // History, fleet and occupancy are the operator's.
+    let history = |token| {
+        let ch = ch.clone();
+        async move {
+            WorldStateClient::with_interceptor(ch, with(token))
+                .get_track_history(v1::TrackHistoryRequest {
+                    track_id: 1,
+                    ..Default::default()
+                })
+                .await
+                .map(|_| ())
+                .map_err(|s| s.code())
+        }
+    };
+    assert_eq!(
+        history(Some("robot-token-123")).await,
+        Err(Code::PermissionDenied)
+    );
+    assert_eq!(
+        history(Some("operator-token-456")).await,
+        Err(Code::NotFound)
+    );
+    let fleet = FleetClient::with_interceptor(ch.clone(), with(Some("robot-token-123")))
+        .list_nodes(v1::ListNodesRequest::default())
+        .await
+        .unwrap_err();
+    assert_eq!(fleet.code(), Code::PermissionDenied);
+    let zones = OccupancyClient::with_interceptor(ch.clone(), with(Some("operator-token-456")))
+        .list_zones(v1::ListZonesRequest::default())
+        .await;
+    assert!(zones.is_ok());
+    let subscribe = WorldStateClient::with_interceptor(ch.clone(), with(None))
+        .subscribe(v1::SubscribeRequest::default())
+        .await
+        .unwrap_err();
+    assert_eq!(subscribe.code(), Code::Unauthenticated);
+
+    // The node whose config holds only the digest connects with the token.
+    let node = Node::connect(ch.clone(), "node-a", "hashed-node-token").await;
+    assert!(node.is_ok(), "{:?}", node.err());
+    let wrong = Node::connect(ch.clone(), "node-a", "robot-token-123").await;
+    assert_eq!(wrong.err().map(|s| s.code()), Some(Code::Unauthenticated));
+    server.shutdown().await.unwrap();
+}

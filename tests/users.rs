@@ -17,21 +17,37 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{Demo, HttpResponse, http_get, repo_root};
+use common::{Demo, HttpResponse, repo_root};
 use corridor_proto::v1;
 use corridor_proto::v1::world_state_client::WorldStateClient;
 use serde_json::Value;
 
+/// The HTTP side of the demo, called as its operator.
+struct Api {
+    addr: String,
+    token: String,
+}
+
+impl Api {
+    fn get(&self, path: &str) -> HttpResponse {
+        common::http_get(&self.addr, path, Some(&self.token))
+    }
+
+    fn get_as(&self, path: &str, token: Option<&str>) -> HttpResponse {
+        common::http_get(&self.addr, path, token)
+    }
+}
+
 /// Polls `path` until `ok` holds for its answer.
 fn wait_for(
-    addr: &str,
+    api: &Api,
     path: &str,
     wait: Duration,
     ok: impl Fn(&HttpResponse) -> bool,
 ) -> HttpResponse {
     let until = Instant::now() + wait;
     loop {
-        let r = http_get(addr, path);
+        let r = api.get(path);
         if ok(&r) {
             return r;
         }
@@ -59,40 +75,89 @@ fn robots_dashboard_users_and_operators_against_a_live_demo() {
         &dir.path().join("data"),
         &["--duration", "300", "--status-every", "60"],
     );
-    let http = demo.http_addr.clone();
+    let api = Api {
+        addr: demo.http_addr.clone(),
+        token: demo.operator_token.clone(),
+    };
+    let robot = demo.robot_token.as_str();
 
     // Health first: live at once, ready after the first fusion cycle.
-    let h = http_get(&http, "/healthz");
+    let h = api.get("/healthz");
     assert_eq!(h.status, 200, "{h:?}");
-    wait_for(&http, "/readyz", Duration::from_secs(20), |r| {
+    wait_for(&api, "/readyz", Duration::from_secs(20), |r| {
         r.status == 200
     });
     // People confirmed in the world.
     wait_for(
-        &http,
+        &api,
         "/api/v1/world?class=person",
         Duration::from_secs(60),
         |r| r.status == 200 && r.json()["objects"].as_array().is_some_and(|o| o.len() >= 3),
     );
     // ... counted in the zone by the 1 Hz occupancy sampler, and a few
     // seconds of history stored.
-    wait_for(&http, "/api/v1/zones", Duration::from_secs(30), |r| {
+    wait_for(&api, "/api/v1/zones", Duration::from_secs(30), |r| {
         r.status == 200 && r.json()["zones"][0]["occupancy"]["total"].as_u64() >= Some(3)
     });
     std::thread::sleep(Duration::from_secs(3));
 
-    rest_api(&http, &demo.grpc_addr, dir.path());
-    metrics(&http, dir.path());
-    event_stream(&http);
-    rust_watch(&demo.grpc_addr);
-    python_clients(&demo.grpc_addr, dir.path());
-    dashboard_in_a_browser(&http);
+    access_by_role(&api, robot);
+    rest_api(&api, &demo.grpc_addr, robot, dir.path());
+    metrics(&api, dir.path());
+    event_stream(&api, robot);
+    rust_watch(&demo.grpc_addr, robot);
+    python_clients(&demo.grpc_addr, robot, &api.token, dir.path());
+    dashboard_in_a_browser(&api);
+}
+
+/// Who may read what over REST (gRPC shares the check: REST calls it).
+fn access_by_role(api: &Api, robot: &str) {
+    // Open: liveness, readiness, the API's description, the page itself.
+    for path in [
+        "/healthz",
+        "/readyz",
+        "/api/v1/openapi.json",
+        "/",
+        "/assets/app.js",
+    ] {
+        assert_eq!(api.get_as(path, None).status, 200, "{path}");
+    }
+    // A token is needed for data ...
+    let none = api.get_as("/api/v1/world", None);
+    assert_error(&none, 401, "UNAUTHENTICATED", "client token");
+    assert_error(
+        &api.get_as("/api/v1/world", Some("not-a-token-we-know")),
+        401,
+        "UNAUTHENTICATED",
+        "unknown",
+    );
+    // ... a robot's reads the world, nothing else ...
+    assert_eq!(api.get_as("/api/v1/world", Some(robot)).status, 200);
+    for path in [
+        "/api/v1/zones",
+        "/api/v1/zones/area-1/occupancy",
+        "/api/v1/nodes",
+        "/api/v1/site",
+        "/api/v1/tracks/1/history",
+        "/metrics",
+    ] {
+        assert_error(
+            &api.get_as(path, Some(robot)),
+            403,
+            "PERMISSION_DENIED",
+            "robot",
+        );
+    }
+    // ... and an operator's everything.
+    for path in ["/api/v1/zones", "/api/v1/nodes", "/api/v1/site", "/metrics"] {
+        assert_eq!(api.get(path).status, 200, "{path}");
+    }
 }
 
 /// The REST endpoints: bodies, filters, errors, and agreement with gRPC.
-fn rest_api(http: &str, grpc: &str, dir: &Path) {
+fn rest_api(api: &Api, grpc: &str, robot: &str, dir: &Path) {
     // The OpenAPI document describes every endpoint the issue lists.
-    let doc = http_get(http, "/api/v1/openapi.json").json();
+    let doc = api.get("/api/v1/openapi.json").json();
     assert!(
         doc["openapi"].as_str().unwrap().starts_with("3."),
         "{}",
@@ -115,9 +180,9 @@ fn rest_api(http: &str, grpc: &str, dir: &Path) {
     }
 
     // Nodes: both connected, delay and clock measured.
-    validate_against_openapi(http, dir);
+    validate_against_openapi(api, dir);
 
-    let nodes = http_get(http, "/api/v1/nodes").json();
+    let nodes = api.get("/api/v1/nodes").json();
     let nodes = nodes["nodes"].as_array().unwrap();
     assert_eq!(nodes.len(), 2);
     for n in nodes {
@@ -126,15 +191,25 @@ fn rest_api(http: &str, grpc: &str, dir: &Path) {
         assert!(n["clock_offset"]["probes"].as_u64().unwrap() > 0, "{n}");
         assert!(n["coverage_radius_m"].as_f64().unwrap() > 0.0, "{n}");
     }
-    let one = http_get(http, "/api/v1/nodes/node-a").json();
+    let one = api.get("/api/v1/nodes/node-a").json();
     assert_eq!(one["id"], "node-a");
 
     // The world through REST equals gRPC's answer for the same fusion cycle,
     // instant and filter (up to JSON's round trip of f64, which is exact).
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let mut client = rt
-        .block_on(WorldStateClient::connect(format!("http://{grpc}")))
+    let channel = rt
+        .block_on(
+            tonic::transport::Endpoint::from_shared(format!("http://{grpc}"))
+                .unwrap()
+                .connect(),
+        )
         .unwrap();
+    let bearer: tonic::metadata::MetadataValue<_> = format!("Bearer {robot}").parse().unwrap();
+    let mut client =
+        WorldStateClient::with_interceptor(channel, move |mut r: tonic::Request<()>| {
+            r.metadata_mut().insert("authorization", bearer.clone());
+            Ok(r)
+        });
     let filter = v1::WorldFilter {
         region: Some(v1::Region {
             shape: Some(v1::region::Shape::Circle(v1::Circle {
@@ -158,11 +233,11 @@ fn rest_api(http: &str, grpc: &str, dir: &Path) {
             }))
             .unwrap()
             .into_inner();
-        let r = http_get(
-            http,
-            &format!("/api/v1/world?circle=13,0,8&class=person&at_unix_ns={at}"),
-        )
-        .json();
+        let r = api
+            .get(&format!(
+                "/api/v1/world?circle=13,0,8&class=person&at_unix_ns={at}"
+            ))
+            .json();
         if r["fusion_cycle"].as_u64() != Some(g.fusion_cycle) {
             continue; // a cycle ran in between: ask again
         }
@@ -192,12 +267,12 @@ fn rest_api(http: &str, grpc: &str, dir: &Path) {
     );
 
     // Trails and a track's stored history.
-    let w = http_get(http, "/api/v1/world?trail=5").json();
+    let w = api.get("/api/v1/world?trail=5").json();
     let first = &w["objects"][0];
     assert!(!first["trail"].as_array().unwrap().is_empty(), "{first}");
     let id = first["id"].as_u64().unwrap();
     let h = wait_for(
-        http,
+        api,
         &format!("/api/v1/tracks/{id}/history?from=-10m"),
         Duration::from_secs(10),
         |r| r.status == 200 && !r.json()["samples"].as_array().unwrap().is_empty(),
@@ -207,11 +282,13 @@ fn rest_api(http: &str, grpc: &str, dir: &Path) {
     assert_eq!(h["class"], first["class"]);
 
     // Zones: counts now, and a series over the last minutes.
-    let z = http_get(http, "/api/v1/zones").json();
+    let z = api.get("/api/v1/zones").json();
     let zone = &z["zones"][0];
     assert_eq!(zone["id"], "area-1");
     assert!(zone["occupancy"]["total"].as_u64().unwrap() >= 1, "{zone}");
-    let s = http_get(http, "/api/v1/zones/area-1/occupancy?from=-2m&bucket=10s").json();
+    let s = api
+        .get("/api/v1/zones/area-1/occupancy?from=-2m&bucket=10s")
+        .json();
     let buckets = s["buckets"].as_array().unwrap();
     assert_eq!(buckets.len(), 12, "2 min in 10 s buckets");
     assert!(
@@ -221,61 +298,56 @@ fn rest_api(http: &str, grpc: &str, dir: &Path) {
 
     // Bad requests: JSON errors with the gRPC code, nothing served wrong.
     assert_error(
-        &http_get(http, "/api/v1/world?class=cat"),
+        &api.get("/api/v1/world?class=cat"),
         400,
         "INVALID_ARGUMENT",
         "`cat`",
     );
     assert_error(
-        &http_get(http, "/api/v1/world?circle=1,nan,3"),
+        &api.get("/api/v1/world?circle=1,nan,3"),
         400,
         "INVALID_ARGUMENT",
         "circle",
     );
     assert_error(
-        &http_get(http, "/api/v1/world?horizon_s=60"),
+        &api.get("/api/v1/world?horizon_s=60"),
         400,
         "INVALID_ARGUMENT",
         "prediction instant",
     );
     assert_error(
-        &http_get(http, "/api/v1/world?colour=red"),
+        &api.get("/api/v1/world?colour=red"),
         400,
         "INVALID_ARGUMENT",
         "colour",
     );
     assert_error(
-        &http_get(http, "/api/v1/zones/nope/occupancy"),
+        &api.get("/api/v1/zones/nope/occupancy"),
         404,
         "NOT_FOUND",
         "nope",
     );
     assert_error(
-        &http_get(http, "/api/v1/zones/area-1/occupancy?bucket=10ms"),
+        &api.get("/api/v1/zones/area-1/occupancy?bucket=10ms"),
         400,
         "INVALID_ARGUMENT",
         "bucket",
     );
     assert_error(
-        &http_get(http, "/api/v1/tracks/99999999/history"),
+        &api.get("/api/v1/tracks/99999999/history"),
         404,
         "NOT_FOUND",
         "99999999",
     );
     assert_error(
-        &http_get(http, "/api/v1/tracks/abc/history"),
+        &api.get("/api/v1/tracks/abc/history"),
         400,
         "INVALID_ARGUMENT",
         "",
     );
+    assert_error(&api.get("/api/v1/nodes/ghost"), 404, "NOT_FOUND", "ghost");
     assert_error(
-        &http_get(http, "/api/v1/nodes/ghost"),
-        404,
-        "NOT_FOUND",
-        "ghost",
-    );
-    assert_error(
-        &http_get(http, "/api/v2/anything"),
+        &api.get("/api/v2/anything"),
         404,
         "NOT_FOUND",
         "openapi.json",
@@ -284,10 +356,10 @@ fn rest_api(http: &str, grpc: &str, dir: &Path) {
 
 /// The OpenAPI document passes openapi-spec-validator, and real answers
 /// match the schemas it declares.
-fn validate_against_openapi(http: &str, dir: &Path) {
+fn validate_against_openapi(api: &Api, dir: &Path) {
     let Some(py) = common::python() else { return };
     let mut args = vec![dir.join("openapi.json")];
-    std::fs::write(&args[0], http_get(http, "/api/v1/openapi.json").body).unwrap();
+    std::fs::write(&args[0], api.get("/api/v1/openapi.json").body).unwrap();
     let mut names = Vec::new();
     for (schema, path) in [
         ("World", "/api/v1/world?trail=3"),
@@ -303,7 +375,7 @@ fn validate_against_openapi(http: &str, dir: &Path) {
         ("ErrorBody", "/api/v1/zones/nope/occupancy"),
     ] {
         let file = dir.join(format!("{schema}.json"));
-        std::fs::write(&file, http_get(http, path).body).unwrap();
+        std::fs::write(&file, api.get(path).body).unwrap();
         args.push(format!("{schema}={}", file.display()).into());
         names.push(schema);
     }
@@ -316,8 +388,8 @@ fn validate_against_openapi(http: &str, dir: &Path) {
 }
 
 /// `/metrics`, read by the Prometheus project's own parser.
-fn metrics(http: &str, dir: &Path) {
-    let r = http_get(http, "/metrics");
+fn metrics(api: &Api, dir: &Path) {
+    let r = api.get("/metrics");
     assert_eq!(r.status, 200);
     assert!(
         r.header("content-type")
@@ -354,6 +426,19 @@ fn metrics(http: &str, dir: &Path) {
         .find(|s| s[0] == "corridor_fusion_cycle_seconds_count")
         .unwrap();
     assert!(count[2].as_f64().unwrap() > 10.0, "{count}");
+    // access_by_role ran first: its refusals are counted.
+    let refused = |reason: &str| {
+        samples("corridor_client_refusals")
+            .into_iter()
+            .find(|s| s[1]["reason"] == reason)
+            .unwrap()[2]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(
+        refused("unauthenticated") >= 2.0 && refused("permission_denied") >= 6.0,
+        "{m}"
+    );
     for family in [
         "corridor_subscribers",
         "corridor_subscriber_skipped_snapshots",
@@ -368,12 +453,13 @@ fn metrics(http: &str, dir: &Path) {
 
 /// The server-sent event stream the dashboard lives on: snapshots arrive
 /// at the asked rate, and the subscription is counted while open.
-fn event_stream(http: &str) {
+fn event_stream(api: &Api, robot: &str) {
+    let http = api.addr.as_str();
     let mut s = std::net::TcpStream::connect(http).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     write!(
         s,
-        "GET /api/v1/world/stream?class=person&rate_hz=4&trail=3 HTTP/1.1\r\nHost: {http}\r\n\r\n"
+        "GET /api/v1/world/stream?class=person&rate_hz=4&trail=3&access_token={robot} HTTP/1.1\r\nHost: {http}\r\n\r\n"
     )
     .unwrap();
     let mut reader = std::io::BufReader::new(s);
@@ -406,7 +492,7 @@ fn event_stream(http: &str) {
             assert_eq!(o["class"], "person");
         }
     }
-    let m = http_get(http, "/metrics").body;
+    let m = api.get("/metrics").body;
     let open: u64 = m
         .lines()
         .find_map(|l| l.strip_prefix("corridor_subscribers "))
@@ -417,9 +503,15 @@ fn event_stream(http: &str) {
 }
 
 /// `corridor watch`: the Rust example client.
-fn rust_watch(grpc: &str) {
+fn rust_watch(grpc: &str, robot: &str) {
     let out = common::corridor()
-        .args(["watch", "--server", &format!("http://{grpc}")])
+        .args([
+            "watch",
+            "--server",
+            &format!("http://{grpc}"),
+            "--token",
+            robot,
+        ])
         .args([
             "--region",
             "13,0,20",
@@ -470,7 +562,7 @@ fn python_script(py: &Path, stubs: &Path, script: &Path, args: &[&str]) -> std::
 }
 
 /// The Python package and its examples, and reflection from Python.
-fn python_clients(grpc: &str, dir: &Path) {
+fn python_clients(grpc: &str, robot: &str, operator: &str, dir: &Path) {
     let Some(py) = common::python() else { return };
     let stubs = dir.join("stubs");
     let clients = repo_root().join("clients/python");
@@ -493,7 +585,7 @@ fn python_clients(grpc: &str, dir: &Path) {
         &stubs,
         &clients.join("examples/nearby.py"),
         &[
-            "--server", grpc, "--pose", "13,0", "--radius", "6", "--count", "3",
+            "--server", grpc, "--token", robot, "--pose", "13,0", "--radius", "6", "--count", "3",
         ],
     );
     let text = String::from_utf8_lossy(&out.stdout);
@@ -530,7 +622,7 @@ fn python_clients(grpc: &str, dir: &Path) {
         &py,
         &stubs,
         &clients.join("examples/nearby.py"),
-        &["--server", grpc, "--bed", "424242"],
+        &["--server", grpc, "--token", robot, "--bed", "424242"],
     );
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no track #424242"));
@@ -540,7 +632,9 @@ fn python_clients(grpc: &str, dir: &Path) {
         &py,
         &stubs,
         &clients.join("examples/occupancy_report.py"),
-        &["--server", grpc, "--from", "-2m", "--bucket", "20s"],
+        &[
+            "--server", grpc, "--token", operator, "--from", "-2m", "--bucket", "20s",
+        ],
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -556,7 +650,8 @@ fn python_clients(grpc: &str, dir: &Path) {
         &stubs,
         &clients.join("examples/occupancy_report.py"),
         &[
-            "--server", grpc, "--zone", "area-1", "--from", "-1m", "--bucket", "30s", "--csv",
+            "--server", grpc, "--token", operator, "--zone", "area-1", "--from", "-1m", "--bucket",
+            "30s", "--csv",
         ],
     );
     let csv_text = String::from_utf8_lossy(&csv.stdout);
@@ -576,13 +671,26 @@ fn python_clients(grpc: &str, dir: &Path) {
         &py,
         &stubs,
         &clients.join("examples/occupancy_report.py"),
-        &["--server", grpc, "--zone", "nope"],
+        &["--server", grpc, "--token", operator, "--zone", "nope"],
     );
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("no zone nope"));
+    // A robot's token does not open the occupancy history.
+    let denied = python_script(
+        &py,
+        &stubs,
+        &clients.join("examples/occupancy_report.py"),
+        &["--server", grpc, "--token", robot],
+    );
+    assert!(!denied.status.success());
+    assert!(String::from_utf8_lossy(&denied.stderr).contains("PERMISSION_DENIED"));
 
     // Reflection alone is enough to find and call the API.
-    let r = common::crosscheck(&py, "reflection_client.py", &[OsStr::new(grpc)]);
+    let r = common::crosscheck(
+        &py,
+        "reflection_client.py",
+        &[OsStr::new(grpc), OsStr::new(robot)],
+    );
     let services: Vec<&str> = r["services"]
         .as_array()
         .unwrap()
@@ -610,14 +718,14 @@ fn python_clients(grpc: &str, dir: &Path) {
 
 /// The dashboard in headless Chromium: tracks drawn, nodes and occupancy
 /// shown, a screenshot kept under target/.
-fn dashboard_in_a_browser(http: &str) {
+fn dashboard_in_a_browser(api: &Api) {
     let Some(driver) = common::browser_driver() else {
         return;
     };
     let shot = Path::new(env!("CARGO_TARGET_TMPDIR")).join("dashboard.png");
     let out = Command::new("node")
         .arg(driver.join("dashboard.mjs"))
-        .arg(format!("http://{http}/"))
+        .arg(format!("http://{}/#token={}", api.addr, api.token))
         .arg(&shot)
         .output()
         .expect("node runs");

@@ -4,7 +4,7 @@ stubs, no .proto files) and calls it: lists the services, resolves
 corridor.v1.WorldState/GetSnapshot's messages from the server's descriptors,
 builds a request dynamically and sends it. Prints JSON for the Rust test.
 
-    python reflection_client.py 127.0.0.1:50051
+    python reflection_client.py 127.0.0.1:50051 [TOKEN]
 """
 
 import json
@@ -17,6 +17,7 @@ from grpc_reflection.v1alpha.proto_reflection_descriptor_database import ProtoRe
 
 def main():
     addr = sys.argv[1]
+    metadata = (("authorization", f"Bearer {sys.argv[2]}"),) if len(sys.argv) > 2 else ()
     channel = grpc.insecure_channel(addr)
     grpc.channel_ready_future(channel).result(timeout=10)
     db = ProtoReflectionDescriptorDatabase(channel)
@@ -33,7 +34,7 @@ def main():
         request_serializer=lambda m: m.SerializeToString(),
         response_deserializer=response_cls.FromString,
     )
-    snapshot = call(request, timeout=5)
+    snapshot = call(request, timeout=5, metadata=metadata)
     as_dict = json_format.MessageToDict(snapshot, preserving_proto_field_name=True)
     objects = as_dict.get("objects", [])
     print(json.dumps({

@@ -24,6 +24,7 @@
 //! [[node]]
 //! id = "node-a"
 //! token = "secret-a"               # the node's Hello must carry it
+//! # token_sha256 = "..."           # ... or only its SHA-256 (`corridor token new`)
 //! pose = { x_m = 0.4, y_m = -0.6, yaw_rad = 0.0 }
 //! level = "ground"                 # default: server.level_name
 //! coverage_radius_m = 15.0         # drawn on the dashboard
@@ -33,6 +34,11 @@
 //! name = "Main hall"
 //! polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
 //! capacity = 20                    # optional
+//!
+//! [[client]]                       # none: reads are open to anyone
+//! id = "bed-12"
+//! role = "robot"                   # robot: world state; operator: everything
+//! token_sha256 = "5e884898da28047151d0e56f8dc6292773603d0d6aabbdd62a11ef721d1542d8"
 //!
 //! [[wall]]                         # the floor plan the dashboard draws
 //! from = [0.0, -5.0]
@@ -76,6 +82,59 @@ pub struct ServerConfig {
     pub zones: Vec<ZoneEntry>,
     #[serde(default, rename = "wall")]
     pub walls: Vec<WallEntry>,
+    #[serde(default, rename = "client")]
+    pub clients: Vec<ClientEntry>,
+}
+
+/// A client (robot, dashboard, operator tool) allowed to read.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClientEntry {
+    pub id: String,
+    pub role: crate::auth::Role,
+    /// The token in plain text ...
+    #[serde(default)]
+    pub token: String,
+    /// ... or its SHA-256 digest, 64 hex digits (give one of the two).
+    #[serde(default)]
+    pub token_sha256: String,
+}
+
+impl ClientEntry {
+    /// The client's secret (validated configurations only).
+    #[must_use]
+    pub fn secret(&self) -> crate::auth::Secret {
+        secret_of(&self.token, &self.token_sha256)
+    }
+}
+
+fn secret_of(token: &str, sha256: &str) -> crate::auth::Secret {
+    if sha256.is_empty() {
+        crate::auth::Secret::of(token)
+    } else {
+        crate::auth::Secret::from_hex(sha256).unwrap_or(crate::auth::Secret::of(""))
+    }
+}
+
+/// Checks a `token` / `token_sha256` pair.
+fn check_secret(who: &str, token: &str, sha256: &str) -> Result<crate::auth::Secret, ConfigError> {
+    match (token.is_empty(), sha256.is_empty()) {
+        (true, true) => Err(ConfigError::Invalid(format!(
+            "{who}: give `token` or `token_sha256`"
+        ))),
+        (false, false) => Err(ConfigError::Invalid(format!(
+            "{who}: give `token` or `token_sha256`, not both"
+        ))),
+        (false, true) if token.chars().count() < crate::auth::MIN_TOKEN_CHARS => {
+            Err(ConfigError::Invalid(format!(
+                "{who}: token must have at least {} characters",
+                crate::auth::MIN_TOKEN_CHARS
+            )))
+        }
+        (false, true) => Ok(crate::auth::Secret::of(token)),
+        (true, false) => crate::auth::Secret::from_hex(sha256)
+            .map_err(|e| ConfigError::Invalid(format!("{who}: token_sha256 {e}"))),
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Deserialize)]
@@ -131,7 +190,12 @@ impl Default for StorageSection {
 #[serde(deny_unknown_fields)]
 pub struct NodeEntry {
     pub id: String,
+    /// The node's token in plain text ...
+    #[serde(default)]
     pub token: String,
+    /// ... or its SHA-256 digest, 64 hex digits (give one of the two).
+    #[serde(default)]
+    pub token_sha256: String,
     #[serde(default)]
     pub pose: Pose2,
     #[serde(default)]
@@ -142,6 +206,14 @@ pub struct NodeEntry {
     /// this circle as the node's coverage.
     #[serde(default = "default_coverage_radius_m")]
     pub coverage_radius_m: f64,
+}
+
+impl NodeEntry {
+    /// The node's secret (validated configurations only).
+    #[must_use]
+    pub fn secret(&self) -> crate::auth::Secret {
+        secret_of(&self.token, &self.token_sha256)
+    }
 }
 
 /// The coverage drawn for a node when its entry names none.
@@ -285,13 +357,8 @@ impl ServerConfig {
             if !ids.insert(n.id.as_str()) {
                 return bad(format!("node[{i}].id `{}` appears twice", n.id));
             }
-            if n.token.len() < 8 {
-                return bad(format!(
-                    "node `{}`: token must have at least 8 characters",
-                    n.id
-                ));
-            }
-            if !tokens.insert(n.token.as_str()) {
+            let secret = check_secret(&format!("node `{}`", n.id), &n.token, &n.token_sha256)?;
+            if !tokens.insert(secret.to_hex()) {
                 return bad(format!(
                     "node `{}`: token is shared with another node",
                     n.id
@@ -330,6 +397,25 @@ impl ServerConfig {
             }
             if crate::occupancy::polygon_area_m2(&z.vertices()).abs() < 1e-6 {
                 return bad(format!("zone `{}`: polygon has no area", z.id));
+            }
+        }
+        let mut client_ids = std::collections::HashSet::new();
+        for (i, c) in self.clients.iter().enumerate() {
+            if c.id.is_empty() || c.id.len() > 64 || !c.id.chars().all(id_char) {
+                return bad(format!(
+                    "client[{i}].id `{}` must be 1-64 characters of [A-Za-z0-9._-]",
+                    c.id
+                ));
+            }
+            if !client_ids.insert(c.id.as_str()) {
+                return bad(format!("client[{i}].id `{}` appears twice", c.id));
+            }
+            let secret = check_secret(&format!("client `{}`", c.id), &c.token, &c.token_sha256)?;
+            if !tokens.insert(secret.to_hex()) {
+                return bad(format!(
+                    "client `{}`: token is shared with a node or another client",
+                    c.id
+                ));
             }
         }
         for (i, w) in self.walls.iter().enumerate() {
@@ -406,7 +492,10 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
             .take_while(|l| !l.starts_with("//! ```"))
             .map(|l| l.trim_start_matches("//!").trim_start().to_owned() + "\n")
             .collect();
-        ServerConfig::parse(&doc).unwrap();
+        let d = ServerConfig::parse(&doc).unwrap();
+        // The example's digest is SHA-256("password").
+        assert!(d.clients[0].secret().matches("password"));
+        assert!(d.nodes[0].secret().matches("secret-a"));
     }
 
     #[test]
@@ -415,6 +504,20 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
         assert!(e("[server]\nfusion_hz = 0.0").contains("server.fusion_hz"));
         assert!(e("[server]\ngrpc = 1").contains("unknown field `grpc`"));
         assert!(e("[[node]]\nid = \"a\"\ntoken = \"short\"").contains("at least 8"));
+        assert!(e("[[node]]\nid = \"a\"").contains("give `token` or `token_sha256`"));
+        assert!(e("[[node]]\nid = \"a\"\ntoken_sha256 = \"abc\"").contains("64 hex digits"));
+        assert!(
+            e("[[client]]\nid = \"bed\"\nrole = \"robot\"\ntoken = \"long-enough\"\ntoken_sha256 = \"x\"")
+                .contains("not both")
+        );
+        assert!(
+            e("[[client]]\nid = \"bed\"\nrole = \"admin\"\ntoken = \"long-enough\"")
+                .contains("unknown variant `admin`")
+        );
+        assert!(
+            e("[[node]]\nid = \"a\"\ntoken = \"long-enough\"\n[[client]]\nid = \"c\"\nrole = \"robot\"\ntoken = \"long-enough\"")
+                .contains("shared with a node")
+        );
         assert!(e("[[node]]\nid = \"a b\"\ntoken = \"long-enough\"").contains("node[0].id"));
         assert!(
             e("[[node]]\nid = \"a\"\ntoken = \"long-enough\"\n[[node]]\nid = \"a\"\ntoken = \"other-long\"")

@@ -121,11 +121,11 @@ impl EdgeIngest for Ingest {
             (None, _) => hello.auth_token.clone(),
         };
         let slot = &shared.nodes[key as usize];
-        if !same_secret(&token, &slot.entry.token) {
+        if !slot.entry.secret().matches(&token) {
             let other = shared
                 .nodes
                 .iter()
-                .any(|n| n.entry.id != slot.entry.id && same_secret(&token, &n.entry.token));
+                .any(|n| n.entry.id != slot.entry.id && n.entry.secret().matches(&token));
             let status = if other {
                 Status::permission_denied(format!(
                     "that token belongs to another node, not `{}`",

@@ -10,6 +10,7 @@
 //! task fed through a bounded queue and a read pool. Nothing on the fusion
 //! path takes a lock or waits for a reader.
 
+pub mod auth;
 pub mod bench;
 pub mod clock;
 pub mod config;
@@ -99,6 +100,8 @@ pub struct Shared {
     /// World-state subscriptions open now.
     pub subscribers: std::sync::atomic::AtomicU64,
     pub fusion_metrics: Arc<metrics::FusionMetrics>,
+    /// The clients that may read, and what.
+    pub auth: auth::ClientAuth,
 }
 
 impl Shared {
@@ -258,6 +261,23 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         .map(|(i, n)| (n.id.clone(), i as u32))
         .collect();
     let max_message_bytes = config.server.max_message_bytes;
+    let auth = auth::ClientAuth {
+        clients: config
+            .clients
+            .iter()
+            .map(|c| auth::Client {
+                id: c.id.clone(),
+                role: c.role,
+                secret: c.secret(),
+            })
+            .collect(),
+        ..auth::ClientAuth::default()
+    };
+    if !auth.required() {
+        tracing::warn!(
+            "no [[client]] configured: world state, history and occupancy are readable by anyone who reaches the server"
+        );
+    }
     let store = Arc::new(store);
     let shared = Arc::new(Shared {
         config,
@@ -274,6 +294,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         superseded,
         subscribers: std::sync::atomic::AtomicU64::new(0),
         fusion_metrics,
+        auth,
     });
 
     let (health, health_service) = tonic_health::server::health_reporter();

@@ -238,6 +238,22 @@ pub fn render(shared: &Shared) -> String {
 
     header(
         &mut out,
+        "corridor_client_refusals_total",
+        "counter",
+        "Client calls refused: no or an unknown token (unauthenticated), a role that does not allow the call (permission_denied).",
+    );
+    for (reason, c) in [
+        ("unauthenticated", &shared.auth.unauthenticated),
+        ("permission_denied", &shared.auth.permission_denied),
+    ] {
+        let _ = writeln!(
+            out,
+            "corridor_client_refusals_total{{reason=\"{reason}\"}} {}",
+            c.load(Relaxed)
+        );
+    }
+    header(
+        &mut out,
         "corridor_storage_queue_depth",
         "gauge",
         "Batches waiting for the SQLite writer.",

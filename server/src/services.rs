@@ -11,6 +11,7 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
 use crate::Shared;
+use crate::auth::Access;
 use crate::convert::{class_from_proto, world_object_to_proto};
 use crate::fusion_loop::{TRAIL_CAP, WorldView};
 use crate::occupancy::ClassCounts;
@@ -207,6 +208,9 @@ impl v1::world_state_server::WorldState for World {
         &self,
         request: Request<v1::SnapshotRequest>,
     ) -> Result<Response<v1::WorldSnapshot>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::World)?;
         let req = request.into_inner();
         let filter = parse_filter(&self.shared, req.filter.as_ref())?;
         let now = crate::now_unix_ns();
@@ -237,6 +241,9 @@ impl v1::world_state_server::WorldState for World {
         &self,
         request: Request<v1::SubscribeRequest>,
     ) -> Result<Response<SnapshotStream>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::World)?;
         let req = request.into_inner();
         let filter = parse_filter(&self.shared, req.filter.as_ref())?;
         let rate = finite(req.max_rate_hz, "max_rate_hz")?;
@@ -298,6 +305,9 @@ impl v1::world_state_server::WorldState for World {
         &self,
         request: Request<v1::TrackHistoryRequest>,
     ) -> Result<Response<v1::TrackHistory>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::Operator)?;
         let req = request.into_inner();
         let store = &self.shared.read;
         let internal = |e: crate::store::StoreError| Status::internal(e.to_string());
@@ -370,6 +380,9 @@ impl v1::fleet_server::Fleet for FleetService {
         &self,
         request: Request<v1::ListNodesRequest>,
     ) -> Result<Response<v1::ListNodesResponse>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::Operator)?;
         let level = request.into_inner().level_name;
         let now = crate::now_unix_ns();
         let stale = (self.shared.config.fusion.stale_after_s * 1e9) as i64;
@@ -390,6 +403,9 @@ impl v1::fleet_server::Fleet for FleetService {
         &self,
         request: Request<v1::GetNodeRequest>,
     ) -> Result<Response<v1::NodeStatus>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::Operator)?;
         let id = request.into_inner().node_id;
         let Some(&key) = self.shared.node_index.get(&id) else {
             return Err(Status::not_found(format!("node `{id}` is not configured")));
@@ -478,6 +494,9 @@ impl v1::occupancy_server::Occupancy for OccupancyService {
         &self,
         request: Request<v1::ListZonesRequest>,
     ) -> Result<Response<v1::ListZonesResponse>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::Operator)?;
         let level = request.into_inner().level_name;
         Ok(Response::new(v1::ListZonesResponse {
             zones: self
@@ -506,6 +525,9 @@ impl v1::occupancy_server::Occupancy for OccupancyService {
         &self,
         request: Request<v1::GetOccupancyRequest>,
     ) -> Result<Response<v1::ZoneOccupancy>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::Operator)?;
         let req = request.into_inner();
         let Some(index) = self.shared.zones.iter().position(|z| z.id == req.zone_id) else {
             return Err(Status::not_found(format!(
@@ -533,6 +555,9 @@ impl v1::occupancy_server::Occupancy for OccupancyService {
         &self,
         request: Request<v1::QueryOccupancyRequest>,
     ) -> Result<Response<v1::OccupancySeries>, Status> {
+        self.shared
+            .auth
+            .authorize(request.metadata(), Access::Operator)?;
         let req = request.into_inner();
         if !self.shared.zones.iter().any(|z| z.id == req.zone_id) {
             return Err(Status::not_found(format!(

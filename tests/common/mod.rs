@@ -80,6 +80,9 @@ pub struct Demo {
     pub lines: std::sync::mpsc::Receiver<String>,
     pub grpc_addr: String,
     pub http_addr: String,
+    /// The run's client tokens (the demo makes fresh ones).
+    pub operator_token: String,
+    pub robot_token: String,
 }
 
 impl Demo {
@@ -121,18 +124,25 @@ impl Demo {
             .trim_start_matches("http://")
             .to_owned();
         let http = line_starting(&lines, "dashboard", wait);
-        let http_addr = http
+        let (http_addr, operator_token) = http
             .split_whitespace()
             .nth(1)
             .unwrap()
             .trim_start_matches("http://")
-            .trim_end_matches('/')
-            .to_owned();
+            .split_once("/#token=")
+            .expect("the dashboard address carries the operator token");
+        let tokens = line_starting(&lines, "tokens", wait);
+        let words: Vec<&str> = tokens.split_whitespace().collect();
+        assert_eq!(words[1], "operator", "{tokens}");
+        assert_eq!(words[2], operator_token, "{tokens}");
+        assert_eq!(words[4], "robot", "{tokens}");
         Self {
             child,
             lines,
             grpc_addr,
-            http_addr,
+            http_addr: http_addr.to_owned(),
+            operator_token: operator_token.to_owned(),
+            robot_token: words[5].to_owned(),
         }
     }
 }
@@ -166,15 +176,17 @@ impl HttpResponse {
 }
 
 /// Sends a request over a fresh connection and reads the whole answer
-/// (`Connection: close`; chunked bodies are decoded).
-pub fn http_get(addr: &str, path: &str) -> HttpResponse {
+/// (`Connection: close`; chunked bodies are decoded); with `token`, as
+/// `Authorization: Bearer`.
+pub fn http_get(addr: &str, path: &str, token: Option<&str>) -> HttpResponse {
     use std::io::{Read as _, Write as _};
     let mut s = std::net::TcpStream::connect(addr).expect("HTTP connects");
     s.set_read_timeout(Some(std::time::Duration::from_secs(10)))
         .unwrap();
+    let auth = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
     write!(
         s,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+        "GET {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Connection: close\r\n\r\n"
     )
     .unwrap();
     let mut raw = Vec::new();

@@ -1,7 +1,7 @@
 """A small client of the corridor center server's gRPC API (corridor.v1).
 
     from corridor_client import Client
-    c = Client("127.0.0.1:50051")
+    c = Client("127.0.0.1:50051", token="...")   # or $CORRIDOR_TOKEN
     snap = c.snapshot(circle=(x_m, y_m, radius_m), classes=["person"])
     for snap in c.subscribe(circle=(x, y, r), rate_hz=2): ...
 
@@ -13,6 +13,7 @@ server clock.
 from __future__ import annotations
 
 import math
+import os
 import time
 from typing import Iterable, Iterator, Optional, Sequence, Tuple
 
@@ -63,11 +64,15 @@ def parse_instant_ns(text: str, now_ns: Optional[int] = None) -> int:
 
 
 class Client:
-    """One channel to a server; every call takes an optional `timeout_s`."""
+    """One channel to a server. `token` (default: $CORRIDOR_TOKEN) is sent as
+    `authorization: Bearer <token>`: a robot token reads the world state, an
+    operator token everything."""
 
-    def __init__(self, server: str = "127.0.0.1:50051", timeout_s: float = 5.0):
+    def __init__(self, server: str = "127.0.0.1:50051", token: Optional[str] = None, timeout_s: float = 5.0):
         self.channel = grpc.insecure_channel(server)
         self.timeout_s = timeout_s
+        token = token if token is not None else os.environ.get("CORRIDOR_TOKEN", "")
+        self.metadata = (("authorization", f"Bearer {token}"),) if token else ()
         self.world = world_pb2_grpc.WorldStateStub(self.channel)
         self.fleet = fleet_pb2_grpc.FleetStub(self.channel)
         self.occupancy = occupancy_pb2_grpc.OccupancyStub(self.channel)
@@ -107,7 +112,7 @@ class Client:
         """The world predicted to now + `horizon_s`, filtered."""
         req = world_pb2.SnapshotRequest(filter=self.world_filter(**filter_args))
         req.horizon_ns = int(horizon_s * 1e9)
-        return self.world.GetSnapshot(req, timeout=self.timeout_s)
+        return self.world.GetSnapshot(req, timeout=self.timeout_s, metadata=self.metadata)
 
     def subscribe(self, rate_hz: float = 0.0, horizon_s: float = 0.0, **filter_args) -> Iterator:
         """Snapshots as they are fused (latest wins, at most `rate_hz`)."""
@@ -116,19 +121,23 @@ class Client:
             max_rate_hz=rate_hz,
             horizon_ns=int(horizon_s * 1e9),
         )
-        return self.world.Subscribe(req)
+        return self.world.Subscribe(req, metadata=self.metadata)
 
     def zones(self) -> Sequence:
-        return self.occupancy.ListZones(occupancy_pb2.ListZonesRequest(), timeout=self.timeout_s).zones
+        return self.occupancy.ListZones(
+            occupancy_pb2.ListZonesRequest(), timeout=self.timeout_s, metadata=self.metadata
+        ).zones
 
     def occupancy_series(self, zone_id: str, from_ns: int, to_ns: int, bucket_s: float):
         req = occupancy_pb2.QueryOccupancyRequest(
             zone_id=zone_id, from_unix_ns=from_ns, to_unix_ns=to_ns, bucket_ns=int(bucket_s * 1e9)
         )
-        return self.occupancy.QueryOccupancy(req, timeout=self.timeout_s)
+        return self.occupancy.QueryOccupancy(req, timeout=self.timeout_s, metadata=self.metadata)
 
     def nodes(self):
-        return self.fleet.ListNodes(fleet_pb2.ListNodesRequest(), timeout=self.timeout_s).nodes
+        return self.fleet.ListNodes(
+            fleet_pb2.ListNodesRequest(), timeout=self.timeout_s, metadata=self.metadata
+        ).nodes
 
 
 def distance_m(obj, x: float, y: float) -> float:

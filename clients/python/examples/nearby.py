@@ -47,6 +47,7 @@ def describe(snap, x, y, radius, skip_id=None):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--server", default="127.0.0.1:50051")
+    ap.add_argument("--token", help="client token (default: $CORRIDOR_TOKEN)")
     where = ap.add_mutually_exclusive_group()
     where.add_argument("--pose", default="12.5,0", help="x,y of the bed (map frame, m)")
     where.add_argument("--bed", type=int, help="follow this tracked bed's id instead")
@@ -57,13 +58,17 @@ def main():
     args = ap.parse_args()
 
     classes = [c for c in args.classes.split(",") if c]
-    with Client(args.server) as c:
+    with Client(args.server, token=args.token) as c:
         try:
             c.wait_ready(10)
         except grpc.FutureTimeoutError:
             sys.exit(f"nearby: no server at {args.server}")
+        try:
+            first = c.snapshot()
+        except grpc.RpcError as e:
+            sys.exit(f"nearby: {e.code().name}: {e.details()}")
         if args.bed is not None:
-            pos = bed_position(c.snapshot(), args.bed)
+            pos = bed_position(first, args.bed)
             if pos is None:
                 sys.exit(f"nearby: no track #{args.bed} in the world right now")
         else:

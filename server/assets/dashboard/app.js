@@ -14,6 +14,18 @@ const CHART_BUCKET = "30s";
 const CHART_COLOURS = ["#2563eb", "#d97706", "#059669", "#db2777", "#7c3aed", "#0891b2"];
 
 const $ = (id) => document.getElementById(id);
+
+// The operator token: from the address (`/#token=...`, never sent to the
+// server as part of a URL), kept for this tab only.
+const TOKEN = (() => {
+  const m = location.hash.match(/token=([^&]+)/);
+  if (m) {
+    sessionStorage.setItem("corridor-token", decodeURIComponent(m[1]));
+    history.replaceState(null, "", location.pathname);
+  }
+  return sessionStorage.getItem("corridor-token") || "";
+})();
+const AUTH = TOKEN ? { Authorization: `Bearer ${TOKEN}` } : {};
 const state = { site: null, nodes: new Map(), world: null, lastEvent: 0 };
 
 function el(tag, attrs = {}, parent = null) {
@@ -27,10 +39,17 @@ function el(tag, attrs = {}, parent = null) {
 const P = (x, y) => [x, -y];
 const pts = (list) => list.map(([x, y]) => P(x, y).map((v) => v.toFixed(3)).join(",")).join(" ");
 
+class ApiError extends Error {
+  constructor(path, status, body) {
+    super(`${path}: ${body.code || status} ${body.message || ""}`);
+    this.status = status;
+  }
+}
+
 async function getJSON(path) {
-  const r = await fetch(path, { cache: "no-store" });
+  const r = await fetch(path, { cache: "no-store", headers: AUTH });
   const body = await r.json();
-  if (!r.ok) throw new Error(`${path}: ${body.code || r.status} ${body.message || ""}`);
+  if (!r.ok) throw new ApiError(path, r.status, body);
   return body;
 }
 
@@ -150,7 +169,9 @@ function drawTracks(world) {
 
 // ---------------------------------------------------------------- live link
 function connect() {
-  const url = `/api/v1/world/stream?trail=${TRAIL_POINTS}&rate_hz=${STREAM_RATE_HZ}`;
+  // EventSource cannot send headers: the token rides in the query.
+  const auth = TOKEN ? `&access_token=${encodeURIComponent(TOKEN)}` : "";
+  const url = `/api/v1/world/stream?trail=${TRAIL_POINTS}&rate_hz=${STREAM_RATE_HZ}${auth}`;
   const source = new EventSource(url);
   source.addEventListener("open", () => setLink("live", "live"));
   source.addEventListener("snapshot", (ev) => {
@@ -290,6 +311,10 @@ async function main() {
   try {
     state.site = await getJSON("/api/v1/site");
   } catch (e) {
+    if (e.status === 401 || e.status === 403) {
+      setLink("lost", "needs an operator token: open this page as /#token=…");
+      return;
+    }
     setLink("lost", "server unreachable");
     setTimeout(main, 2000);
     return;

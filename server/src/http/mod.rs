@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use axum::extract::rejection::{PathRejection, QueryRejection};
 use axum::extract::{Path, Query, State};
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
@@ -107,6 +107,22 @@ impl IntoResponse for ApiError {
 
 type Api<T> = Result<Json<T>, ApiError>;
 
+/// A gRPC request carrying the HTTP caller's credentials: the
+/// `Authorization` header, or `access_token` from the query (EventSource
+/// cannot send headers).
+fn grpc<T>(message: T, headers: &HeaderMap, access_token: Option<&str>) -> tonic::Request<T> {
+    let mut headers = headers.clone();
+    if let Some(t) = access_token
+        && !headers.contains_key(header::AUTHORIZATION)
+        && let Ok(v) = HeaderValue::from_str(&format!("Bearer {t}"))
+    {
+        headers.insert(header::AUTHORIZATION, v);
+    }
+    let mut req = tonic::Request::new(message);
+    *req.metadata_mut() = tonic::metadata::MetadataMap::from_headers(headers);
+    req
+}
+
 /// The world predicted to now (or the instant asked for), filtered.
 #[utoipa::path(
     get, path = "/api/v1/world", tag = "world",
@@ -118,12 +134,13 @@ type Api<T> = Result<Json<T>, ApiError>;
 )]
 async fn world(
     State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
     q: Result<Query<WorldQuery>, QueryRejection>,
 ) -> Api<dto::World> {
     let Query(q) = q?;
     let req = q.to_request()?;
     let snap = World { shared }
-        .get_snapshot(tonic::Request::new(req))
+        .get_snapshot(grpc(req, &headers, q.access_token.as_deref()))
         .await?
         .into_inner();
     Ok(Json(snap.into()))
@@ -142,12 +159,13 @@ async fn world(
 )]
 async fn world_stream(
     State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
     q: Result<Query<WorldQuery>, QueryRejection>,
 ) -> Result<impl IntoResponse, ApiError> {
     let Query(q) = q?;
     let req = q.to_subscribe()?;
     let stream = World { shared }
-        .subscribe(tonic::Request::new(req))
+        .subscribe(grpc(req, &headers, q.access_token.as_deref()))
         .await?
         .into_inner();
     let events = stream.map(|snap| -> Result<Event, Infallible> {
@@ -170,15 +188,20 @@ async fn world_stream(
 )]
 async fn nodes(
     State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
     q: Result<Query<query::LevelQuery>, QueryRejection>,
 ) -> Api<dto::Nodes> {
     let Query(q) = q?;
     let r = FleetService {
         shared: shared.clone(),
     }
-    .list_nodes(tonic::Request::new(v1::ListNodesRequest {
-        level_name: q.level.unwrap_or_default(),
-    }))
+    .list_nodes(grpc(
+        v1::ListNodesRequest {
+            level_name: q.level.unwrap_or_default(),
+        },
+        &headers,
+        None,
+    ))
     .await?
     .into_inner();
     Ok(Json(dto::Nodes {
@@ -216,38 +239,53 @@ fn coverage_of(shared: &Shared, node_id: &str) -> f64 {
 )]
 async fn node(
     State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
     id: Result<Path<String>, PathRejection>,
 ) -> Api<dto::Node> {
     let Path(id) = id?;
     let s = FleetService {
         shared: shared.clone(),
     }
-    .get_node(tonic::Request::new(v1::GetNodeRequest {
-        node_id: id.clone(),
-    }))
+    .get_node(grpc(
+        v1::GetNodeRequest {
+            node_id: id.clone(),
+        },
+        &headers,
+        None,
+    ))
     .await?
     .into_inner();
     Ok(Json(dto::Node::from_status(s, coverage_of(&shared, &id))))
 }
 
-async fn zone_list(shared: &Arc<Shared>, level: String) -> Result<Vec<dto::Zone>, ApiError> {
+async fn zone_list(
+    shared: &Arc<Shared>,
+    headers: &HeaderMap,
+    level: String,
+) -> Result<Vec<dto::Zone>, ApiError> {
     let service = OccupancyService {
         shared: shared.clone(),
     };
     let zones = service
-        .list_zones(tonic::Request::new(v1::ListZonesRequest {
-            level_name: level,
-        }))
+        .list_zones(grpc(
+            v1::ListZonesRequest { level_name: level },
+            headers,
+            None,
+        ))
         .await?
         .into_inner()
         .zones;
     let mut out = Vec::with_capacity(zones.len());
     for z in zones {
         let now = service
-            .get_occupancy(tonic::Request::new(v1::GetOccupancyRequest {
-                zone_id: z.zone_id.clone(),
-                at_unix_ns: 0,
-            }))
+            .get_occupancy(grpc(
+                v1::GetOccupancyRequest {
+                    zone_id: z.zone_id.clone(),
+                    at_unix_ns: 0,
+                },
+                headers,
+                None,
+            ))
             .await?
             .into_inner();
         out.push(dto::Zone {
@@ -273,11 +311,12 @@ async fn zone_list(shared: &Arc<Shared>, level: String) -> Result<Vec<dto::Zone>
 )]
 async fn zones(
     State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
     q: Result<Query<query::LevelQuery>, QueryRejection>,
 ) -> Api<dto::Zones> {
     let Query(q) = q?;
     Ok(Json(dto::Zones {
-        zones: zone_list(&shared, q.level.unwrap_or_default()).await?,
+        zones: zone_list(&shared, &headers, q.level.unwrap_or_default()).await?,
     }))
 }
 
@@ -293,6 +332,7 @@ async fn zones(
 )]
 async fn zone_occupancy(
     State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
     id: Result<Path<String>, PathRejection>,
     q: Result<Query<OccupancyQuery>, QueryRejection>,
 ) -> Api<dto::OccupancySeries> {
@@ -301,7 +341,7 @@ async fn zone_occupancy(
     let req = q.to_request(id, crate::now_unix_ns())?;
     let (from, to) = (req.from_unix_ns, req.to_unix_ns);
     let s = OccupancyService { shared }
-        .query_occupancy(tonic::Request::new(req))
+        .query_occupancy(grpc(req, &headers, None))
         .await?
         .into_inner();
     Ok(Json(dto::OccupancySeries::from_proto(s, from, to)))
@@ -319,6 +359,7 @@ async fn zone_occupancy(
 )]
 async fn track_history(
     State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
     id: Result<Path<u64>, PathRejection>,
     q: Result<Query<HistoryQuery>, QueryRejection>,
 ) -> Api<dto::TrackHistory> {
@@ -326,7 +367,7 @@ async fn track_history(
     let Query(q) = q?;
     let req = q.to_request(id, crate::now_unix_ns())?;
     let h = World { shared }
-        .get_track_history(tonic::Request::new(req))
+        .get_track_history(grpc(req, &headers, None))
         .await?
         .into_inner();
     Ok(Json(h.into()))
@@ -337,8 +378,9 @@ async fn track_history(
     get, path = "/api/v1/site", tag = "fleet",
     responses((status = 200, body = dto::Site))
 )]
-async fn site(State(shared): State<Arc<Shared>>) -> Api<dto::Site> {
+async fn site(State(shared): State<Arc<Shared>>, headers: HeaderMap) -> Api<dto::Site> {
     let config = &shared.config;
+    let zones = zone_list(&shared, &headers, String::new()).await?;
     Ok(Json(dto::Site {
         level_name: config.server.level_name.clone(),
         levels: shared.level_names.clone(),
@@ -365,7 +407,7 @@ async fn site(State(shared): State<Arc<Shared>>) -> Api<dto::Site> {
                 coverage_radius_m: n.entry.coverage_radius_m,
             })
             .collect(),
-        zones: zone_list(&shared, String::new()).await?,
+        zones,
         fusion_hz: config.server.fusion_hz,
     }))
 }
@@ -417,14 +459,21 @@ async fn readyz(State(shared): State<Arc<Shared>>) -> (StatusCode, Json<dto::Hea
     get, path = "/metrics", tag = "health",
     responses((status = 200, description = "Prometheus text format", content_type = "text/plain", body = String))
 )]
-async fn metrics(State(shared): State<Arc<Shared>>) -> impl IntoResponse {
-    (
+async fn metrics(
+    State(shared): State<Arc<Shared>>,
+    headers: HeaderMap,
+) -> Result<impl IntoResponse, ApiError> {
+    shared.auth.authorize(
+        &tonic::metadata::MetadataMap::from_headers(headers),
+        crate::auth::Access::Operator,
+    )?;
+    Ok((
         [(
             header::CONTENT_TYPE,
             HeaderValue::from_static("text/plain; version=0.0.4; charset=utf-8"),
         )],
         crate::metrics::render(&shared),
-    )
+    ))
 }
 
 /// The OpenAPI document of this API.

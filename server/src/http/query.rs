@@ -40,6 +40,9 @@ pub struct WorldQuery {
     pub at_unix_ns: Option<i64>,
     /// Stream only: at most this many snapshots a second (default: every fusion cycle).
     pub rate_hz: Option<f64>,
+    /// The client token, for callers that cannot send `Authorization: Bearer`
+    /// (a browser's EventSource). Prefer the header.
+    pub access_token: Option<String>,
 }
 
 /// `?level=`.
