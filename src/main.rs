@@ -103,6 +103,9 @@ struct WatchArgs {
     /// Client token (robot or operator); default: $CORRIDOR_TOKEN.
     #[arg(long)]
     token: Option<String>,
+    /// For an https:// server: the CA certificate (PEM) of its certificate.
+    #[arg(long)]
+    ca_pem: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -646,6 +649,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     .token
                     .or_else(|| std::env::var("CORRIDOR_TOKEN").ok())
                     .filter(|t| !t.is_empty()),
+                ca_pem: args.ca_pem,
             };
             let runtime = tokio::runtime::Runtime::new()?;
             let mut out = std::io::stdout();

@@ -25,6 +25,8 @@ pub struct WatchOptions {
     pub connect_timeout: Duration,
     /// The client token (robot or operator), when the server needs one.
     pub token: Option<String>,
+    /// For an `https://` server: the CA certificate (PEM) it must chain to.
+    pub ca_pem: Option<std::path::PathBuf>,
 }
 
 /// Parses `x,y,r`.
@@ -105,9 +107,23 @@ pub fn describe(s: &v1::WorldSnapshot, region: Option<(f64, f64, f64)>) -> Strin
 /// # Errors
 /// No server, or the server refuses the request.
 pub async fn run(options: WatchOptions, out: &mut (dyn Write + Send)) -> anyhow::Result<()> {
-    let endpoint = tonic::transport::Endpoint::from_shared(options.server.clone())
+    let mut endpoint = tonic::transport::Endpoint::from_shared(options.server.clone())
         .with_context(|| format!("--server `{}` is not a URI", options.server))?
         .connect_timeout(options.connect_timeout);
+    match (&options.ca_pem, options.server.starts_with("https://")) {
+        (Some(ca), true) => {
+            let pem = std::fs::read(ca).with_context(|| format!("--ca-pem {}", ca.display()))?;
+            endpoint = endpoint.tls_config(
+                tonic::transport::ClientTlsConfig::new()
+                    .ca_certificate(tonic::transport::Certificate::from_pem(pem)),
+            )?;
+        }
+        (None, true) => {
+            anyhow::bail!("an https:// server needs --ca-pem (the CA of its certificate)")
+        }
+        (Some(_), false) => anyhow::bail!("--ca-pem is for an https:// server"),
+        (None, false) => {}
+    }
     let channel = endpoint
         .connect()
         .await

@@ -32,6 +32,8 @@ pub enum AgentError {
     Capture(String),
     #[error("detector: {0}")]
     Detector(crate::detector::DetectorError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
 }
 
 /// What an agent has done so far, readable while it runs.
@@ -63,6 +65,11 @@ pub async fn run(
 ) -> Result<(), AgentError> {
     let period_ns = config.period_ns();
     let perception = config.perception.clone();
+    let tls = config
+        .tls
+        .as_ref()
+        .map(crate::config::TlsSection::client_config)
+        .transpose()?;
     let (frames, pipeline) = match &config.source {
         SourceConfig::Sim(sim) => {
             let detector = match &config.detector {
@@ -163,6 +170,7 @@ pub async fn run(
         server: config.node.server.clone(),
         config: config.uplink.clone(),
         software_version: format!("corridor-edge {}", env!("CARGO_PKG_VERSION")),
+        tls,
     };
     let result = uplink
         .run(uplink_rx, Arc::clone(&stats.uplink), shutdown)

@@ -20,6 +20,13 @@
 //! [trigger]
 //! rate_hz = 10.0
 //!
+//! # [tls]             # for an https:// server
+//! # ca_pem = "ca.pem"           # the CA that signed the server's certificate
+//! # cert_pem = "node-a.pem"     # this node's certificate and key, when the
+//! # key_pem = "node-a.key"      #   server requires node certificates (mTLS)
+//! # domain = "corridor.local"   # the name in the server's certificate
+//! #                             #   (default: the host of node.server)
+//!
 //! [uplink]
 //! buffer_lists = 300
 //! max_list_age_s = 5.0
@@ -57,6 +64,51 @@ pub struct EdgeConfig {
     pub perception: PerceptionSection,
     pub detector: DetectorSection,
     pub uplink: UplinkSection,
+    /// TLS towards an `https://` server.
+    pub tls: Option<TlsSection>,
+}
+
+/// `[tls]`: how the node checks the server and, for mTLS, proves itself.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsSection {
+    /// CA certificate(s), PEM, that the server's certificate must chain to.
+    pub ca_pem: PathBuf,
+    /// This node's certificate chain and key, PEM (both or neither).
+    #[serde(default)]
+    pub cert_pem: Option<PathBuf>,
+    #[serde(default)]
+    pub key_pem: Option<PathBuf>,
+    /// The server name to verify (default: the host of `node.server`).
+    #[serde(default)]
+    pub domain: Option<String>,
+}
+
+impl TlsSection {
+    /// tonic's client configuration, files read.
+    ///
+    /// # Errors
+    /// A file that cannot be read.
+    pub fn client_config(&self) -> Result<tonic::transport::ClientTlsConfig, ConfigError> {
+        let read = |p: &Path| {
+            std::fs::read(p).map_err(|source| ConfigError::Read {
+                path: p.to_path_buf(),
+                source,
+            })
+        };
+        let mut c = tonic::transport::ClientTlsConfig::new()
+            .ca_certificate(tonic::transport::Certificate::from_pem(read(&self.ca_pem)?));
+        if let (Some(cert), Some(key)) = (&self.cert_pem, &self.key_pem) {
+            c = c.identity(tonic::transport::Identity::from_pem(
+                read(cert)?,
+                read(key)?,
+            ));
+        }
+        if let Some(d) = &self.domain {
+            c = c.domain_name(d.clone());
+        }
+        Ok(c)
+    }
 }
 
 /// `[detector]`: where the camera boxes come from.
@@ -297,6 +349,19 @@ impl EdgeConfig {
             return invalid(
                 "node.server",
                 "must be a URL such as http://127.0.0.1:50051",
+            );
+        }
+        if let Some(tls) = &self.tls {
+            if !self.node.server.starts_with("https://") {
+                return invalid("tls", "is set, but node.server is not an https:// URL");
+            }
+            if tls.cert_pem.is_some() != tls.key_pem.is_some() {
+                return invalid("tls", "give cert_pem and key_pem together");
+            }
+        } else if self.node.server.starts_with("https://") {
+            return invalid(
+                "tls.ca_pem",
+                "an https:// server needs the CA that signed its certificate",
             );
         }
         let t = &self.trigger;

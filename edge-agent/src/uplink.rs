@@ -217,6 +217,8 @@ pub struct Uplink {
     pub server: String,
     pub config: UplinkSection,
     pub software_version: String,
+    /// TLS towards an `https://` server.
+    pub tls: Option<tonic::transport::ClientTlsConfig>,
 }
 
 fn msg(m: node_message::Msg) -> v1::NodeMessage {
@@ -324,11 +326,22 @@ impl Uplink {
         let lost = |welcomed, reason: String| SessionEnd::Lost { welcomed, reason };
         let c = &self.config;
         let endpoint = match Endpoint::from_shared(self.server.clone()) {
-            Ok(e) => e
-                .connect_timeout(Duration::from_secs_f64(c.connect_timeout_s))
-                .http2_keep_alive_interval(Duration::from_secs_f64(c.keepalive_interval_s))
-                .keep_alive_timeout(Duration::from_secs_f64(c.keepalive_timeout_s))
-                .keep_alive_while_idle(true),
+            Ok(e) => {
+                let e = e
+                    .connect_timeout(Duration::from_secs_f64(c.connect_timeout_s))
+                    .http2_keep_alive_interval(Duration::from_secs_f64(c.keepalive_interval_s))
+                    .keep_alive_timeout(Duration::from_secs_f64(c.keepalive_timeout_s))
+                    .keep_alive_while_idle(true);
+                match &self.tls {
+                    None => e,
+                    Some(tls) => match e.tls_config(tls.clone()) {
+                        Ok(e) => e,
+                        Err(err) => {
+                            return SessionEnd::Fatal(UplinkError::Config(format!("tls: {err}")));
+                        }
+                    },
+                }
+            }
             Err(e) => {
                 return SessionEnd::Fatal(UplinkError::Config(format!(
                     "server `{}`: {e}",

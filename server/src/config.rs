@@ -35,6 +35,11 @@
 //! polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
 //! capacity = 20                    # optional
 //!
+//! # [tls]                          # TLS on gRPC and HTTP (default: none)
+//! # cert_pem = "server.pem"        # certificate chain, PEM
+//! # key_pem = "server.key"         # private key, PEM
+//! # client_ca_pem = "nodes-ca.pem" # nodes must present a certificate it signed (mTLS)
+//!
 //! [[client]]                       # none: reads are open to anyone
 //! id = "bed-12"
 //! role = "robot"                   # robot: world state; operator: everything
@@ -84,6 +89,9 @@ pub struct ServerConfig {
     pub walls: Vec<WallEntry>,
     #[serde(default, rename = "client")]
     pub clients: Vec<ClientEntry>,
+    /// TLS on both ports; none = plain TCP.
+    #[serde(default)]
+    pub tls: Option<crate::tls::TlsSection>,
 }
 
 /// A client (robot, dashboard, operator tool) allowed to read.

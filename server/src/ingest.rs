@@ -69,6 +69,17 @@ impl EdgeIngest for Ingest {
         &self,
         request: Request<Streaming<NodeMessage>>,
     ) -> Result<Response<Outbound>, Status> {
+        let mtls = self
+            .shared
+            .config
+            .tls
+            .as_ref()
+            .is_some_and(|t| t.client_ca_pem.is_some());
+        if mtls && request.peer_certs().is_none_or(|c| c.is_empty()) {
+            return Err(Status::unauthenticated(
+                "this server requires node certificates (mTLS): give the node [tls] cert_pem and key_pem signed by the server's client CA",
+            ));
+        }
         let peer = request
             .remote_addr()
             .map(|a| a.to_string())

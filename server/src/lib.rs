@@ -23,6 +23,7 @@ pub mod occupancy;
 pub mod registry;
 pub mod services;
 pub mod store;
+pub mod tls;
 
 use std::collections::HashMap;
 use std::net::SocketAddr;
@@ -74,6 +75,8 @@ pub enum ServerError {
     },
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),
+    #[error("{0}")]
+    Tls(String),
     #[error("reflection: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
     #[error("runtime: {0}")]
@@ -146,6 +149,12 @@ impl RunningServer {
 /// When the configuration, the database or the address is unusable.
 pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
     config.validate()?;
+    let tls = config
+        .tls
+        .as_ref()
+        .map(tls::TlsSection::load)
+        .transpose()
+        .map_err(ServerError::Tls)?;
     let retention = Duration::from_secs_f64(config.storage.retention_days * 86_400.0);
     let store = Store::open(&config.database_path(), retention).await?;
     let sequences = store.node_sequences().await?;
@@ -335,18 +344,36 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
     });
 
     let mut http_stop = shared.shutdown.subscribe();
-    let http_task = tokio::spawn(
-        axum::serve(http_listener, http::router(shared.clone()))
-            .with_graceful_shutdown(async move {
-                let _ = http_stop.wait_for(|s| *s).await;
-            })
-            .into_future(),
-    );
+    let http_stopped = async move {
+        let _ = http_stop.wait_for(|s| *s).await;
+    };
+    let http_task = match &tls {
+        Some(files) => {
+            let listener = tls::TlsListener::new(
+                http_listener,
+                files.http_config().map_err(ServerError::Tls)?,
+            );
+            tokio::spawn(
+                axum::serve(listener, http::router(shared.clone()))
+                    .with_graceful_shutdown(http_stopped)
+                    .into_future(),
+            )
+        }
+        None => tokio::spawn(
+            axum::serve(http_listener, http::router(shared.clone()))
+                .with_graceful_shutdown(http_stopped)
+                .into_future(),
+        ),
+    };
+    let mut grpc_builder = tonic::transport::Server::builder();
+    if let Some(files) = &tls {
+        grpc_builder = grpc_builder.tls_config(files.grpc_config())?;
+    }
     let mut stop = shared.shutdown.subscribe();
     let mut stop_grace = shared.shutdown.subscribe();
     let serve_shared = shared.clone();
     let task = tokio::spawn(async move {
-        let serve = tonic::transport::Server::builder()
+        let serve = grpc_builder
             .http2_keepalive_interval(Some(HTTP2_KEEPALIVE_INTERVAL))
             .http2_keepalive_timeout(Some(HTTP2_KEEPALIVE_TIMEOUT))
             .add_service(health_service)
@@ -394,7 +421,10 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         drop(serve_shared);
         served.map_err(ServerError::from)
     });
-    tracing::info!("corridor server: gRPC on {grpc_addr}, HTTP on {http_addr}");
+    tracing::info!(
+        "corridor server: gRPC on {grpc_addr}, HTTP on {http_addr}{}",
+        if tls.is_some() { " (TLS)" } else { "" }
+    );
     Ok(RunningServer {
         grpc_addr,
         http_addr,

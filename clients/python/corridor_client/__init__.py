@@ -68,8 +68,15 @@ class Client:
     `authorization: Bearer <token>`: a robot token reads the world state, an
     operator token everything."""
 
-    def __init__(self, server: str = "127.0.0.1:50051", token: Optional[str] = None, timeout_s: float = 5.0):
-        self.channel = grpc.insecure_channel(server)
+    def __init__(self, server: str = "127.0.0.1:50051", token: Optional[str] = None, timeout_s: float = 5.0,
+                 ca_pem: Optional[str] = None):
+        """`ca_pem`: path of the CA certificate of a TLS server (then TLS is used)."""
+        if ca_pem:
+            with open(ca_pem, "rb") as f:
+                creds = grpc.ssl_channel_credentials(root_certificates=f.read())
+            self.channel = grpc.secure_channel(server, creds)
+        else:
+            self.channel = grpc.insecure_channel(server)
         self.timeout_s = timeout_s
         token = token if token is not None else os.environ.get("CORRIDOR_TOKEN", "")
         self.metadata = (("authorization", f"Bearer {token}"),) if token else ()

@@ -48,6 +48,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--server", default="127.0.0.1:50051")
     ap.add_argument("--token", help="client token (default: $CORRIDOR_TOKEN)")
+    ap.add_argument("--ca-pem", help="CA certificate (PEM) of a TLS server")
     where = ap.add_mutually_exclusive_group()
     where.add_argument("--pose", default="12.5,0", help="x,y of the bed (map frame, m)")
     where.add_argument("--bed", type=int, help="follow this tracked bed's id instead")
@@ -58,7 +59,7 @@ def main():
     args = ap.parse_args()
 
     classes = [c for c in args.classes.split(",") if c]
-    with Client(args.server, token=args.token) as c:
+    with Client(args.server, token=args.token, ca_pem=args.ca_pem) as c:
         try:
             c.wait_ready(10)
         except grpc.FutureTimeoutError:

@@ -38,6 +38,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--server", default="127.0.0.1:50051")
     ap.add_argument("--token", help="client token (default: $CORRIDOR_TOKEN)")
+    ap.add_argument("--ca-pem", help="CA certificate (PEM) of a TLS server")
     ap.add_argument("--zone", action="append", help="zone id (repeatable; default: all zones)")
     ap.add_argument("--from", dest="start", default="-1h")
     ap.add_argument("--to", dest="end", default="now")
@@ -48,7 +49,7 @@ def main():
     now = time.time_ns()
     start, end = parse_instant_ns(args.start, now), parse_instant_ns(args.end, now)
     bucket_s = parse_duration_s(args.bucket)
-    with Client(args.server, token=args.token) as c:
+    with Client(args.server, token=args.token, ca_pem=args.ca_pem) as c:
         try:
             c.wait_ready(10)
             zones = {z.zone_id: z for z in c.zones()}
