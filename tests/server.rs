@@ -346,6 +346,16 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
         panic!("expected an IngestError");
     };
     assert_eq!(e.reason, v1::ErrorReason::StampOutOfRange as i32);
+    // Each refusal is counted by its reason in /metrics.
+    let m = corridor_server::metrics::render(&server.shared);
+    assert!(
+        m.contains("corridor_ingest_errors_total{reason=\"non_finite\"} 1"),
+        "{m}"
+    );
+    assert!(
+        m.contains("corridor_ingest_errors_total{reason=\"stamp_out_of_range\"} 2"),
+        "{m}"
+    );
     node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), seq)))
         .await;
     seq += 3;

@@ -46,8 +46,9 @@ fn error_msg(
     }))
 }
 
-/// An `IngestError`, then the stream ends with `status`.
-fn refuse(reason: v1::ErrorReason, status: Status) -> Response<Outbound> {
+/// An `IngestError` (counted), then the stream ends with `status`.
+fn refuse(shared: &Shared, reason: v1::ErrorReason, status: Status) -> Response<Outbound> {
+    shared.ingest_errors.add(reason as i32);
     let items = vec![
         Ok(error_msg(reason, status.message().to_owned(), 0)),
         Err(status),
@@ -99,6 +100,7 @@ impl EdgeIngest for Ingest {
         }) = first
         else {
             return Ok(refuse(
+                &self.shared,
                 v1::ErrorReason::Protocol,
                 Status::invalid_argument("the first message of a stream must be Hello"),
             ));
@@ -106,6 +108,7 @@ impl EdgeIngest for Ingest {
         if hello.protocol_version != 0 && hello.protocol_version != corridor_proto::PROTOCOL_VERSION
         {
             return Ok(refuse(
+                &self.shared,
                 v1::ErrorReason::Protocol,
                 Status::failed_precondition(format!(
                     "protocol revision {} is not served (this server speaks {})",
@@ -117,6 +120,7 @@ impl EdgeIngest for Ingest {
         let shared = &self.shared;
         let Some(&key) = shared.node_index.get(&hello.node_id) else {
             return Ok(refuse(
+                &self.shared,
                 v1::ErrorReason::UnknownNode,
                 Status::not_found(format!("node `{}` is not configured", hello.node_id)),
             ));
@@ -124,6 +128,7 @@ impl EdgeIngest for Ingest {
         let token = match (&bearer, hello.auth_token.is_empty()) {
             (Some(b), false) if !same_secret(b, &hello.auth_token) => {
                 return Ok(refuse(
+                    &self.shared,
                     v1::ErrorReason::BadCredentials,
                     Status::unauthenticated("the metadata token and the Hello token differ"),
                 ));
@@ -147,7 +152,11 @@ impl EdgeIngest for Ingest {
             } else {
                 Status::unauthenticated(format!("bad token for node `{}`", hello.node_id))
             };
-            return Ok(refuse(v1::ErrorReason::BadCredentials, status));
+            return Ok(refuse(
+                &self.shared,
+                v1::ErrorReason::BadCredentials,
+                status,
+            ));
         }
 
         // Accepted: this stream supersedes any earlier one of the node.
@@ -227,10 +236,13 @@ impl NodeStream {
             tokio::select! {
                 m = inbound.message() => match m {
                     Ok(Some(m)) => {
-                        if let Some(reply) = self.handle(m, &mut unacked).await
-                            && self.tx.send(Ok(reply)).await.is_err()
-                        {
-                            break None;
+                        if let Some(reply) = self.handle(m, &mut unacked).await {
+                            if let Some(server_message::Msg::Error(e)) = &reply.msg {
+                                self.shared.ingest_errors.add(e.reason);
+                            }
+                            if self.tx.send(Ok(reply)).await.is_err() {
+                                break None;
+                            }
                         }
                     }
                     Ok(None) => break None,

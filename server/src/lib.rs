@@ -105,6 +105,8 @@ pub struct Shared {
     pub fusion_metrics: Arc<metrics::FusionMetrics>,
     /// The clients that may read, and what.
     pub auth: auth::ClientAuth,
+    /// IngestErrors sent, by reason.
+    pub ingest_errors: metrics::ReasonCounts,
 }
 
 impl Shared {
@@ -304,6 +306,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         subscribers: std::sync::atomic::AtomicU64::new(0),
         fusion_metrics,
         auth,
+        ingest_errors: metrics::ReasonCounts::default(),
     });
 
     let (health, health_service) = tonic_health::server::health_reporter();

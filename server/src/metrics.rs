@@ -42,6 +42,35 @@ impl FusionMetrics {
     }
 }
 
+/// Ingest errors sent to nodes, by `ErrorReason` value.
+#[derive(Debug, Default)]
+pub struct ReasonCounts([AtomicU64; 32]);
+
+impl ReasonCounts {
+    pub fn add(&self, reason: i32) {
+        let i = usize::try_from(reason).unwrap_or(0).min(self.0.len() - 1);
+        self.0[i].fetch_add(1, Relaxed);
+    }
+
+    /// `(reason, count)` for every reason counted at least once.
+    pub fn counted(&self) -> impl Iterator<Item = (i32, u64)> + '_ {
+        self.0
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (i as i32, c.load(Relaxed)))
+            .filter(|(_, n)| *n > 0)
+    }
+}
+
+/// `non_finite`, `stamp_out_of_range`, ...
+fn reason_name(reason: i32) -> String {
+    corridor_proto::v1::ErrorReason::try_from(reason)
+        .map(|r| r.as_str_name())
+        .unwrap_or("ERROR_REASON_UNSPECIFIED")
+        .trim_start_matches("ERROR_REASON_")
+        .to_ascii_lowercase()
+}
+
 /// Subscribers now connected (gRPC `Subscribe` and the REST event stream);
 /// dropping the guard counts one out.
 #[derive(Debug)]
@@ -238,6 +267,19 @@ pub fn render(shared: &Shared) -> String {
 
     header(
         &mut out,
+        "corridor_ingest_errors_total",
+        "counter",
+        "IngestError messages sent to nodes (a refused stream or list), by reason.",
+    );
+    for (reason, n) in shared.ingest_errors.counted() {
+        let _ = writeln!(
+            out,
+            "corridor_ingest_errors_total{{reason=\"{}\"}} {n}",
+            reason_name(reason)
+        );
+    }
+    header(
+        &mut out,
         "corridor_client_refusals_total",
         "counter",
         "Client calls refused: no or an unknown token (unauthenticated), a role that does not allow the call (permission_denied).",
@@ -293,6 +335,26 @@ mod tests {
         assert_eq!(counts[FUSION_BUCKETS_S.len()], 1);
         assert_eq!(f.count(), 3);
         assert_eq!(f.sum_ns.load(Relaxed), 1_001_050_000);
+    }
+
+    #[test]
+    fn reasons_are_counted_and_named() {
+        let r = ReasonCounts::default();
+        r.add(corridor_proto::v1::ErrorReason::NonFinite as i32);
+        r.add(corridor_proto::v1::ErrorReason::NonFinite as i32);
+        r.add(-5);
+        let counted: Vec<_> = r.counted().collect();
+        assert_eq!(
+            counted,
+            vec![
+                (0, 1),
+                (corridor_proto::v1::ErrorReason::NonFinite as i32, 2)
+            ]
+        );
+        assert_eq!(
+            reason_name(corridor_proto::v1::ErrorReason::StampOutOfRange as i32),
+            "stamp_out_of_range"
+        );
     }
 
     #[test]
