@@ -113,6 +113,29 @@ async fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool)
     }
 }
 
+/// Checks a database a killed server left: `PRAGMA integrity_check` passes,
+/// and its newest track sample is this many ms older than `kill_unix_ns`.
+async fn stored_after_kill(path: &std::path::Path, kill_unix_ns: i64) -> f64 {
+    use sqlx::Connection as _;
+    let mut db = sqlx::SqliteConnection::connect_with(
+        &sqlx::sqlite::SqliteConnectOptions::new().filename(path),
+    )
+    .await
+    .unwrap();
+    let (check,): (String,) = sqlx::query_as("PRAGMA integrity_check")
+        .fetch_one(&mut db)
+        .await
+        .unwrap();
+    assert_eq!(check, "ok");
+    let (newest,): (Option<i64>,) = sqlx::query_as("SELECT MAX(stamp_unix_ns) FROM track_samples")
+        .fetch_one(&mut db)
+        .await
+        .unwrap();
+    db.close().await.unwrap();
+    let newest = newest.expect("samples were stored before the kill");
+    (kill_unix_ns - newest) as f64 * 1e-6
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_agent_reconnects_and_delivers_what_it_buffered() {
     let dir = tempfile::tempdir().unwrap();
@@ -138,9 +161,15 @@ async fn the_agent_reconnects_and_delivers_what_it_buffered() {
     .await;
 
     // kill -9 mid-stream; the agent keeps capturing and buffers
+    let kill_unix_ns = corridor_server::now_unix_ns();
     server.kill().unwrap();
     server.wait().unwrap();
     let killed_at = Instant::now();
+    // What the killed server left: an intact database missing at most the
+    // batch that was being written.
+    let loss_ms = stored_after_kill(&dir.path().join("data/corridor.db"), kill_unix_ns).await;
+    eprintln!("kill -9: the newest stored sample is {loss_ms:.0} ms older than the kill");
+    assert!(loss_ms < 1_000.0, "{loss_ms} ms of samples lost");
     wait_for("the agent to notice", Duration::from_secs(10), || {
         !up.connected.load(Relaxed)
     })

@@ -700,3 +700,232 @@ token_sha256 = "{}"
     assert_eq!(wrong.err().map(|s| s.code()), Some(Code::Unauthenticated));
     server.shutdown().await.unwrap();
 }
+
+/// A database that another process holds locked loses the history of that
+/// time, never the world: fusion and queries go on, the failure is visible
+/// (`/metrics`, `/readyz`), and writes resume when the lock goes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_locked_database_loses_history_not_the_world() {
+    use sqlx::Connection as _;
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    node.sync_clock(5).await;
+    let Node { tx, mut rx, .. } = node;
+    tokio::spawn(async move { while let Ok(Some(_)) = rx.message().await {} });
+    tokio::spawn(async move {
+        for seq in 1_u64.. {
+            let list = walker(1.0 + seq as f64 * 0.1, node_now(), seq);
+            let m = v1::NodeMessage {
+                msg: Some(node_message::Msg::ObjectList(list)),
+            };
+            if tx.send(m).await.is_err() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    });
+    let snapshot = || {
+        let ch = ch.clone();
+        async move {
+            WorldStateClient::new(ch)
+                .get_snapshot(v1::SnapshotRequest::default())
+                .await
+                .unwrap()
+                .into_inner()
+        }
+    };
+    let wait = |what: &'static str, done: Box<dyn Fn() -> bool + Send>| async move {
+        let until = std::time::Instant::now() + Duration::from_secs(20);
+        while !done() {
+            assert!(std::time::Instant::now() < until, "timed out: {what}");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    };
+    let shared = server.shared.clone();
+    wait(
+        "the walker is fused",
+        Box::new(move || shared.world.borrow().objects.len() == 1),
+    )
+    .await;
+    let id = snapshot().await.objects[0].id;
+
+    // Another process takes the write lock.
+    let mut lock = sqlx::SqliteConnection::connect_with(
+        &sqlx::sqlite::SqliteConnectOptions::new().filename(dir.path().join("corridor.db")),
+    )
+    .await
+    .unwrap();
+    sqlx::query("BEGIN EXCLUSIVE")
+        .execute(&mut lock)
+        .await
+        .unwrap();
+    let locked_at = now();
+    let shared = server.shared.clone();
+    wait(
+        "a failed write is reported",
+        Box::new(move || shared.store.failing().is_some()),
+    )
+    .await;
+    let error = server.shared.store.failing().unwrap();
+    assert!(error.contains("locked"), "{error}");
+    assert!(server.shared.store.failed() >= 1);
+    let m = corridor_server::metrics::render(&server.shared);
+    assert!(
+        m.lines()
+            .any(|l| l.starts_with("corridor_storage_failed_batches_total ") && !l.ends_with(" 0")),
+        "{m}"
+    );
+    // The world is served all along, the walker where it is now.
+    let snap = snapshot().await;
+    assert_eq!(snap.objects.len(), 1, "{snap:?}");
+    assert_eq!(snap.objects[0].id, id);
+
+    // The lock goes: writes resume, history continues.
+    sqlx::query("ROLLBACK").execute(&mut lock).await.unwrap();
+    lock.close().await.unwrap();
+    let released_at = now();
+    let shared = server.shared.clone();
+    wait(
+        "writes succeed again",
+        Box::new(move || shared.store.failing().is_none()),
+    )
+    .await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let history = WorldStateClient::new(ch.clone())
+        .get_track_history(v1::TrackHistoryRequest {
+            track_id: id,
+            from_unix_ns: locked_at - 2_000 * MS,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let stamps: Vec<i64> = history.samples.iter().map(|s| s.stamp_unix_ns).collect();
+    assert!(
+        stamps.iter().any(|&t| t < locked_at),
+        "samples before the lock are kept"
+    );
+    assert!(
+        stamps.iter().any(|&t| t > released_at),
+        "samples after the lock are written"
+    );
+    server.shutdown().await.unwrap();
+}
+
+/// A subscriber that stops reading neither slows fusion nor other
+/// subscribers, and holds at most one pending snapshot on the server (plus
+/// what HTTP/2 flow control lets through): when it reads again, it is told
+/// how many snapshots it missed and gets a fresh one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_subscriber_that_stops_reading_slows_nobody() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    node.sync_clock(5).await;
+    let Node { tx, mut rx, .. } = node;
+    tokio::spawn(async move { while let Ok(Some(_)) = rx.message().await {} });
+    // 300 people on a grid: each snapshot is tens of kB, so a reader that
+    // stops soon fills the HTTP/2 window and the server must skip for it.
+    tokio::spawn(async move {
+        for seq in 1_u64.. {
+            let mut list = walker(1.0, node_now(), seq);
+            let one = list.objects[0].clone();
+            list.objects = (0..300_u64)
+                .map(|k| {
+                    let mut o = one.clone();
+                    o.id = k + 1;
+                    let s = o.state.as_mut().unwrap();
+                    s.x_m = (k % 20) as f64 * 1.5;
+                    s.y_m = (k / 20) as f64 * 1.5;
+                    o
+                })
+                .collect();
+            let m = v1::NodeMessage {
+                msg: Some(node_message::Msg::ObjectList(list)),
+            };
+            if tx.send(m).await.is_err() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    });
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    while server.shared.world.borrow().objects.len() < 300 {
+        assert!(std::time::Instant::now() < until, "the grid is never fused");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+
+    let subscribe = || {
+        let ch = ch.clone();
+        async move {
+            WorldStateClient::new(ch)
+                .subscribe(v1::SubscribeRequest::default())
+                .await
+                .unwrap()
+                .into_inner()
+        }
+    };
+    let mut stalled = subscribe().await;
+    let first = stalled.message().await.unwrap().unwrap();
+    // ... and now it stops reading, while another reads along for 3 s.
+    let mut reader = subscribe().await;
+    let cycle_before = server.shared.world.borrow().cycle;
+    let started = std::time::Instant::now();
+    let mut got = 0;
+    while started.elapsed() < Duration::from_secs(3) {
+        let s = reader.message().await.unwrap().unwrap();
+        assert!(
+            s.dropped_since_last <= 1,
+            "the reader keeps up: {}",
+            s.dropped_since_last
+        );
+        got += 1;
+    }
+    let cycles = server.shared.world.borrow().cycle - cycle_before;
+    assert!(cycles >= 25, "fusion went on: {cycles} cycles in 3 s");
+    assert!(got >= 25, "the reader got {got} snapshots in 3 s");
+    assert!(
+        server
+            .shared
+            .subscribers
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= 2,
+        "both subscriptions are open"
+    );
+
+    // The stalled one reads again: what HTTP/2 had buffered, then fresh
+    // snapshots, with the skipped ones counted.
+    let mut skipped = 0;
+    let mut last = first;
+    for _ in 0..40 {
+        let s = stalled.message().await.unwrap().unwrap();
+        skipped += s.dropped_since_last;
+        last = s;
+        if now() - last.stamp_unix_ns < 300 * MS && skipped > 0 {
+            break;
+        }
+    }
+    assert!(
+        skipped >= 10,
+        "the stalled subscriber was told it skipped {skipped}"
+    );
+    assert!(
+        now() - last.stamp_unix_ns < 300 * MS,
+        "it catches up to the present"
+    );
+    assert!(
+        server
+            .shared
+            .subscriber_drops
+            .load(std::sync::atomic::Ordering::Relaxed)
+            >= skipped
+    );
+    server.shutdown().await.unwrap();
+}

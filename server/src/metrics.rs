@@ -307,6 +307,17 @@ pub fn render(shared: &Shared) -> String {
     );
     header(
         &mut out,
+        "corridor_storage_failed_batches_total",
+        "counter",
+        "Batches whose transaction failed (disk full, database locked): their rows are lost.",
+    );
+    let _ = writeln!(
+        out,
+        "corridor_storage_failed_batches_total {}",
+        shared.store.failed()
+    );
+    header(
+        &mut out,
         "corridor_storage_dropped_batches_total",
         "counter",
         "Batches dropped because the writer fell behind.",

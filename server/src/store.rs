@@ -126,6 +126,16 @@ enum WriteMsg {
 pub struct StoreWriter {
     tx: mpsc::Sender<WriteMsg>,
     dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    health: std::sync::Arc<WriteHealth>,
+}
+
+/// How the writer's transactions are going (shared with the writer task).
+#[derive(Debug, Default)]
+pub struct WriteHealth {
+    /// Batches whose transaction failed (their rows are lost).
+    pub failed: std::sync::atomic::AtomicU64,
+    /// The last failure, while no transaction has succeeded since.
+    pub failing: std::sync::Mutex<Option<String>>,
 }
 
 /// Batches queued to the writer before new ones are dropped.
@@ -184,6 +194,24 @@ impl StoreWriter {
     #[must_use]
     pub fn is_open(&self) -> bool {
         !self.tx.is_closed()
+    }
+
+    /// Batches lost to failed transactions (disk full, database locked...).
+    #[must_use]
+    pub fn failed(&self) -> u64 {
+        self.health
+            .failed
+            .load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The error of the last transaction, while it is failing.
+    #[must_use]
+    pub fn failing(&self) -> Option<String> {
+        self.health
+            .failing
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
     }
 
     /// Batches dropped because the writer fell behind.
@@ -264,14 +292,16 @@ impl Store {
             .await
             .map_err(open_err)?;
         let (tx, rx) = mpsc::channel(WRITE_QUEUE);
+        let health = std::sync::Arc::new(WriteHealth::default());
         // Detached: `close` waits for it through its Close message.
-        tokio::spawn(writer_task(write, rx, retention));
+        tokio::spawn(writer_task(write, rx, retention, health.clone()));
         Ok(Self {
             path: path.to_path_buf(),
             read,
             writer: StoreWriter {
                 tx,
                 dropped: std::sync::Arc::default(),
+                health,
             },
         })
     }
@@ -570,7 +600,12 @@ pub struct OccupancyBucket {
 /// Rows per multi-row INSERT (SQLite allows 32766 bound values).
 const ROWS_PER_INSERT: usize = 1000;
 
-async fn writer_task(pool: SqlitePool, mut rx: mpsc::Receiver<WriteMsg>, retention: Duration) {
+async fn writer_task(
+    pool: SqlitePool,
+    mut rx: mpsc::Receiver<WriteMsg>,
+    retention: Duration,
+    health: std::sync::Arc<WriteHealth>,
+) {
     let sweep = |pool: SqlitePool| async move {
         let before = crate::now_unix_ns() - retention.as_nanos().min(i64::MAX as u128) as i64;
         if let Err(e) = prune_before(&pool, before).await {
@@ -601,8 +636,26 @@ async fn writer_task(pool: SqlitePool, mut rx: mpsc::Receiver<WriteMsg>, retenti
         let close = batch.iter().position(|m| matches!(m, WriteMsg::Close(_)));
         let closer = close.map(|i| batch.split_off(i));
         let mut flushes = Vec::new();
-        if let Err(e) = write_batch(&pool, batch, &mut flushes).await {
-            tracing::error!("storage write failed, batch lost: {e}");
+        let result = write_batch(&pool, batch, &mut flushes).await;
+        {
+            let mut failing = health
+                .failing
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            match result {
+                Ok(()) => {
+                    if let Some(e) = failing.take() {
+                        tracing::warn!("storage writes again (last failure: {e})");
+                    }
+                }
+                Err(e) => {
+                    health
+                        .failed
+                        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    tracing::error!("storage write failed, batch lost: {e}");
+                    *failing = Some(e.to_string());
+                }
+            }
         }
         for f in flushes {
             let _ = f.send(());

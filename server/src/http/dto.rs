@@ -506,4 +506,7 @@ pub struct Health {
     pub status: String,
     pub fusion_cycle: u64,
     pub storage_writer: bool,
+    /// The storage writer's last error while its writes fail (world state is
+    /// still served; history and occupancy of that time are lost).
+    pub storage_error: Option<String>,
 }

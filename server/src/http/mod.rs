@@ -419,6 +419,7 @@ async fn healthz(State(shared): State<Arc<Shared>>) -> Json<dto::Health> {
         status: "ok".into(),
         fusion_cycle: shared.world.borrow().cycle,
         storage_writer: shared.store.is_open(),
+        storage_error: shared.store.failing(),
     })
 }
 
@@ -450,6 +451,7 @@ async fn readyz(State(shared): State<Arc<Shared>>) -> (StatusCode, Json<dto::Hea
             status: status.into(),
             fusion_cycle: cycle,
             storage_writer: writer,
+            storage_error: shared.store.failing(),
         }),
     )
 }
