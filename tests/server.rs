@@ -701,6 +701,28 @@ token_sha256 = "{}"
     server.shutdown().await.unwrap();
 }
 
+/// node-a, clock synced, streaming `list(seq)` at 10 Hz in the background
+/// (its replies drained) until the server goes.
+async fn stream_at_10_hz(ch: Channel, list: impl Fn(u64) -> v1::ObjectList + Send + 'static) {
+    let mut node = Node::connect(ch, "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    node.sync_clock(5).await;
+    let Node { tx, mut rx, .. } = node;
+    tokio::spawn(async move { while let Ok(Some(_)) = rx.message().await {} });
+    tokio::spawn(async move {
+        for seq in 1_u64.. {
+            let m = v1::NodeMessage {
+                msg: Some(node_message::Msg::ObjectList(list(seq))),
+            };
+            if tx.send(m).await.is_err() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    });
+}
+
 /// A database that another process holds locked loses the history of that
 /// time, never the world: fusion and queries go on, the failure is visible
 /// (`/metrics`, `/readyz`), and writes resume when the lock goes.
@@ -710,24 +732,10 @@ async fn a_locked_database_loses_history_not_the_world() {
     let dir = tempfile::tempdir().unwrap();
     let server = corridor_server::start(config(dir.path())).await.unwrap();
     let ch = channel(server.grpc_addr).await;
-    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
-        .await
-        .unwrap();
-    node.sync_clock(5).await;
-    let Node { tx, mut rx, .. } = node;
-    tokio::spawn(async move { while let Ok(Some(_)) = rx.message().await {} });
-    tokio::spawn(async move {
-        for seq in 1_u64.. {
-            let list = walker(1.0 + seq as f64 * 0.1, node_now(), seq);
-            let m = v1::NodeMessage {
-                msg: Some(node_message::Msg::ObjectList(list)),
-            };
-            if tx.send(m).await.is_err() {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    });
+    stream_at_10_hz(ch.clone(), |seq| {
+        walker(1.0 + seq as f64 * 0.1, node_now(), seq)
+    })
+    .await;
     let snapshot = || {
         let ch = ch.clone();
         async move {
@@ -825,37 +833,24 @@ async fn a_subscriber_that_stops_reading_slows_nobody() {
     let dir = tempfile::tempdir().unwrap();
     let server = corridor_server::start(config(dir.path())).await.unwrap();
     let ch = channel(server.grpc_addr).await;
-    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
-        .await
-        .unwrap();
-    node.sync_clock(5).await;
-    let Node { tx, mut rx, .. } = node;
-    tokio::spawn(async move { while let Ok(Some(_)) = rx.message().await {} });
     // 300 people on a grid: each snapshot is tens of kB, so a reader that
     // stops soon fills the HTTP/2 window and the server must skip for it.
-    tokio::spawn(async move {
-        for seq in 1_u64.. {
-            let mut list = walker(1.0, node_now(), seq);
-            let one = list.objects[0].clone();
-            list.objects = (0..300_u64)
-                .map(|k| {
-                    let mut o = one.clone();
-                    o.id = k + 1;
-                    let s = o.state.as_mut().unwrap();
-                    s.x_m = (k % 20) as f64 * 1.5;
-                    s.y_m = (k / 20) as f64 * 1.5;
-                    o
-                })
-                .collect();
-            let m = v1::NodeMessage {
-                msg: Some(node_message::Msg::ObjectList(list)),
-            };
-            if tx.send(m).await.is_err() {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    });
+    stream_at_10_hz(ch.clone(), |seq| {
+        let mut list = walker(1.0, node_now(), seq);
+        let one = list.objects[0].clone();
+        list.objects = (0..300_u64)
+            .map(|k| {
+                let mut o = one.clone();
+                o.id = k + 1;
+                let s = o.state.as_mut().unwrap();
+                s.x_m = (k % 20) as f64 * 1.5;
+                s.y_m = (k / 20) as f64 * 1.5;
+                o
+            })
+            .collect();
+        list
+    })
+    .await;
     let until = std::time::Instant::now() + Duration::from_secs(20);
     while server.shared.world.borrow().objects.len() < 300 {
         assert!(std::time::Instant::now() < until, "the grid is never fused");
