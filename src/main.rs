@@ -219,6 +219,33 @@ enum BenchCommand {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// N nodes streaming and M subscribers reading over gRPC on loopback,
+    /// against corridor and a raw tonic baseline in the same run.
+    Load {
+        #[arg(long, default_value_t = 64)]
+        nodes: u32,
+        #[arg(long, default_value_t = 10.0)]
+        rate_hz: f64,
+        #[arg(long, default_value_t = 30)]
+        objects: u32,
+        #[arg(long, default_value_t = 500)]
+        subscribers: u32,
+        #[arg(long, default_value_t = 10.0)]
+        subscriber_hz: f64,
+        /// Each subscriber asks for a circle this wide in one node's stretch
+        /// (0: the whole world).
+        #[arg(long, default_value_t = 10.0)]
+        subscriber_radius_m: f64,
+        /// Seconds measured per server (after 3 s of warm-up); 600 for a soak.
+        #[arg(long, default_value_t = 20.0)]
+        duration: f64,
+        /// Only corridor, no baseline run (a soak: watch the RSS samples).
+        #[arg(long)]
+        corridor_only: bool,
+        /// Write the numbers here (JSON).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Time an ONNX YOLOv8-layout detector on one camera-sized image
     /// (letterbox, inference, decode + NMS). Needs ORT_DYLIB_PATH.
     Detector {
@@ -739,6 +766,55 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             if let Some(path) = json {
                 write_json(&path, &t)?;
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Bench(BenchCommand::Load {
+            nodes,
+            rate_hz,
+            objects,
+            subscribers,
+            subscriber_hz,
+            subscriber_radius_m,
+            duration,
+            corridor_only,
+            json,
+        }) => {
+            anyhow::ensure!((1..=1000).contains(&nodes), "--nodes must be in 1..=1000");
+            anyhow::ensure!(
+                rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 100.0,
+                "--rate-hz must be in (0, 100]"
+            );
+            anyhow::ensure!(
+                subscriber_hz.is_finite() && subscriber_hz > 0.0,
+                "--subscriber-hz must be > 0"
+            );
+            anyhow::ensure!(
+                duration.is_finite() && duration >= 1.0,
+                "--duration must be at least 1 s"
+            );
+            let dir = tempfile::tempdir().context("a scratch folder")?;
+            let options = corridor_server::load::LoadOptions {
+                nodes,
+                rate_hz,
+                objects_per_list: objects,
+                subscribers,
+                subscriber_hz,
+                subscriber_radius_m,
+                duration_s: duration,
+            };
+            eprintln!(
+                "corridor bench load: {nodes} nodes x {rate_hz} Hz x {objects} objects, {subscribers} subscribers; {duration} s against corridor{} ...",
+                if corridor_only {
+                    ""
+                } else {
+                    ", then as long against the raw tonic baseline"
+                }
+            );
+            let b = corridor_server::load::run(dir.path(), options, corridor_only)?;
+            print!("{}", b.render());
+            if let Some(path) = json {
+                write_json(&path, &b)?;
             }
             ExitCode::SUCCESS
         }

@@ -426,3 +426,47 @@ fn token_new_and_hash_agree() {
     assert!(!short.status.success());
     assert!(String::from_utf8_lossy(&short.stderr).contains("at least 8"));
 }
+
+#[test]
+fn bench_load_runs_both_servers_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("load.json");
+    let out = corridor()
+        .args([
+            "bench",
+            "load",
+            "--nodes",
+            "2",
+            "--objects",
+            "5",
+            "--subscribers",
+            "3",
+            "--duration",
+            "1",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("corridor / baseline server CPU"), "{text}");
+    let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    for server in ["corridor", "baseline"] {
+        let r = &b[server];
+        assert_eq!(r["server"], server);
+        assert!(r["lists_per_s"].as_f64().unwrap() > 5.0, "{r}");
+        assert!(r["snapshots_per_s"].as_f64().unwrap() > 5.0, "{r}");
+        assert!(!r["rss_mb"].as_array().unwrap().is_empty(), "{r}");
+    }
+    let out = corridor()
+        .args(["bench", "load", "--duration", "0"])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
+}

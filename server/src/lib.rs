@@ -18,6 +18,7 @@ pub mod convert;
 pub mod fusion_loop;
 pub mod http;
 pub mod ingest;
+pub mod load;
 pub mod metrics;
 pub mod occupancy;
 pub mod registry;

@@ -144,6 +144,21 @@ fn snapshot(
         if o.existence_probability < filter.min_existence {
             continue;
         }
+        // Cheap rejection before predicting: an object cannot move further
+        // than |speed| · |dt| (plus a margin for the turn) by then.
+        let reach_m = o.state[3].abs() * dt_s.abs() + 0.5;
+        let maybe = match &filter.area {
+            Area::All => true,
+            Area::Circle(c, r) => {
+                // squared: hypot is a noticeable cost over thousands of objects
+                let (dx, dy) = (o.state[0] - c.x, o.state[1] - c.y);
+                dx * dx + dy * dy <= (r + reach_m) * (r + reach_m)
+            }
+            Area::Polygon(_) => true,
+        };
+        if !maybe {
+            continue;
+        }
         let p = o.predicted(dt_s, &cfg);
         let inside = match &filter.area {
             Area::All => true,
@@ -260,6 +275,7 @@ impl v1::world_state_server::WorldState for World {
             rate.min(fusion_hz)
         };
         let min_gap = Duration::from_secs_f64(1.0 / rate);
+        let cycle_period = Duration::from_secs_f64(1.0 / fusion_hz);
         // Cycles expected between two sends at this rate.
         let expected = (fusion_hz / rate).round().max(1.0) as u64;
         let shared = self.shared.clone();
@@ -293,7 +309,14 @@ impl v1::world_state_server::WorldState for World {
                 if tx.send(Ok(snap)).await.is_err() {
                     break;
                 }
-                tokio::time::sleep(min_gap.saturating_sub(Duration::from_millis(1))).await;
+                // Pace to the rate, then send the next *fresh* cycle: the
+                // view that changed while sleeping is already old, so it
+                // is skipped (with rate = fusion rate nothing sleeps).
+                let rest = min_gap.saturating_sub(cycle_period + Duration::from_millis(1));
+                if !rest.is_zero() {
+                    tokio::time::sleep(rest).await;
+                    world.borrow_and_update();
+                }
             }
         });
         Ok(Response::new(Box::pin(
