@@ -13,6 +13,9 @@ use corridor_edge_agent::{AgentStats, run};
 use corridor_proto::v1;
 use corridor_proto::v1::fleet_client::FleetClient;
 
+#[path = "common/proxy.rs"]
+mod proxy;
+
 const TOKEN: &str = "token-of-node-a";
 
 fn free_port() -> u16 {
@@ -215,6 +218,99 @@ async fn the_agent_reconnects_and_delivers_what_it_buffered() {
     agent.await.unwrap().unwrap();
     server.kill().unwrap();
     server.wait().unwrap();
+}
+
+/// Through a link that delays and jitters every packet, is cut three times
+/// and then goes half-dead (bytes in, nothing out), the agent delivers every
+/// list it captured: the server sees no gap and refuses nothing, keepalive
+/// notices the dead link, and the delay statistics see the link's delay.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bad_link_delays_and_cuts_but_loses_no_list() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = server_in_process(dir.path()).await;
+    let proxy = proxy::Proxy::start(server.grpc_addr).await;
+    proxy.set_delay(Duration::from_millis(60), Duration::from_millis(40));
+    let config = EdgeConfig {
+        uplink: UplinkSection {
+            backoff_initial_s: 0.1,
+            backoff_max_s: 0.4,
+            keepalive_interval_s: 0.5,
+            keepalive_timeout_s: 0.5,
+            ..UplinkSection::default()
+        },
+        ..node_a(&proxy.url(), TOKEN)
+    };
+    let stats = Arc::new(AgentStats::default());
+    let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    let agent = tokio::spawn(run(config, None, Arc::clone(&stats), stop_rx));
+    let up = &stats.uplink;
+    wait_for("20 acknowledged lists", Duration::from_secs(60), || {
+        up.acked_sequence.load(Relaxed) >= 20
+    })
+    .await;
+    let direct = format!("http://{}", server.grpc_addr);
+    let node = list_nodes(&direct).await.remove(0);
+    let delay = node.delay.unwrap();
+    // one way: 60 ms + U(0, 40) ms, plus the agent's own processing
+    assert!(
+        delay.mean_s > 0.06 && delay.mean_s < 0.5,
+        "delay through the proxy: {delay:?}"
+    );
+    // The clock probes cross the same link both ways: the offset (0 here,
+    // one machine) is found to within the jitter.
+    let offset_ms = node.clock_offset.unwrap().offset_ns as f64 * 1e-6;
+    assert!(offset_ms.abs() < 40.0, "clock offset {offset_ms} ms");
+
+    for cut in 1..=3 {
+        let sessions = up.sessions.load(Relaxed);
+        proxy.cut();
+        wait_for(
+            &format!("a new session after cut {cut}"),
+            Duration::from_secs(20),
+            || up.sessions.load(Relaxed) > sessions,
+        )
+        .await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    // Half-dead: the open connection forwards nothing, new ones pass.
+    let sessions = up.sessions.load(Relaxed);
+    proxy.stall_open_connections();
+    wait_for(
+        "keepalive to give up on the stalled link and reconnect",
+        Duration::from_secs(20),
+        || up.sessions.load(Relaxed) > sessions,
+    )
+    .await;
+
+    // Everything the agent captured is delivered.
+    let last = up.last_sequence.load(Relaxed);
+    wait_for(
+        "every list up to the stall to be acknowledged",
+        Duration::from_secs(30),
+        || up.acked_sequence.load(Relaxed) >= last,
+    )
+    .await;
+    let c = up.snapshot();
+    let node = list_nodes(&direct).await.remove(0);
+    let counters = node.counters.unwrap();
+    eprintln!(
+        "agent {c:?}\nserver {counters:?}\nproxy accepted {}",
+        proxy.accepted()
+    );
+    assert!(c.sessions >= 5 && c.lists_resent > 0, "{c:?}");
+    assert_eq!(
+        c.dropped_buffer_full + c.dropped_too_old + c.rejected,
+        0,
+        "{c:?}"
+    );
+    assert_eq!(counters.gaps, 0, "{counters:?}");
+    assert_eq!(counters.lists_rejected, 0, "{counters:?}");
+    assert!(node.highest_contiguous_sequence >= last, "{node:?}");
+    assert!(counters.lists_accepted >= last, "{counters:?}");
+
+    stop_tx.send(true).unwrap();
+    agent.await.unwrap().unwrap();
+    server.shutdown().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

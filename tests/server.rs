@@ -4,6 +4,8 @@
 //! the walker to now, stores its track, counts it in a zone, and keeps it
 //! all across a restart.
 
+mod common;
+
 use std::time::Duration;
 
 use corridor_proto::v1;
@@ -32,7 +34,11 @@ fn node_now() -> i64 {
 }
 
 fn config(dir: &std::path::Path) -> ServerConfig {
-    ServerConfig::parse(&format!(
+    ServerConfig::parse(&config_text(dir)).unwrap()
+}
+
+fn config_text(dir: &std::path::Path) -> String {
+    format!(
         r#"
 [server]
 grpc_addr = "127.0.0.1:0"
@@ -56,8 +62,7 @@ id = "hall"
 polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
 "#,
         dir.display()
-    ))
-    .unwrap()
+    )
 }
 
 async fn channel(addr: std::net::SocketAddr) -> Channel {
@@ -133,6 +138,22 @@ impl Node {
                 return m;
             }
         }
+    }
+
+    /// The next Ack that satisfies `done` (within 10 s; other replies are skipped).
+    async fn ack_where(&mut self, done: impl Fn(&v1::Ack) -> bool) -> v1::Ack {
+        tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                if let server_message::Msg::Ack(a) =
+                    self.rx.message().await.unwrap().unwrap().msg.unwrap()
+                    && done(&a)
+                {
+                    break a;
+                }
+            }
+        })
+        .await
+        .expect("an ack within 10 s")
     }
 
     /// NTP-style probes until the server has a few samples.
@@ -360,14 +381,7 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
         .await;
     seq += 3;
     // An ack reports the duplicate and the highest contiguous sequence.
-    let ack = loop {
-        let m = node.rx.message().await.unwrap().unwrap().msg.unwrap();
-        if let server_message::Msg::Ack(a) = m
-            && a.duplicates == 1
-        {
-            break a;
-        }
-    };
+    let ack = node.ack_where(|a| a.duplicates == 1).await;
     assert_eq!(ack.highest_contiguous_sequence, seq);
     assert_eq!(ack.lists_rejected, 3);
 
@@ -921,6 +935,213 @@ async fn a_subscriber_that_stops_reading_slows_nobody() {
             .subscriber_drops
             .load(std::sync::atomic::Ordering::Relaxed)
             >= skipped
+    );
+    server.shutdown().await.unwrap();
+}
+
+/// Hostile lists over the wire: each is refused with its reason (counted in
+/// `/metrics`), and nothing else is lost — the stream stays open after a
+/// refused list, sequence gaps and reordering are counted, a message above
+/// `server.max_message_bytes` closes only its own stream, and a second
+/// stream of one node takes over from the first.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hostile_lists_are_refused_counted_and_lose_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    node.sync_clock(5).await;
+    let refusal = |m: server_message::Msg| match m {
+        server_message::Msg::Error(e) => e,
+        other => panic!("expected an IngestError, got {other:?}"),
+    };
+
+    // Thousands of objects in one list.
+    let mut crowd = walker(1.0, node_now(), 1);
+    crowd.objects = (0..5000)
+        .map(|i| v1::TrackedObject {
+            id: i,
+            ..crowd.objects[0].clone()
+        })
+        .collect();
+    node.send(node_message::Msg::ObjectList(crowd)).await;
+    let e = refusal(node.next_non_ack().await);
+    assert_eq!(e.reason, v1::ErrorReason::TooLarge as i32);
+    assert_eq!(e.sequence, 1);
+    assert!(
+        e.message.contains("5000 objects in one list (at most 512)"),
+        "{}",
+        e.message
+    );
+    // An enum value this server does not know.
+    let mut odd = walker(1.0, node_now(), 2);
+    odd.objects[0].object_class = 99;
+    node.send(node_message::Msg::ObjectList(odd)).await;
+    let e = refusal(node.next_non_ack().await);
+    assert_eq!(e.reason, v1::ErrorReason::UnknownEnum as i32);
+    assert!(e.message.contains("object_class = 99"), "{}", e.message);
+
+    // Good lists with a gap and a late one: 3, 6, 5 (4 never comes).
+    for seq in [3, 6, 5] {
+        let list = walker(1.0 + seq as f64 * 0.1, node_now(), seq);
+        node.send(node_message::Msg::ObjectList(list)).await;
+    }
+    // the gap is given up after its timeout (1 s)
+    let ack = node.ack_where(|a| a.highest_contiguous_sequence == 6).await;
+    assert_eq!((ack.gaps, ack.lists_rejected), (1, 2), "{ack:?}");
+    let status = FleetClient::new(ch.clone())
+        .get_node(v1::GetNodeRequest {
+            node_id: "node-a".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let counters = status.counters.unwrap();
+    assert_eq!(
+        (
+            counters.lists_accepted,
+            counters.out_of_order,
+            counters.gaps
+        ),
+        (3, 1, 1),
+        "{counters:?}"
+    );
+
+    // A message above max_message_bytes (4 MiB): refused from its length
+    // prefix, its stream is closed with the reason; the server goes on.
+    let mut huge = walker(1.0, node_now(), 7);
+    huge.frame_id = "x".repeat(5 << 20);
+    node.send(node_message::Msg::ObjectList(huge)).await;
+    let (error, status) = tokio::time::timeout(Duration::from_secs(10), async {
+        let mut error = None;
+        loop {
+            match node.rx.message().await {
+                Ok(Some(v1::ServerMessage {
+                    msg: Some(server_message::Msg::Error(e)),
+                })) => error = Some(e),
+                Ok(Some(_)) => {}
+                Ok(None) => panic!("the stream ended without a status"),
+                Err(status) => break (error, status),
+            }
+        }
+    })
+    .await
+    .expect("the oversized stream is closed");
+    assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
+    assert!(status.message().contains("max_message_bytes"), "{status:?}");
+    let error = error.expect("an IngestError before the status");
+    assert_eq!(error.reason, v1::ErrorReason::TooLarge as i32);
+
+    // The node comes back where it was; list 7 was never taken, so it counts.
+    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    assert_eq!(node.welcome.highest_contiguous_sequence, 6);
+    node.send(node_message::Msg::ObjectList(walker(1.8, node_now(), 7)))
+        .await;
+    node.ack_where(|a| a.highest_contiguous_sequence == 7).await;
+    // A second stream of node-a takes over; the first is told why.
+    let second = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    let e = refusal(node.next_non_ack().await);
+    assert_eq!(e.reason, v1::ErrorReason::Superseded as i32);
+    let status = node.rx.message().await.unwrap_err();
+    assert_eq!(status.code(), Code::Aborted);
+    assert_eq!(second.welcome.highest_contiguous_sequence, 7);
+
+    // The world state still has the walker.
+    let snap = WorldStateClient::new(ch.clone())
+        .get_snapshot(v1::SnapshotRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(snap.objects.len(), 1, "{snap:?}");
+    assert!(
+        snap.objects
+            .iter()
+            .all(|o| o.state.unwrap().x_m.is_finite())
+    );
+    let m = corridor_server::metrics::render(&server.shared);
+    for line in [
+        "corridor_ingest_errors_total{reason=\"too_large\"} 2",
+        "corridor_ingest_errors_total{reason=\"unknown_enum\"} 1",
+        "corridor_ingest_errors_total{reason=\"superseded\"} 1",
+        "corridor_ingest_sequence_gaps_total{node=\"node-a\"} 1",
+    ] {
+        assert!(m.contains(line), "{line} not in\n{m}");
+    }
+    server.shutdown().await.unwrap();
+}
+
+/// A full disk (here the database's configured cap, which fails the same
+/// way: SQLite's "database or disk is full") loses history, not the world:
+/// the failure is named in `/readyz` and counted, fusion and queries go on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_disk_loses_history_not_the_world() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = config_text(dir.path()).replace("[storage]\n", "[storage]\nmax_size_mb = 0.1\n");
+    let server = corridor_server::start(ServerConfig::parse(&text).unwrap())
+        .await
+        .unwrap();
+    let ch = channel(server.grpc_addr).await;
+    // a crowd of 40 fills 100 kB of samples in seconds
+    stream_at_10_hz(ch.clone(), |seq| {
+        let mut list = walker(1.0 + seq as f64 * 0.1, node_now(), seq);
+        list.objects = (0..40)
+            .map(|i| {
+                let mut o = list.objects[0].clone();
+                o.id = i;
+                o.state.as_mut().unwrap().y_m = -4.0 + f64::from(i as u32) * 0.2;
+                o
+            })
+            .collect();
+        list
+    })
+    .await;
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    while server.shared.store.failing().is_none() {
+        assert!(
+            std::time::Instant::now() < until,
+            "the database never filled"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let error = server.shared.store.failing().unwrap();
+    assert!(error.contains("full"), "{error}");
+    let size = std::fs::metadata(dir.path().join("corridor.db"))
+        .unwrap()
+        .len();
+    assert!(size <= 110 * 1024, "database file {size} bytes");
+    // Fusion goes on: the crowd is served, cycles keep coming.
+    let cycle = server.shared.world.borrow().cycle;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(server.shared.world.borrow().cycle > cycle);
+    let snap = WorldStateClient::new(ch.clone())
+        .get_snapshot(v1::SnapshotRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(snap.objects.len(), 40);
+    // /readyz names it, /metrics counts it.
+    // Still ready (the world is served), with the storage error named.
+    let http = server.http_addr.to_string();
+    let ready = tokio::task::spawn_blocking(move || common::http_get(&http, "/readyz", None))
+        .await
+        .unwrap();
+    assert_eq!(ready.status, 200, "{}", ready.body);
+    let error = ready.json()["storage_error"]
+        .as_str()
+        .unwrap_or_default()
+        .to_owned();
+    assert!(error.contains("full"), "{}", ready.body);
+    let m = corridor_server::metrics::render(&server.shared);
+    assert!(
+        m.lines()
+            .any(|l| l.starts_with("corridor_storage_failed_batches_total ") && !l.ends_with(" 0")),
+        "{m}"
     );
     server.shutdown().await.unwrap();
 }

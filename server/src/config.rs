@@ -20,6 +20,7 @@
 //! retention_days = 7.0
 //! sample_every_cycles = 1          # store the world every n-th fusion cycle
 //! occupancy_period_s = 1.0
+//! # max_size_mb = 2048.0           # cap on the database; past it writes fail as on a full disk
 //!
 //! [[node]]
 //! id = "node-a"
@@ -181,6 +182,10 @@ pub struct StorageSection {
     pub retention_days: f64,
     pub sample_every_cycles: u32,
     pub occupancy_period_s: f64,
+    /// Cap on the database size (SQLite `max_page_count`): when reached,
+    /// writes fail as on a full disk (history is lost, the world is not)
+    /// until retention frees pages. None: the disk is the limit.
+    pub max_size_mb: Option<f64>,
 }
 
 impl Default for StorageSection {
@@ -189,6 +194,7 @@ impl Default for StorageSection {
             retention_days: 7.0,
             sample_every_cycles: 1,
             occupancy_period_s: 1.0,
+            max_size_mb: None,
         }
     }
 }
@@ -353,6 +359,11 @@ impl ServerConfig {
                 st.occupancy_period_s
             ));
         }
+        if let Some(mb) = st.max_size_mb
+            && !(mb.is_finite() && mb >= 0.05)
+        {
+            return bad(format!("storage.max_size_mb must be >= 0.05, not {mb}"));
+        }
         let mut ids = std::collections::HashSet::new();
         let mut tokens = std::collections::HashSet::new();
         for (i, n) in self.nodes.iter().enumerate() {
@@ -511,6 +522,7 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
         let e = |text: &str| ServerConfig::parse(text).unwrap_err().to_string();
         assert!(e("[server]\nfusion_hz = 0.0").contains("server.fusion_hz"));
         assert!(e("[server]\ngrpc = 1").contains("unknown field `grpc`"));
+        assert!(e("[storage]\nmax_size_mb = 0.0").contains("storage.max_size_mb must be >= 0.05"));
         assert!(e("[[node]]\nid = \"a\"\ntoken = \"short\"").contains("at least 8"));
         assert!(e("[[node]]\nid = \"a\"").contains("give `token` or `token_sha256`"));
         assert!(e("[[node]]\nid = \"a\"\ntoken_sha256 = \"abc\"").contains("64 hex digits"));

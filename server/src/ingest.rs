@@ -215,6 +215,39 @@ impl EdgeIngest for Ingest {
     }
 }
 
+/// The IngestError and closing status for a stream that could not be read
+/// any further: a message above `server.max_message_bytes` (tonic refuses it
+/// from its length prefix, before buffering it) or bytes that do not decode.
+fn unreadable(status: &Status) -> (Option<v1::ServerMessage>, Status) {
+    let (reason, text) = if status.code() == tonic::Code::OutOfRange {
+        (
+            v1::ErrorReason::TooLarge,
+            format!(
+                "{} (server.max_message_bytes); the stream is closed, send smaller lists",
+                status.message()
+            ),
+        )
+    } else {
+        (
+            v1::ErrorReason::Protocol,
+            format!(
+                "the stream could not be read ({:?}: {}); it is closed",
+                status.code(),
+                status.message()
+            ),
+        )
+    };
+    let code = if reason == v1::ErrorReason::TooLarge {
+        tonic::Code::ResourceExhausted
+    } else {
+        tonic::Code::InvalidArgument
+    };
+    (
+        Some(error_msg(reason, text.clone(), 0)),
+        Status::new(code, text),
+    )
+}
+
 /// One accepted stream.
 struct NodeStream {
     shared: Arc<Shared>,
@@ -232,7 +265,9 @@ impl NodeStream {
         let mut shutdown = self.shared.shutdown.subscribe();
         let mut ack_tick = tokio::time::interval(ACK_PERIOD);
         let mut unacked = false;
-        let end: Option<Result<v1::ServerMessage, Status>> = loop {
+        // How the stream ends: an IngestError to send first (if any), then
+        // the status that closes it.
+        let end: Option<(Option<v1::ServerMessage>, Status)> = loop {
             tokio::select! {
                 m = inbound.message() => match m {
                     Ok(Some(m)) => {
@@ -248,7 +283,7 @@ impl NodeStream {
                     Ok(None) => break None,
                     Err(status) => {
                         tracing::warn!(session = %self.session_id, "stream error: {status}");
-                        break None;
+                        break Some(unreadable(&status));
                     }
                 },
                 _ = ack_tick.tick() => {
@@ -263,29 +298,31 @@ impl NodeStream {
                     }
                 }
                 _ = supersede.changed() => {
-                    break Some(Ok(error_msg(
-                        v1::ErrorReason::Superseded,
-                        "a newer stream of this node replaced this one",
-                        0,
-                    )));
+                    break Some((
+                        Some(error_msg(
+                            v1::ErrorReason::Superseded,
+                            "a newer stream of this node replaced this one",
+                            0,
+                        )),
+                        Status::aborted("superseded by a newer stream"),
+                    ));
                 }
                 _ = shutdown.changed() => {
-                    break Some(Err(Status::unavailable("the server is shutting down")));
+                    break Some((None, Status::unavailable("the server is shutting down")));
                 }
             }
         };
         if unacked {
             let _ = self.tx.send(Ok(self.ack())).await;
         }
-        if let Some(last) = end {
-            let superseded = last.is_ok();
-            let _ = self.tx.send(last).await;
-            if superseded {
-                let _ = self
-                    .tx
-                    .send(Err(Status::aborted("superseded by a newer stream")))
-                    .await;
+        if let Some((last, status)) = end {
+            if let Some(last) = last {
+                if let Some(server_message::Msg::Error(e)) = &last.msg {
+                    self.shared.ingest_errors.add(e.reason);
+                }
+                let _ = self.tx.send(Ok(last)).await;
             }
+            let _ = self.tx.send(Err(status)).await;
         }
         let slot = &self.shared.nodes[self.key as usize];
         let mut rt = slot.lock();

@@ -159,7 +159,11 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         .transpose()
         .map_err(ServerError::Tls)?;
     let retention = Duration::from_secs_f64(config.storage.retention_days * 86_400.0);
-    let store = Store::open(&config.database_path(), retention).await?;
+    let max_bytes = config
+        .storage
+        .max_size_mb
+        .map(|mb| (mb * 1024.0 * 1024.0) as u64);
+    let store = Store::open_capped(&config.database_path(), retention, max_bytes).await?;
     let sequences = store.node_sequences().await?;
     let first_id = store.max_track_id().await? + 1;
 

@@ -259,6 +259,20 @@ impl Store {
     /// # Errors
     /// When the folder, the file or a migration fails.
     pub async fn open(path: &Path, retention: Duration) -> Result<Self, StoreError> {
+        Self::open_capped(path, retention, None).await
+    }
+
+    /// [`Store::open`] with the database capped at about `max_bytes`
+    /// (SQLite's `max_page_count`): past it, writes fail with "database or
+    /// disk is full", exactly as on a full disk.
+    ///
+    /// # Errors
+    /// As [`Store::open`].
+    pub async fn open_capped(
+        path: &Path,
+        retention: Duration,
+        max_bytes: Option<u64>,
+    ) -> Result<Self, StoreError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| StoreError::CreateDir {
                 path: dir.to_path_buf(),
@@ -269,9 +283,15 @@ impl Store {
             path: path.to_path_buf(),
             source,
         };
+        let mut write_options = options(path);
+        if let Some(bytes) = max_bytes {
+            // pages of SQLite's default size (4 KiB), at least one
+            write_options =
+                write_options.pragma("max_page_count", (bytes / 4096).max(1).to_string());
+        }
         let write = SqlitePoolOptions::new()
             .max_connections(1)
-            .connect_with(options(path))
+            .connect_with(write_options)
             .await
             .map_err(open_err)?;
         Migrator::new(Embedded)
