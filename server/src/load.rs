@@ -59,6 +59,10 @@ pub struct LoadReport {
     pub server_cores: f64,
     /// Resident memory of the process, sampled every 5 s, MB.
     pub rss_mb: Vec<f64>,
+    /// Deepest storage write queue seen at the RSS samples (batches; corridor only).
+    pub storage_queue_max: usize,
+    /// Batches the storage queue dropped (full) during the run.
+    pub storage_dropped_batches: u64,
 }
 
 /// Both servers and their ratios.
@@ -107,6 +111,11 @@ impl LoadBench {
                 r.rss_mb.last().copied().unwrap_or(0.0),
             ));
         }
+        let c = &self.corridor;
+        s.push_str(&format!(
+            "corridor storage queue: at most {} batches waiting; {} dropped\n",
+            c.storage_queue_max, c.storage_dropped_batches
+        ));
         if self.baseline.is_some() {
             s.push_str(&format!(
                 "corridor / baseline server CPU: {:.2}x (target <= 1.5); added subscriber p99 latency: {:+.2} ms (target < 10)\n",
@@ -119,6 +128,49 @@ impl LoadBench {
 
 fn err(e: impl std::fmt::Display) -> std::io::Error {
     std::io::Error::other(e.to_string())
+}
+
+/// Latencies in fixed bins (10 µs up to 2 s, then one overflow bin): the
+/// load generator's memory stays fixed however long it runs, so a soak's
+/// RSS is the server's (a list of every latency grew by 24 MB in 10 min).
+struct LatencyHistogram {
+    bins: Vec<AtomicU64>,
+    count: AtomicU64,
+}
+
+impl LatencyHistogram {
+    const BIN_MS: f64 = 0.01;
+    const BINS: usize = 200_000;
+
+    fn new() -> Self {
+        Self {
+            bins: (0..=Self::BINS).map(|_| AtomicU64::new(0)).collect(),
+            count: AtomicU64::new(0),
+        }
+    }
+
+    fn add(&self, ms: f64) {
+        let i = ((ms.max(0.0) / Self::BIN_MS) as usize).min(Self::BINS);
+        self.bins[i].fetch_add(1, Relaxed);
+        self.count.fetch_add(1, Relaxed);
+    }
+
+    /// The `q` quantile (bin centre, ms); 0 when empty.
+    fn percentile(&self, q: f64) -> f64 {
+        let n = self.count.load(Relaxed);
+        if n == 0 {
+            return 0.0;
+        }
+        let rank = ((n - 1) as f64 * q).round() as u64;
+        let mut seen = 0;
+        for (i, b) in self.bins.iter().enumerate() {
+            seen += b.load(Relaxed);
+            if seen > rank {
+                return (i as f64 + 0.5) * Self::BIN_MS;
+            }
+        }
+        Self::BINS as f64 * Self::BIN_MS
+    }
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -203,7 +255,7 @@ async fn drive(
     o: LoadOptions,
     measuring: Arc<AtomicBool>,
     stop: watch::Receiver<bool>,
-) -> Result<(u64, Vec<f64>, u64), std::io::Error> {
+) -> Result<(u64, Arc<LatencyHistogram>, u64), std::io::Error> {
     let url = format!("http://{addr}");
     let acked = Arc::new(AtomicU64::new(0));
     let mut tasks = Vec::new();
@@ -270,7 +322,8 @@ async fn drive(
             }
         }));
     }
-    let (lat_tx, mut lat_rx) = tokio::sync::mpsc::unbounded_channel::<(Vec<f64>, u64)>();
+    let latencies = Arc::new(LatencyHistogram::new());
+    let (lat_tx, mut lat_rx) = tokio::sync::mpsc::unbounded_channel::<u64>();
     let connections = o.subscribers.div_ceil(SUBSCRIBERS_PER_CONNECTION);
     for c in 0..connections {
         let channel = tonic::transport::Endpoint::from_shared(url.clone())
@@ -295,6 +348,7 @@ async fn drive(
             });
             let mut client = v1::world_state_client::WorldStateClient::new(channel.clone());
             let (lat_tx, measuring, mut stop) = (lat_tx.clone(), measuring.clone(), stop.clone());
+            let latencies = latencies.clone();
             tasks.push(tokio::spawn(async move {
                 let Ok(r) = client
                     .subscribe(v1::SubscribeRequest {
@@ -307,7 +361,7 @@ async fn drive(
                     return;
                 };
                 let mut stream = r.into_inner();
-                let (mut lat, mut n) = (Vec::new(), 0_u64);
+                let mut n = 0_u64;
                 loop {
                     let m = tokio::select! {
                         m = stream.next() => m,
@@ -315,21 +369,19 @@ async fn drive(
                     };
                     let Some(Ok(snap)) = m else { break };
                     if measuring.load(Relaxed) {
-                        lat.push((crate::now_unix_ns() - snap.fusion_unix_ns) as f64 * 1e-6);
+                        latencies.add((crate::now_unix_ns() - snap.fusion_unix_ns) as f64 * 1e-6);
                         n += 1;
                     }
                 }
-                let _ = lat_tx.send((lat, n));
+                let _ = lat_tx.send(n);
             }));
         }
     }
     drop(lat_tx);
     let mut stop_wait = stop.clone();
     let _ = stop_wait.wait_for(|s| *s).await;
-    let mut latencies = Vec::new();
     let mut snapshots = 0;
-    while let Some((l, n)) = lat_rx.recv().await {
-        latencies.extend(l);
+    while let Some(n) = lat_rx.recv().await {
         snapshots += n;
     }
     for t in tasks {
@@ -347,6 +399,7 @@ async fn measure(
     server_threads: &[&str],
     mut cycles: watch::Receiver<i64>,
     load: &tokio::runtime::Handle,
+    storage: impl Fn() -> (usize, u64),
 ) -> Result<LoadReport, std::io::Error> {
     let measuring = Arc::new(AtomicBool::new(false));
     let (stop_tx, stop_rx) = watch::channel(false);
@@ -358,6 +411,7 @@ async fn measure(
     let until = started + Duration::from_secs_f64(o.duration_s);
     let mut cycle_ms = Vec::new();
     let mut rss = vec![rss_mb()];
+    let (mut queue_max, dropped0) = storage();
     let mut next_rss = started + RSS_EVERY;
     while Instant::now() < until {
         tokio::select! {
@@ -369,6 +423,7 @@ async fn measure(
         }
         if Instant::now() >= next_rss {
             rss.push(rss_mb());
+            queue_max = queue_max.max(storage().0);
             next_rss += RSS_EVERY;
         }
     }
@@ -376,9 +431,8 @@ async fn measure(
     let cpu = thread_cpu_s(server_threads) - cpu0;
     measuring.store(false, Relaxed);
     let _ = stop_tx.send(true);
-    let (acked, mut latencies, snapshots) = driver.await.map_err(err)??;
+    let (acked, latencies, snapshots) = driver.await.map_err(err)??;
     rss.push(rss_mb());
-    latencies.sort_by(f64::total_cmp);
     cycle_ms.sort_by(f64::total_cmp);
     Ok(LoadReport {
         server: name.to_owned(),
@@ -386,11 +440,13 @@ async fn measure(
         objects_per_s: acked as f64 * f64::from(o.objects_per_list) / wall,
         cycle_p50_ms: percentile(&cycle_ms, 0.5),
         cycle_p99_ms: percentile(&cycle_ms, 0.99),
-        latency_p50_ms: percentile(&latencies, 0.5),
-        latency_p99_ms: percentile(&latencies, 0.99),
+        latency_p50_ms: latencies.percentile(0.5),
+        latency_p99_ms: latencies.percentile(0.99),
         snapshots_per_s: snapshots as f64 / wall,
         server_cores: cpu / wall,
         rss_mb: rss,
+        storage_queue_max: queue_max,
+        storage_dropped_batches: storage().1 - dropped0,
     })
 }
 
@@ -447,6 +503,10 @@ pub fn run(
         &["srv-corridor", "sqlx-sqlite"],
         cycle_rx,
         &load,
+        {
+            let shared = server.shared.clone();
+            move || (shared.store.queue_depth(), shared.store.dropped())
+        },
     ))?;
     srv.block_on(server.shutdown()).map_err(err)?;
     drop(srv);
@@ -470,6 +530,7 @@ pub fn run(
         &["srv-baseline"],
         cycles,
         &load,
+        || (0, 0),
     ))?;
     let _ = stop.send(true);
     drop(raw);
@@ -686,5 +747,27 @@ mod baseline {
                 .await;
         });
         Ok((addr, cycles, stop_tx))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_percentiles_come_from_fixed_bins() {
+        let h = LatencyHistogram::new();
+        assert_eq!(h.percentile(0.5), 0.0);
+        for ms in 1..=100 {
+            h.add(f64::from(ms));
+        }
+        h.add(1e9); // beyond the last bin: counted there
+        assert!(
+            (h.percentile(0.5) - 51.0).abs() < 0.02,
+            "{}",
+            h.percentile(0.5)
+        );
+        assert!((h.percentile(0.99) - 100.0).abs() < 0.02);
+        assert_eq!(h.percentile(1.0), 2000.005);
     }
 }

@@ -617,8 +617,24 @@ pub struct OccupancyBucket {
     pub total: (u32, f64, u32),
 }
 
-/// Rows per multi-row INSERT (SQLite allows 32766 bound values).
-const ROWS_PER_INSERT: usize = 1000;
+/// Rows per multi-row INSERT, largest first (SQLite allows 32766 bound
+/// values: 512 rows of 18 columns is 9216). Only these sizes are used, so
+/// each connection caches at most four prepared statements per table; with
+/// any size, every distinct count would be prepared and cached anew (sqlx
+/// keeps 100 per connection, up to hundreds of kB each) and memory would
+/// creep up for as long as the server runs.
+const INSERT_SIZES: [usize; 4] = [512, 64, 8, 1];
+
+/// `items` in consecutive chunks whose lengths are all in [`INSERT_SIZES`].
+fn insert_chunks<T>(items: &[T]) -> impl Iterator<Item = &[T]> {
+    let mut rest = items;
+    std::iter::from_fn(move || {
+        let size = INSERT_SIZES.into_iter().find(|&n| n <= rest.len())?;
+        let (chunk, tail) = rest.split_at(size);
+        rest = tail;
+        Some(chunk)
+    })
+}
 
 async fn writer_task(
     pool: SqlitePool,
@@ -729,7 +745,7 @@ async fn write_batch(
         e.3 = e.3.max(s.stamp_unix_ns);
     }
     let tracks: Vec<_> = tracks.into_iter().collect();
-    for chunk in tracks.chunks(ROWS_PER_INSERT) {
+    for chunk in insert_chunks(&tracks) {
         let mut q = QueryBuilder::<Sqlite>::new(
             "INSERT INTO tracks (id, object_class, level_name, first_seen_unix_ns, last_seen_unix_ns) ",
         );
@@ -747,7 +763,7 @@ async fn write_batch(
         );
         q.build().execute(&mut *tx).await?;
     }
-    for chunk in samples.chunks(ROWS_PER_INSERT) {
+    for chunk in insert_chunks(&samples) {
         let mut q = QueryBuilder::<Sqlite>::new(
             "INSERT OR REPLACE INTO track_samples (track_id, stamp_unix_ns, object_class, x_m, y_m, \
              yaw_rad, speed_mps, yaw_rate_radps, var_x_m2, var_y_m2, existence_probability) ",
@@ -765,7 +781,7 @@ async fn write_batch(
         });
         q.build().execute(&mut *tx).await?;
     }
-    for chunk in occupancy.chunks(ROWS_PER_INSERT) {
+    for chunk in insert_chunks(&occupancy) {
         let mut q = QueryBuilder::<Sqlite>::new(
             "INSERT OR IGNORE INTO occupancy (zone_id, stamp_unix_ns, unknown, person, bed, robot) ",
         );
@@ -790,7 +806,7 @@ async fn write_batch(
             .add(r.counts);
     }
     let minutes: Vec<_> = minutes.into_iter().collect();
-    for chunk in minutes.chunks(ROWS_PER_INSERT / 2) {
+    for chunk in insert_chunks(&minutes) {
         let mut q = QueryBuilder::<Sqlite>::new(
             "INSERT INTO occupancy_1m (zone_id, minute_unix_ns, samples, \
              unknown_min, unknown_sum, unknown_max, person_min, person_sum, person_max, \
@@ -1017,6 +1033,16 @@ mod tests {
         assert_eq!(again.counts().await.unwrap(), (2, 6, 310));
         assert_eq!(again.node_sequences().await.unwrap()["node-a"], 42);
         again.close().await;
+    }
+
+    #[test]
+    fn inserts_use_a_few_fixed_sizes_and_cover_every_row() {
+        for n in [0_usize, 1, 7, 8, 9, 511, 512, 513, 1920, 5000] {
+            let items: Vec<usize> = (0..n).collect();
+            let chunks: Vec<&[usize]> = insert_chunks(&items).collect();
+            assert!(chunks.iter().all(|c| INSERT_SIZES.contains(&c.len())));
+            assert_eq!(chunks.concat(), items, "{n}");
+        }
     }
 
     #[tokio::test]
