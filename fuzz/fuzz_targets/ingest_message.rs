@@ -41,9 +41,11 @@ fuzz_target!(|data: &[u8]| {
     for _ in 0..(r.byte() % 4) + 1 {
         let node = u32::from(r.byte() % 3);
         let list = r.list(now_ns);
-        // what travels is bytes: a round trip must give the list back
-        let decoded = v1::ObjectList::decode(list.encode_to_vec().as_slice()).expect("round trip");
-        assert_eq!(decoded, list);
+        // what travels is bytes: a round trip must give the same bytes
+        // back (not `==`: NaN is not equal to itself)
+        let bytes = list.encode_to_vec();
+        let decoded = v1::ObjectList::decode(bytes.as_slice()).expect("round trip");
+        assert_eq!(decoded.encode_to_vec(), bytes);
         check_and_offer(&decoded, node, &mut fuser);
     }
     fuse_and_check(&mut fuser, now_ns);
@@ -58,7 +60,10 @@ fn check_and_offer(list: &v1::ObjectList, node: u32, fuser: &mut Fuser) {
         Ok(objects) => {
             for o in &objects {
                 assert!(o.state.iter().all(|v| v.is_finite()), "{o:?}");
-                assert!(o.covariance.iter().flatten().all(|v| v.is_finite()), "{o:?}");
+                assert!(
+                    o.covariance.iter().flatten().all(|v| v.is_finite()),
+                    "{o:?}"
+                );
                 assert!((0.0..=1.0).contains(&o.existence_probability), "{o:?}");
             }
             fuser.offer(NodeList {
@@ -75,7 +80,10 @@ fn fuse_and_check(fuser: &mut Fuser, t0_ns: i64) {
         fuser.fuse(t0_ns.saturating_add(step * 100_000_000));
         for o in fuser.world() {
             assert!(o.state.iter().all(|v| v.is_finite()), "{o:?}");
-            assert!(o.covariance.iter().flatten().all(|v| v.is_finite()), "{o:?}");
+            assert!(
+                o.covariance.iter().flatten().all(|v| v.is_finite()),
+                "{o:?}"
+            );
             assert!((0.0..=1.0).contains(&o.existence_probability), "{o:?}");
         }
     }
@@ -117,11 +125,19 @@ impl Bytes<'_> {
         let covariance = match self.byte() % 4 {
             0 => None,
             1 => Some(v1::Covariance {
-                row_major: (0..usize::from(self.byte() % 30)).map(|_| self.f64(1.0)).collect(),
+                row_major: (0..usize::from(self.byte() % 30))
+                    .map(|_| self.f64(1.0))
+                    .collect(),
             }),
             _ => Some(v1::Covariance {
                 row_major: (0..25)
-                    .map(|k| if k % 6 == 0 { self.f64(0.5).abs() } else { self.f64(0.05) })
+                    .map(|k| {
+                        if k % 6 == 0 {
+                            self.f64(0.5).abs()
+                        } else {
+                            self.f64(0.05)
+                        }
+                    })
                     .collect(),
             }),
         };
@@ -138,11 +154,9 @@ impl Bytes<'_> {
                 yaw_rate_radps: self.f64(3.0),
             }),
             covariance,
-            shape: (self.byte() % 2 == 0).then(|| corridor_proto::convert::box_shape(
-                self.f64(3.0),
-                self.f64(3.0),
-                self.f64(3.0),
-            )),
+            shape: (self.byte() % 2 == 0).then(|| {
+                corridor_proto::convert::box_shape(self.f64(3.0), self.f64(3.0), self.f64(3.0))
+            }),
             stamp_unix_ns: self.u64() as i64,
             ..Default::default()
         }
@@ -154,7 +168,11 @@ impl Bytes<'_> {
             sequence: u64::from(self.byte()),
             node_capture_unix_ns: now_ns - age_ns,
             node_send_unix_ns: now_ns,
-            frame_id: if self.byte() % 8 == 0 { "odom".into() } else { "map".into() },
+            frame_id: if self.byte() % 8 == 0 {
+                "odom".into()
+            } else {
+                "map".into()
+            },
             objects: (0..self.byte() % 24).map(|_| self.object()).collect(),
             ..Default::default()
         }

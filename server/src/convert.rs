@@ -13,6 +13,10 @@ pub const MAX_SPEED_MPS: f64 = 50.0;
 pub const MAX_YAW_RATE_RADPS: f64 = 50.0;
 /// The largest object dimension accepted, metres.
 pub const MAX_SIZE_M: f64 = 50.0;
+/// The largest |covariance entry| accepted (a 1 km standard deviation is
+/// already no information; larger values only overflow prediction —
+/// found by the fuzz target).
+pub const MAX_COVARIANCE: f64 = 1.0e6;
 
 /// Why a list was rejected.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -132,6 +136,20 @@ pub fn objects_from_proto(
                     return Err(Rejection::new(
                         R::NonFinite,
                         format!("{}[{k}] is {v}", at("covariance.row_major")),
+                    ));
+                }
+                if let Some((k, v)) = c
+                    .row_major
+                    .iter()
+                    .enumerate()
+                    .find(|(_, v)| v.abs() > MAX_COVARIANCE)
+                {
+                    return Err(Rejection::new(
+                        R::OutOfBounds,
+                        format!(
+                            "{}[{k}] is {v} (at most {MAX_COVARIANCE:e} in magnitude)",
+                            at("covariance.row_major")
+                        ),
                     ));
                 }
                 let mut p = [[0.0; N]; N];
@@ -307,6 +325,11 @@ mod tests {
         c[6] = f64::INFINITY;
         o.covariance = Some(v1::Covariance { row_major: c });
         check(list(vec![o]), R::NonFinite, "row_major[6] is inf");
+        let mut o = object(1, 0.0);
+        let mut c = vec![0.0; 25];
+        c[3] = 9e307;
+        o.covariance = Some(v1::Covariance { row_major: c });
+        check(list(vec![o]), R::OutOfBounds, "row_major[3] is 9");
         let mut l = list(vec![]);
         l.frame_id = "odom".into();
         check(l, R::Protocol, "frame_id");

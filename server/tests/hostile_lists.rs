@@ -6,7 +6,8 @@
 use corridor_perception::fusion::{Fuser, FusionConfig, NodeList};
 use corridor_proto::v1;
 use corridor_server::convert::{
-    MAX_COORDINATE_M, MAX_SIZE_M, MAX_SPEED_MPS, MAX_YAW_RATE_RADPS, objects_from_proto,
+    MAX_COORDINATE_M, MAX_COVARIANCE, MAX_SIZE_M, MAX_SPEED_MPS, MAX_YAW_RATE_RADPS,
+    objects_from_proto,
 };
 use proptest::prelude::*;
 
@@ -166,7 +167,7 @@ proptest! {
                     prop_assert!(o.state.iter().all(|v| v.is_finite()));
                     prop_assert!(o.state[0].abs() <= MAX_COORDINATE_M && o.state[1].abs() <= MAX_COORDINATE_M);
                     prop_assert!(o.state[3].abs() <= MAX_SPEED_MPS && o.state[4].abs() <= MAX_YAW_RATE_RADPS);
-                    prop_assert!(o.covariance.iter().flatten().all(|v| v.is_finite()));
+                    prop_assert!(o.covariance.iter().flatten().all(|v| v.is_finite() && v.abs() <= MAX_COVARIANCE));
                     prop_assert!((0..5).all(|d| o.covariance[d][d] >= 0.0));
                     prop_assert!((0.0..=1.0).contains(&o.existence_probability));
                     for v in [o.length_m, o.width_m, o.height_m] {
