@@ -1145,3 +1145,60 @@ async fn a_full_disk_loses_history_not_the_world() {
     );
     server.shutdown().await.unwrap();
 }
+
+/// A node that stops sending (its stream still open) ages out: after
+/// `fusion.stale_after_s` its objects leave the world and it shows as STALE;
+/// when it sends again it is back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_node_that_stops_sending_ages_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
+        .await
+        .unwrap();
+    node.sync_clock(5).await;
+    let world = |ch: Channel| async move {
+        WorldStateClient::new(ch)
+            .get_snapshot(v1::SnapshotRequest::default())
+            .await
+            .unwrap()
+            .into_inner()
+            .objects
+            .len()
+    };
+    let state = |ch: Channel| async move {
+        FleetClient::new(ch)
+            .get_node(v1::GetNodeRequest {
+                node_id: "node-a".into(),
+            })
+            .await
+            .unwrap()
+            .into_inner()
+            .state
+    };
+    for seq in 1..=5 {
+        node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), seq)))
+            .await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(world(ch.clone()).await, 1);
+    assert_eq!(state(ch.clone()).await, v1::NodeState::Connected as i32);
+
+    // Silence for longer than stale_after_s (1 s).
+    tokio::time::sleep(Duration::from_millis(1600)).await;
+    assert_eq!(
+        world(ch.clone()).await,
+        0,
+        "the silent node's walker is gone"
+    );
+    assert_eq!(state(ch.clone()).await, v1::NodeState::Stale as i32);
+
+    node.send(node_message::Msg::ObjectList(walker(2.0, node_now(), 6)))
+        .await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(world(ch.clone()).await, 1);
+    assert_eq!(state(ch.clone()).await, v1::NodeState::Connected as i32);
+    server.shutdown().await.unwrap();
+}
