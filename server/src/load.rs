@@ -429,10 +429,10 @@ async fn measure(
     }
     let wall = started.elapsed().as_secs_f64();
     let cpu = thread_cpu_s(server_threads) - cpu0;
+    rss.push(rss_mb()); // the last sample while under load
     measuring.store(false, Relaxed);
     let _ = stop_tx.send(true);
     let (acked, latencies, snapshots) = driver.await.map_err(err)??;
-    rss.push(rss_mb());
     cycle_ms.sort_by(f64::total_cmp);
     Ok(LoadReport {
         server: name.to_owned(),
@@ -757,7 +757,7 @@ mod tests {
     #[test]
     fn latency_percentiles_come_from_fixed_bins() {
         let h = LatencyHistogram::new();
-        assert_eq!(h.percentile(0.5), 0.0);
+        assert!(h.percentile(0.5).abs() < 1e-12, "empty: 0");
         for ms in 1..=100 {
             h.add(f64::from(ms));
         }
@@ -768,6 +768,6 @@ mod tests {
             h.percentile(0.5)
         );
         assert!((h.percentile(0.99) - 100.0).abs() < 0.02);
-        assert_eq!(h.percentile(1.0), 2000.005);
+        assert!((h.percentile(1.0) - 2000.005).abs() < 1e-9);
     }
 }
