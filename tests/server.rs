@@ -715,13 +715,47 @@ token_sha256 = "{}"
     server.shutdown().await.unwrap();
 }
 
-/// node-a, clock synced, streaming `list(seq)` at 10 Hz in the background
-/// (its replies drained) until the server goes.
-async fn stream_at_10_hz(ch: Channel, list: impl Fn(u64) -> v1::ObjectList + Send + 'static) {
+/// node-a, connected, its clock synced by five probes.
+async fn synced_node_a(ch: Channel) -> Node {
     let mut node = Node::connect(ch, "node-a", "token-of-node-a")
         .await
         .unwrap();
     node.sync_clock(5).await;
+    node
+}
+
+/// The whole world, now.
+async fn snapshot(ch: &Channel) -> v1::WorldSnapshot {
+    WorldStateClient::new(ch.clone())
+        .get_snapshot(v1::SnapshotRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+}
+
+/// Polls `done` every 100 ms; fails after `timeout`, naming `what`.
+async fn wait_until(what: &str, timeout: Duration, done: impl Fn() -> bool) {
+    let until = std::time::Instant::now() + timeout;
+    while !done() {
+        assert!(std::time::Instant::now() < until, "timed out: {what}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// `/metrics` counts at least one failed storage batch.
+fn assert_failed_batches_counted(server: &corridor_server::RunningServer) {
+    let m = corridor_server::metrics::render(&server.shared);
+    assert!(
+        m.lines()
+            .any(|l| l.starts_with("corridor_storage_failed_batches_total ") && !l.ends_with(" 0")),
+        "{m}"
+    );
+}
+
+/// node-a, clock synced, streaming `list(seq)` at 10 Hz in the background
+/// (its replies drained) until the server goes.
+async fn stream_at_10_hz(ch: Channel, list: impl Fn(u64) -> v1::ObjectList + Send + 'static) {
+    let node = synced_node_a(ch).await;
     let Node { tx, mut rx, .. } = node;
     tokio::spawn(async move { while let Ok(Some(_)) = rx.message().await {} });
     tokio::spawn(async move {
@@ -750,30 +784,12 @@ async fn a_locked_database_loses_history_not_the_world() {
         walker(1.0 + seq as f64 * 0.1, node_now(), seq)
     })
     .await;
-    let snapshot = || {
-        let ch = ch.clone();
-        async move {
-            WorldStateClient::new(ch)
-                .get_snapshot(v1::SnapshotRequest::default())
-                .await
-                .unwrap()
-                .into_inner()
-        }
-    };
-    let wait = |what: &'static str, done: Box<dyn Fn() -> bool + Send>| async move {
-        let until = std::time::Instant::now() + Duration::from_secs(20);
-        while !done() {
-            assert!(std::time::Instant::now() < until, "timed out: {what}");
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    };
-    let shared = server.shared.clone();
-    wait(
-        "the walker is fused",
-        Box::new(move || shared.world.borrow().objects.len() == 1),
-    )
+    let secs_20 = Duration::from_secs(20);
+    wait_until("the walker is fused", secs_20, || {
+        server.shared.world.borrow().objects.len() == 1
+    })
     .await;
-    let id = snapshot().await.objects[0].id;
+    let id = snapshot(&ch).await.objects[0].id;
 
     // Another process takes the write lock.
     let mut lock = sqlx::SqliteConnection::connect_with(
@@ -786,23 +802,16 @@ async fn a_locked_database_loses_history_not_the_world() {
         .await
         .unwrap();
     let locked_at = now();
-    let shared = server.shared.clone();
-    wait(
-        "a failed write is reported",
-        Box::new(move || shared.store.failing().is_some()),
-    )
+    wait_until("a failed write is reported", secs_20, || {
+        server.shared.store.failing().is_some()
+    })
     .await;
     let error = server.shared.store.failing().unwrap();
     assert!(error.contains("locked"), "{error}");
     assert!(server.shared.store.failed() >= 1);
-    let m = corridor_server::metrics::render(&server.shared);
-    assert!(
-        m.lines()
-            .any(|l| l.starts_with("corridor_storage_failed_batches_total ") && !l.ends_with(" 0")),
-        "{m}"
-    );
+    assert_failed_batches_counted(&server);
     // The world is served all along, the walker where it is now.
-    let snap = snapshot().await;
+    let snap = snapshot(&ch).await;
     assert_eq!(snap.objects.len(), 1, "{snap:?}");
     assert_eq!(snap.objects[0].id, id);
 
@@ -810,11 +819,9 @@ async fn a_locked_database_loses_history_not_the_world() {
     sqlx::query("ROLLBACK").execute(&mut lock).await.unwrap();
     lock.close().await.unwrap();
     let released_at = now();
-    let shared = server.shared.clone();
-    wait(
-        "writes succeed again",
-        Box::new(move || shared.store.failing().is_none()),
-    )
+    wait_until("writes succeed again", secs_20, || {
+        server.shared.store.failing().is_none()
+    })
     .await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     let history = WorldStateClient::new(ch.clone())
@@ -865,11 +872,10 @@ async fn a_subscriber_that_stops_reading_slows_nobody() {
         list
     })
     .await;
-    let until = std::time::Instant::now() + Duration::from_secs(20);
-    while server.shared.world.borrow().objects.len() < 300 {
-        assert!(std::time::Instant::now() < until, "the grid is never fused");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    wait_until("the grid is fused", Duration::from_secs(20), || {
+        server.shared.world.borrow().objects.len() >= 300
+    })
+    .await;
 
     let subscribe = || {
         let ch = ch.clone();
@@ -949,10 +955,7 @@ async fn hostile_lists_are_refused_counted_and_lose_nothing_else() {
     let dir = tempfile::tempdir().unwrap();
     let server = corridor_server::start(config(dir.path())).await.unwrap();
     let ch = channel(server.grpc_addr).await;
-    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
-        .await
-        .unwrap();
-    node.sync_clock(5).await;
+    let mut node = synced_node_a(ch.clone()).await;
     let refusal = |m: server_message::Msg| match m {
         server_message::Msg::Error(e) => e,
         other => panic!("expected an IngestError, got {other:?}"),
@@ -1052,12 +1055,16 @@ async fn hostile_lists_are_refused_counted_and_lose_nothing_else() {
     assert_eq!(status.code(), Code::Aborted);
     assert_eq!(second.welcome.highest_contiguous_sequence, 7);
 
-    // The world state still has the walker.
-    let snap = WorldStateClient::new(ch.clone())
-        .get_snapshot(v1::SnapshotRequest::default())
-        .await
-        .unwrap()
-        .into_inner();
+    // The world state has the walker, from the stream that took over (list
+    // 7 may be older than stale_after_s by now).
+    second
+        .send(node_message::Msg::ObjectList(walker(1.9, node_now(), 8)))
+        .await;
+    wait_until("the walker is fused again", Duration::from_secs(10), || {
+        server.shared.world.borrow().objects.len() == 1
+    })
+    .await;
+    let snap = snapshot(&ch).await;
     assert_eq!(snap.objects.len(), 1, "{snap:?}");
     assert!(
         snap.objects
@@ -1101,14 +1108,10 @@ async fn a_full_disk_loses_history_not_the_world() {
         list
     })
     .await;
-    let until = std::time::Instant::now() + Duration::from_secs(60);
-    while server.shared.store.failing().is_none() {
-        assert!(
-            std::time::Instant::now() < until,
-            "the database never filled"
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    wait_until("the database fills", Duration::from_secs(60), || {
+        server.shared.store.failing().is_some()
+    })
+    .await;
     let error = server.shared.store.failing().unwrap();
     assert!(error.contains("full"), "{error}");
     let size = std::fs::metadata(dir.path().join("corridor.db"))
@@ -1119,14 +1122,8 @@ async fn a_full_disk_loses_history_not_the_world() {
     let cycle = server.shared.world.borrow().cycle;
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert!(server.shared.world.borrow().cycle > cycle);
-    let snap = WorldStateClient::new(ch.clone())
-        .get_snapshot(v1::SnapshotRequest::default())
-        .await
-        .unwrap()
-        .into_inner();
-    assert_eq!(snap.objects.len(), 40);
-    // /readyz names it, /metrics counts it.
-    // Still ready (the world is served), with the storage error named.
+    assert_eq!(snapshot(&ch).await.objects.len(), 40);
+    // /readyz names it, /metrics counts it. Still ready (the world is served), with the storage error named.
     let http = server.http_addr.to_string();
     let ready = tokio::task::spawn_blocking(move || common::http_get(&http, "/readyz", None))
         .await
@@ -1137,12 +1134,7 @@ async fn a_full_disk_loses_history_not_the_world() {
         .unwrap_or_default()
         .to_owned();
     assert!(error.contains("full"), "{}", ready.body);
-    let m = corridor_server::metrics::render(&server.shared);
-    assert!(
-        m.lines()
-            .any(|l| l.starts_with("corridor_storage_failed_batches_total ") && !l.ends_with(" 0")),
-        "{m}"
-    );
+    assert_failed_batches_counted(&server);
     server.shutdown().await.unwrap();
 }
 
@@ -1154,19 +1146,8 @@ async fn a_node_that_stops_sending_ages_out() {
     let dir = tempfile::tempdir().unwrap();
     let server = corridor_server::start(config(dir.path())).await.unwrap();
     let ch = channel(server.grpc_addr).await;
-    let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
-        .await
-        .unwrap();
-    node.sync_clock(5).await;
-    let world = |ch: Channel| async move {
-        WorldStateClient::new(ch)
-            .get_snapshot(v1::SnapshotRequest::default())
-            .await
-            .unwrap()
-            .into_inner()
-            .objects
-            .len()
-    };
+    let node = synced_node_a(ch.clone()).await;
+    let world = |ch: Channel| async move { snapshot(&ch).await.objects.len() };
     let state = |ch: Channel| async move {
         FleetClient::new(ch)
             .get_node(v1::GetNodeRequest {

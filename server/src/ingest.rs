@@ -219,9 +219,10 @@ impl EdgeIngest for Ingest {
 /// any further: a message above `server.max_message_bytes` (tonic refuses it
 /// from its length prefix, before buffering it) or bytes that do not decode.
 fn unreadable(status: &Status) -> (Option<v1::ServerMessage>, Status) {
-    let (reason, text) = if status.code() == tonic::Code::OutOfRange {
+    let (reason, code, text) = if status.code() == tonic::Code::OutOfRange {
         (
             v1::ErrorReason::TooLarge,
+            tonic::Code::ResourceExhausted,
             format!(
                 "{} (server.max_message_bytes); the stream is closed, send smaller lists",
                 status.message()
@@ -230,17 +231,13 @@ fn unreadable(status: &Status) -> (Option<v1::ServerMessage>, Status) {
     } else {
         (
             v1::ErrorReason::Protocol,
+            tonic::Code::InvalidArgument,
             format!(
                 "the stream could not be read ({:?}: {}); it is closed",
                 status.code(),
                 status.message()
             ),
         )
-    };
-    let code = if reason == v1::ErrorReason::TooLarge {
-        tonic::Code::ResourceExhausted
-    } else {
-        tonic::Code::InvalidArgument
     };
     (
         Some(error_msg(reason, text.clone(), 0)),

@@ -221,7 +221,7 @@ fn rss_mb() -> f64 {
 }
 
 fn object(node: u32, id: u32) -> v1::TrackedObject {
-    // Each node watches its own 20 m stretch; its objects 0.7 m apart.
+    // Each node watches its own 20 m stretch: 10 × 3 objects on a 2 m grid.
     v1::TrackedObject {
         id: u64::from(id) + 1,
         object_class: v1::ObjectClass::Person as i32,
