@@ -51,6 +51,21 @@ enum Command {
     /// numbers: see BENCHMARKS.md).
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Real recordings: ROS 1 bags and ROS 2 bags (MCAP or sqlite3).
+    #[command(subcommand)]
+    Bag(BagCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum BagCommand {
+    /// List a bag's topics: message type, count, rate, serialization.
+    Info {
+        /// A ROS 1 `.bag`, an `.mcap`, a `.db3`, or a rosbag2 directory.
+        path: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -859,6 +874,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             print!("{}", b.render());
             if let Some(path) = json {
                 write_json(&path, &b)?;
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Bag(BagCommand::Info { path, json }) => {
+            let bag = corridor_sensor_io::Bag::open(&path)?;
+            let info = bag.info()?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&info)?);
+            } else {
+                print!("{info}");
             }
             ExitCode::SUCCESS
         }

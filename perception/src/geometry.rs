@@ -190,6 +190,75 @@ impl Rot3 {
         )
     }
 
+    /// From a quaternion `[x, y, z, w]` (ROS order; normalized here).
+    /// `None` when it is zero or not finite.
+    #[must_use]
+    pub fn from_quaternion(q_xyzw: [f64; 4]) -> Option<Self> {
+        let n = q_xyzw.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !n.is_finite() || n < 1e-12 {
+            return None;
+        }
+        let [x, y, z, w] = q_xyzw.map(|v| v / n);
+        Some(Self([
+            [
+                1.0 - 2.0 * (y * y + z * z),
+                2.0 * (x * y - z * w),
+                2.0 * (x * z + y * w),
+            ],
+            [
+                2.0 * (x * y + z * w),
+                1.0 - 2.0 * (x * x + z * z),
+                2.0 * (y * z - x * w),
+            ],
+            [
+                2.0 * (x * z - y * w),
+                2.0 * (y * z + x * w),
+                1.0 - 2.0 * (x * x + y * y),
+            ],
+        ]))
+    }
+
+    /// The unit quaternion `[x, y, z, w]` with w ≥ 0 (Shepperd's method).
+    #[must_use]
+    pub fn to_quaternion(self) -> [f64; 4] {
+        let m = self.0;
+        let trace = m[0][0] + m[1][1] + m[2][2];
+        let q = if trace > 0.0 {
+            let s = (trace + 1.0).sqrt() * 2.0;
+            [
+                (m[2][1] - m[1][2]) / s,
+                (m[0][2] - m[2][0]) / s,
+                (m[1][0] - m[0][1]) / s,
+                0.25 * s,
+            ]
+        } else if m[0][0] > m[1][1] && m[0][0] > m[2][2] {
+            let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).sqrt() * 2.0;
+            [
+                0.25 * s,
+                (m[0][1] + m[1][0]) / s,
+                (m[0][2] + m[2][0]) / s,
+                (m[2][1] - m[1][2]) / s,
+            ]
+        } else if m[1][1] > m[2][2] {
+            let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).sqrt() * 2.0;
+            [
+                (m[0][1] + m[1][0]) / s,
+                0.25 * s,
+                (m[1][2] + m[2][1]) / s,
+                (m[0][2] - m[2][0]) / s,
+            ]
+        } else {
+            let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).sqrt() * 2.0;
+            [
+                (m[0][2] + m[2][0]) / s,
+                (m[1][2] + m[2][1]) / s,
+                0.25 * s,
+                (m[1][0] - m[0][1]) / s,
+            ]
+        };
+        if q[3] < 0.0 { q.map(|v| -v) } else { q }
+    }
+
     #[must_use]
     pub fn compose(self, o: Self) -> Self {
         let (a, b) = (self.0, o.0);
@@ -487,6 +556,7 @@ impl LidarGeometry {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+    use std::f64::consts::FRAC_PI_4;
 
     #[test]
     fn presets_have_their_published_shape() {
@@ -506,6 +576,20 @@ mod tests {
             LidarGeometry::preset(name).unwrap().validate().unwrap();
         }
         assert!(LidarGeometry::preset("hdl64").is_none());
+    }
+
+    #[test]
+    fn quaternion_conventions_match_ros() {
+        // A quarter turn about z: q = (0, 0, sin 45°, cos 45°).
+        let q = [0.0, 0.0, FRAC_PI_4.sin(), FRAC_PI_4.cos()];
+        let r = Rot3::from_quaternion(q).unwrap();
+        let v = r.apply(Vec3::new(1.0, 0.0, 0.0));
+        assert!((v - Vec3::new(0.0, 1.0, 0.0)).norm() < 1e-12);
+        assert!(Rot3::from_quaternion([0.0; 4]).is_none());
+        assert!(Rot3::from_quaternion([f64::NAN, 0.0, 0.0, 1.0]).is_none());
+        // The half turn (trace −1) takes a non-trace branch.
+        let half = Rot3::from_rpy(0.0, 0.0, PI).to_quaternion();
+        assert!((half[2].abs() - 1.0).abs() < 1e-12);
     }
 
     #[test]
@@ -541,6 +625,20 @@ mod tests {
             prop_assert!((back - q).norm() < 1e-9);
             let c = t.compose(&t.inverse()).apply(q);
             prop_assert!((c - q).norm() < 1e-9);
+        }
+
+        #[test]
+        fn quaternions_round_trip_every_rotation(r in -3.1..3.1_f64, p in -1.5..1.5_f64, w in -3.1..3.1_f64) {
+            let rot = Rot3::from_rpy(r, p, w);
+            let q = rot.to_quaternion();
+            prop_assert!((q.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
+            prop_assert!(q[3] >= 0.0);
+            let back = Rot3::from_quaternion(q).unwrap();
+            for i in 0..3 {
+                for j in 0..3 {
+                    prop_assert!((back.0[i][j] - rot.0[i][j]).abs() < 1e-12);
+                }
+            }
         }
 
         #[test]

@@ -1,0 +1,461 @@
+//! Bags made by a peer: `scripts/crosscheck/write_bags.py` writes simulator
+//! output with the Python `rosbags` library as a ROS 1 bag, a ROS 2 MCAP
+//! bag, a ROS 2 sqlite3 bag and a Humble-style sqlite3 bag without stored
+//! definitions — four point layouts and three detection message types — and
+//! corridor must read back exactly what was written.
+
+mod common;
+
+use std::ops::ControlFlow;
+use std::path::Path;
+
+use corridor_perception::geometry::Iso3;
+use corridor_sensor_io::msgs::{self, CameraInfo, Detections, KnownType, PointCloud2};
+use corridor_sensor_io::scan::{self, RingSource};
+use corridor_sensor_io::{Bag, Format};
+use corridor_sim::detector::BoxClass;
+use corridor_sim::render::{NodeFrame, RenderOptions, Renderer};
+use corridor_sim::scenario::{ScenarioSpec, Scene};
+use serde_json::{Value, json};
+
+const FRAMES: u64 = 4;
+const NODE: usize = 0;
+
+struct Written {
+    renderer: Renderer,
+    frames: Vec<NodeFrame>,
+    /// Per-point time written to the bags (from the firing azimuth).
+    times: Vec<Vec<f32>>,
+    input: Value,
+}
+
+fn class_id(c: BoxClass) -> &'static str {
+    match c {
+        BoxClass::Person => "person",
+        BoxClass::Foot => "foot",
+        BoxClass::Bed => "bed",
+        BoxClass::Robot => "robot",
+    }
+}
+
+fn label(c: BoxClass) -> u32 {
+    c as u32
+}
+
+fn tf(parent: &str, child: &str, t: &Iso3) -> Value {
+    let tr = t.translation;
+    json!({"parent": parent, "child": child, "t": [tr.x, tr.y, tr.z], "q": t.rotation.to_quaternion()})
+}
+
+fn write_input(dir: &Path) -> Written {
+    let scene = Scene::build(
+        corridor_sim::site::Site::hospital_hall(),
+        ScenarioSpec::named("four-people", 3).unwrap(),
+    )
+    .unwrap();
+    let renderer = Renderer::new(scene, RenderOptions::default());
+    let node = renderer.scene.site.nodes[NODE].clone();
+    let geometry = node.lidar_geometry();
+    let period_s = 1.0 / geometry.rate_hz;
+    let frames: Vec<NodeFrame> = (0..FRAMES).map(|k| renderer.node_frame(NODE, k)).collect();
+    let times: Vec<Vec<f32>> = frames
+        .iter()
+        .map(|f| {
+            f.points
+                .iter()
+                .map(|p| (f64::from(p.azimuth_rad) / std::f64::consts::TAU * period_s) as f32)
+                .collect()
+        })
+        .collect();
+    let cam = &renderer.cameras(NODE)[0];
+    let k = &cam.intrinsics;
+    let lidar = format!("{}/lidar", node.id);
+    let base = format!("{}/base", node.id);
+    let optical = format!("{}/{}", node.id, cam.id);
+    let lidar_to_optical = node.lidar_to_map().inverse().compose(&cam.optical_to_map);
+    let frames_json: Vec<Value> = frames
+        .iter()
+        .zip(&times)
+        .map(|(f, t)| {
+            let boxes: Vec<Value> = f.cameras[0]
+                .detections
+                .iter()
+                .map(|d| {
+                    json!({"class_id": class_id(d.class), "label": label(d.class), "score": d.score, "box": d.box_px})
+                })
+                .collect();
+            json!({
+                "stamp_ns": f.capture_unix_ns,
+                "x": f.points.iter().map(|p| p.x_m).collect::<Vec<_>>(),
+                "y": f.points.iter().map(|p| p.y_m).collect::<Vec<_>>(),
+                "z": f.points.iter().map(|p| p.z_m).collect::<Vec<_>>(),
+                "intensity": f.points.iter().map(|p| p.intensity).collect::<Vec<_>>(),
+                "ring": f.points.iter().map(|p| p.ring).collect::<Vec<_>>(),
+                "time": t,
+                "boxes": boxes,
+            })
+        })
+        .collect();
+    let input = json!({
+        "node": node.id,
+        "lidar_frame": lidar,
+        "rings": geometry.rings(),
+        "frames": frames_json,
+        "camera": {
+            "frame_id": optical,
+            "width": k.width_px, "height": k.height_px,
+            "k": [k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0],
+            "d": [0.0, 0.0, 0.0, 0.0, 0.0],
+            "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            "p": [k.fx_px, 0.0, k.cx_px, 0.0, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0],
+        },
+        "tf_static": [
+            tf("map", &base, &node.ground_to_map()),
+            tf(&base, &lidar, &node.lidar_to_ground()),
+            tf(&lidar, &optical, &lidar_to_optical),
+        ],
+    });
+    std::fs::write(dir.join("input.json"), serde_json::to_vec(&input).unwrap()).unwrap();
+    Written {
+        renderer,
+        frames,
+        times,
+        input,
+    }
+}
+
+/// The point layout each bag was written with (see write_bags.py).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Layout {
+    Velodyne,
+    Ouster,
+    Xyz64Be,
+}
+
+fn check_bag(w: &Written, path: &Path, format: Format, layout: Layout) {
+    let bag = Bag::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(bag.format, format, "{}", path.display());
+    let name = path.file_name().unwrap().to_string_lossy().into_owned();
+    let info = bag.info().unwrap();
+    let count = |topic: &str| {
+        info.topics
+            .iter()
+            .find(|t| t.topic == topic)
+            .map(|t| t.count)
+    };
+    let node = &w.input["node"].as_str().unwrap();
+    assert_eq!(
+        count(&format!("/{node}/lidar/points")),
+        Some(FRAMES),
+        "{name}"
+    );
+    assert_eq!(count("/tf_static"), Some(1), "{name}");
+    let rate = info
+        .topics
+        .iter()
+        .find(|t| t.topic == "/tf")
+        .unwrap()
+        .rate_hz()
+        .unwrap();
+    assert!((rate - 10.0).abs() < 1e-6, "{name}: /tf at {rate} Hz");
+
+    let geometry = w.renderer.scene.site.nodes[NODE].lidar_geometry();
+    let cam = &w.input["camera"];
+    let (mut clouds, mut infos, mut dets, mut tfs) = (0, 0, 0, 0);
+    bag.for_each(
+        |_| true,
+        |conn, log_ns, data| {
+            let m = Bag::decode(conn, data).unwrap_or_else(|e| panic!("{name}: {e}"));
+            match KnownType::of(&conn.msgtype) {
+                Some(KnownType::PointCloud2) => {
+                    let k = clouds;
+                    clouds += 1;
+                    let f = &w.frames[k];
+                    assert_eq!(log_ns, f.capture_unix_ns);
+                    let c = PointCloud2::from_message(&m).unwrap();
+                    assert_eq!(c.header.stamp_ns, f.capture_unix_ns, "{name}");
+                    assert_eq!(c.header.frame_id, format!("{node}/lidar"));
+                    let pts = c.points().unwrap();
+                    let n = f.points.len();
+                    match layout {
+                        Layout::Ouster => {
+                            assert_eq!(c.height, 4);
+                            assert_eq!(pts.len(), 4 * n.div_ceil(4), "{name}: organized grid");
+                            assert!(
+                                pts[n..].iter().all(|p| p.x_m.is_nan()),
+                                "{name}: NaN filler"
+                            );
+                        }
+                        _ => assert_eq!(pts.len(), n, "{name}"),
+                    }
+                    for (i, (got, want)) in pts.iter().zip(&f.points).enumerate() {
+                        let ctx = || format!("{name} frame {k} point {i}");
+                        assert_eq!(
+                            (got.x_m.to_bits(), got.y_m.to_bits(), got.z_m.to_bits()),
+                            (want.x_m.to_bits(), want.y_m.to_bits(), want.z_m.to_bits()),
+                            "{}",
+                            ctx()
+                        );
+                        let t = w.times[k][i];
+                        match layout {
+                            Layout::Velodyne => {
+                                assert_eq!(
+                                    got.intensity.to_bits(),
+                                    want.intensity.to_bits(),
+                                    "{}",
+                                    ctx()
+                                );
+                                assert_eq!(got.ring, Some(want.ring), "{}", ctx());
+                                assert_eq!(got.time_offset_s, Some(f64::from(t)), "{}", ctx());
+                            }
+                            Layout::Ouster => {
+                                assert_eq!(
+                                    got.intensity.to_bits(),
+                                    want.intensity.to_bits(),
+                                    "{}",
+                                    ctx()
+                                );
+                                let rings = geometry.rings() as u16;
+                                assert_eq!(
+                                    got.ring,
+                                    Some(rings - 1 - want.ring),
+                                    "{}: top-down",
+                                    ctx()
+                                );
+                                let dt = got.time_offset_s.unwrap() - f64::from(t);
+                                assert!(dt.abs() <= 0.5e-9, "{}: t off by {dt}", ctx());
+                            }
+                            Layout::Xyz64Be => {
+                                assert_eq!(
+                                    (got.ring, got.time_offset_s),
+                                    (None, None),
+                                    "{}",
+                                    ctx()
+                                );
+                            }
+                        }
+                    }
+                    // In corridor's conventions every layout gives the simulator's rings.
+                    let s = scan::to_scan(&pts, &geometry).unwrap();
+                    let expected_source = match layout {
+                        Layout::Velodyne => RingSource::Field,
+                        Layout::Ouster => RingSource::FieldReversed,
+                        Layout::Xyz64Be => RingSource::Elevation,
+                    };
+                    assert_eq!(s.ring_source, expected_source, "{name}");
+                    let kept: Vec<_> = f
+                        .points
+                        .iter()
+                        .filter(|p| p.range_m >= geometry.min_range_m as f32)
+                        .collect();
+                    assert_eq!(s.points.len(), kept.len(), "{name}");
+                    let same_ring = s
+                        .points
+                        .iter()
+                        .zip(&kept)
+                        .filter(|(a, b)| a.ring == b.ring)
+                        .count();
+                    assert_eq!(same_ring, kept.len(), "{name}: rings in elevation order");
+                }
+                Some(KnownType::CameraInfo) => {
+                    infos += 1;
+                    let c = CameraInfo::from_message(&m).unwrap();
+                    assert_eq!(c.header.frame_id, cam["frame_id"].as_str().unwrap());
+                    assert_eq!(u64::from(c.width), cam["width"].as_u64().unwrap());
+                    let arr = |v: &Value| {
+                        v.as_array()
+                            .unwrap()
+                            .iter()
+                            .map(|x| x.as_f64().unwrap())
+                            .collect::<Vec<_>>()
+                    };
+                    assert_eq!(c.k.to_vec(), arr(&cam["k"]), "{name}");
+                    assert_eq!(c.p.to_vec(), arr(&cam["p"]), "{name}");
+                    assert_eq!(c.d, arr(&cam["d"]), "{name}");
+                }
+                Some(KnownType::Tf) => {
+                    tfs += 1;
+                    let t = msgs::transforms(&m).unwrap();
+                    let want = w.input["tf_static"].as_array().unwrap();
+                    let n = if conn.topic == "/tf_static" { 3 } else { 1 };
+                    assert_eq!(t.len(), n, "{name} {}", conn.topic);
+                    for (got, want) in t.iter().zip(want) {
+                        assert_eq!(got.parent, want["parent"].as_str().unwrap());
+                        assert_eq!(got.child, want["child"].as_str().unwrap());
+                        let f = |v: &Value, i: usize| v.as_array().unwrap()[i].as_f64().unwrap();
+                        for i in 0..3 {
+                            assert_eq!(
+                                got.translation_m[i].to_bits(),
+                                f(&want["t"], i).to_bits(),
+                                "{name}"
+                            );
+                        }
+                        for i in 0..4 {
+                            assert_eq!(
+                                got.rotation[i].to_bits(),
+                                f(&want["q"], i).to_bits(),
+                                "{name}"
+                            );
+                        }
+                    }
+                }
+                Some(k @ (KnownType::Detection2DArray | KnownType::BoundingBoxArray)) => {
+                    let f = &w.frames[dets];
+                    dets += 1;
+                    let d = if k == KnownType::Detection2DArray {
+                        Detections::from_detection2d_array(&m).unwrap()
+                    } else {
+                        Detections::from_bounding_box_array(&m).unwrap()
+                    };
+                    assert_eq!(d.header.stamp_ns, f.capture_unix_ns);
+                    let want = &f.cameras[0].detections;
+                    assert_eq!(d.boxes.len(), want.len(), "{name}");
+                    for (got, want) in d.boxes.iter().zip(want) {
+                        for i in 0..4 {
+                            assert!(
+                                (got.box_px[i] - want.box_px[i]).abs() < 1e-9,
+                                "{name}: {got:?} vs {want:?}"
+                            );
+                        }
+                        let (label, score_ok) = match (format, k) {
+                            // ROS 1 vision_msgs: integer ids; the better of two hypotheses.
+                            (Format::Ros1, _) => (
+                                label(want.class).to_string(),
+                                got.score.to_bits() == want.score.to_bits(),
+                            ),
+                            (_, KnownType::Detection2DArray) => (
+                                class_id(want.class).to_owned(),
+                                got.score.to_bits() == want.score.to_bits(),
+                            ),
+                            // jsk stores the score as float32.
+                            _ => (
+                                label(want.class).to_string(),
+                                got.score.to_bits() == f64::from(want.score as f32).to_bits(),
+                            ),
+                        };
+                        assert_eq!(got.label, label, "{name}");
+                        assert!(score_ok, "{name}: score {} vs {}", got.score, want.score);
+                    }
+                }
+                None => panic!("{name}: unexpected type {}", conn.msgtype),
+            }
+            ControlFlow::Continue(())
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        (clouds, infos, dets, tfs),
+        (
+            FRAMES as usize,
+            FRAMES as usize,
+            FRAMES as usize,
+            FRAMES as usize + 1
+        ),
+        "{name}"
+    );
+}
+
+#[test]
+fn bags_written_by_rosbags_read_back_exactly() {
+    let Some(python) = common::python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let w = write_input(dir.path());
+    assert!(w.frames.iter().all(|f| !f.points.is_empty()));
+    assert!(
+        w.frames.iter().any(|f| !f.cameras[0].detections.is_empty()),
+        "the test needs some boxes"
+    );
+    let out = dir.path().join("bags");
+    let summary = common::crosscheck(
+        &python,
+        "write_bags.py",
+        &[dir.path().join("input.json").as_os_str(), out.as_os_str()],
+    );
+    assert_eq!(summary["ros1.bag"], json!(1 + 4 * FRAMES));
+    check_bag(&w, &out.join("ros1.bag"), Format::Ros1, Layout::Velodyne);
+    check_bag(&w, &out.join("ros2_mcap"), Format::Mcap, Layout::Ouster);
+    check_bag(
+        &w,
+        &out.join("ros2_sqlite3"),
+        Format::Sqlite3,
+        Layout::Xyz64Be,
+    );
+    // No definitions stored: the built-in Humble ones decode it the same.
+    check_bag(
+        &w,
+        &out.join("ros2_humble_sqlite3"),
+        Format::Sqlite3,
+        Layout::Xyz64Be,
+    );
+    // The storage file alone opens as well as its directory.
+    let mcap_file = std::fs::read_dir(out.join("ros2_mcap"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap();
+    check_bag(&w, &mcap_file, Format::Mcap, Layout::Ouster);
+
+    // `corridor bag info` lists what was written.
+    let text = common::run_ok(&[
+        std::ffi::OsStr::new("bag"),
+        "info".as_ref(),
+        out.join("ros1.bag").as_os_str(),
+    ]);
+    let text = String::from_utf8(text.stdout).unwrap();
+    assert!(text.contains("ROS 1 bag"), "{text}");
+    let line = text.lines().find(|l| l.starts_with("/tf ")).expect(&text);
+    assert!(
+        line.contains("tf2_msgs/TFMessage")
+            && line.contains(&FRAMES.to_string())
+            && line.contains("10.00 Hz"),
+        "{line}"
+    );
+    let j = common::run_ok(&[
+        "bag".as_ref(),
+        "info".as_ref(),
+        out.join("ros2_sqlite3").as_os_str(),
+        "--json".as_ref(),
+    ]);
+    let j: Value = serde_json::from_slice(&j.stdout).unwrap();
+    assert_eq!(j["format"], "rosbag2 sqlite3");
+    assert_eq!(j["topics"].as_array().unwrap().len(), 5);
+}
+
+#[test]
+fn broken_bags_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let junk = dir.path().join("junk.bag");
+    std::fs::write(&junk, b"not a bag at all").unwrap();
+    let e = Bag::open(&junk).unwrap_err().to_string();
+    assert!(e.contains("not a bag corridor can read"), "{e}");
+    // A ROS 1 bag that was never closed: index_pos 0.
+    let mut open_bag = b"#ROSBAG V2.0\n".to_vec();
+    let fields: Vec<u8> = [
+        b"op=\x03".to_vec(),
+        [b"index_pos=".to_vec(), 0_u64.to_le_bytes().to_vec()].concat(),
+    ]
+    .iter()
+    .flat_map(|f| [(f.len() as u32).to_le_bytes().to_vec(), f.clone()].concat())
+    .collect();
+    open_bag.extend((fields.len() as u32).to_le_bytes());
+    open_bag.extend(&fields);
+    open_bag.extend(4_u32.to_le_bytes());
+    open_bag.extend(b"    ");
+    let unclosed = dir.path().join("unclosed.bag");
+    std::fs::write(&unclosed, &open_bag).unwrap();
+    let e = Bag::open(&unclosed).unwrap_err().to_string();
+    assert!(e.contains("rosbag reindex"), "{e}");
+    let empty = dir.path().join("empty_dir");
+    std::fs::create_dir(&empty).unwrap();
+    assert!(Bag::open(&empty).is_err());
+    // The CLI says the same and fails.
+    let out = common::corridor()
+        .args(["bag", "info"])
+        .arg(&junk)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a bag"));
+}
