@@ -47,7 +47,20 @@ fn tf(parent: &str, child: &str, t: &Iso3) -> Value {
     json!({"parent": parent, "child": child, "t": [tr.x, tr.y, tr.z], "q": t.rotation.to_quaternion()})
 }
 
-fn write_input(dir: &Path) -> Written {
+/// Packed records as write_bags.py reads them: x y z intensity (f32), ring (u16), time (f32).
+fn write_points(path: &Path, f: &NodeFrame, times: &[f32]) {
+    let mut b = Vec::with_capacity(f.points.len() * 22);
+    for (p, t) in f.points.iter().zip(times) {
+        for v in [p.x_m, p.y_m, p.z_m, p.intensity] {
+            b.extend(v.to_le_bytes());
+        }
+        b.extend(p.ring.to_le_bytes());
+        b.extend(t.to_le_bytes());
+    }
+    std::fs::write(path, b).unwrap();
+}
+
+fn write_input(dir: &Path, frame_count: u64) -> Written {
     let scene = Scene::build(
         corridor_sim::site::Site::hospital_hall(),
         ScenarioSpec::named("four-people", 3).unwrap(),
@@ -57,7 +70,9 @@ fn write_input(dir: &Path) -> Written {
     let node = renderer.scene.site.nodes[NODE].clone();
     let geometry = node.lidar_geometry();
     let period_s = 1.0 / geometry.rate_hz;
-    let frames: Vec<NodeFrame> = (0..FRAMES).map(|k| renderer.node_frame(NODE, k)).collect();
+    let frames: Vec<NodeFrame> = (0..frame_count)
+        .map(|k| renderer.node_frame(NODE, k))
+        .collect();
     let times: Vec<Vec<f32>> = frames
         .iter()
         .map(|f| {
@@ -76,7 +91,10 @@ fn write_input(dir: &Path) -> Written {
     let frames_json: Vec<Value> = frames
         .iter()
         .zip(&times)
-        .map(|(f, t)| {
+        .enumerate()
+        .map(|(k, (f, t))| {
+            let file = format!("points_{k}.bin");
+            write_points(&dir.join(&file), f, t);
             let boxes: Vec<Value> = f.cameras[0]
                 .detections
                 .iter()
@@ -84,16 +102,7 @@ fn write_input(dir: &Path) -> Written {
                     json!({"class_id": class_id(d.class), "label": label(d.class), "score": d.score, "box": d.box_px})
                 })
                 .collect();
-            json!({
-                "stamp_ns": f.capture_unix_ns,
-                "x": f.points.iter().map(|p| p.x_m).collect::<Vec<_>>(),
-                "y": f.points.iter().map(|p| p.y_m).collect::<Vec<_>>(),
-                "z": f.points.iter().map(|p| p.z_m).collect::<Vec<_>>(),
-                "intensity": f.points.iter().map(|p| p.intensity).collect::<Vec<_>>(),
-                "ring": f.points.iter().map(|p| p.ring).collect::<Vec<_>>(),
-                "time": t,
-                "boxes": boxes,
-            })
+            json!({"stamp_ns": f.capture_unix_ns, "points": file, "boxes": boxes})
         })
         .collect();
     let input = json!({
@@ -122,6 +131,29 @@ fn write_input(dir: &Path) -> Written {
         times,
         input,
     }
+}
+
+/// `frames` simulator frames written as the bag `only` (a write_bags.py
+/// name) under `dir/bags`.
+fn simulated_bag(
+    python: &Path,
+    dir: &Path,
+    frames: u64,
+    only: &str,
+) -> (Written, std::path::PathBuf) {
+    let w = write_input(dir, frames);
+    let out = dir.join("bags");
+    common::crosscheck(
+        python,
+        "write_bags.py",
+        &[
+            dir.join("input.json").as_os_str(),
+            out.as_os_str(),
+            "--only".as_ref(),
+            only.as_ref(),
+        ],
+    );
+    (w, out)
 }
 
 /// The point layout each bag was written with (see write_bags.py).
@@ -361,7 +393,7 @@ fn bags_written_by_rosbags_read_back_exactly() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let w = write_input(dir.path());
+    let w = write_input(dir.path(), FRAMES);
     assert!(w.frames.iter().all(|f| !f.points.is_empty()));
     assert!(
         w.frames.iter().any(|f| !f.cameras[0].detections.is_empty()),
@@ -458,4 +490,203 @@ fn broken_bags_are_clear_errors() {
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a bag"));
+}
+
+/// A bag of simulator frames replayed through the edge agent's bag source
+/// gives the node pipeline exactly what the simulator gives it: LiDAR pose
+/// and camera calibration from tf + CameraInfo, rings back in elevation
+/// order from a top-down organized cloud, detections matched by stamp and
+/// mapped to classes — so the tracks are the same.
+#[test]
+fn a_bag_replays_through_the_node_pipeline_like_the_simulator() {
+    use corridor_edge_agent::bag_source::BagReplay;
+    use corridor_edge_agent::config::{BagCamera, BagSource, ClassMap, PerceptionSection};
+    use corridor_edge_agent::pipeline::{NodePipeline, StageTimes};
+
+    let Some(python) = common::python() else {
+        return;
+    };
+    const N: u64 = 30;
+    let dir = tempfile::tempdir().unwrap();
+    let (w, out) = simulated_bag(&python, dir.path(), N, "ros2_mcap");
+    // One ROI for both sides: the simulator's, as a map_server file.
+    let site = &w.renderer.scene.site;
+    let rig = corridor_sim::lidar::LidarRig::new(site, &site.nodes[NODE]);
+    let roi = corridor_sim::eval::learn_roi(site, &rig, 10, 3).unwrap();
+    std::fs::write(dir.path().join("roi.pgm"), roi.grid.to_pgm()).unwrap();
+    std::fs::write(dir.path().join("roi.yaml"), roi.grid.to_yaml("roi.pgm")).unwrap();
+    let perception = PerceptionSection {
+        roi_map: Some(dir.path().join("roi.yaml")),
+        ..PerceptionSection::default()
+    };
+
+    let node = &site.nodes[NODE];
+    let config = BagSource {
+        path: out.join("ros2_mcap"),
+        lidar_topic: format!("/{}/lidar/points", node.id),
+        lidar: node.lidar.clone(),
+        map_frame: "map".into(),
+        cameras: vec![BagCamera {
+            info_topic: format!("/{}/cam0/camera_info", node.id),
+            detections_topic: format!("/{}/cam0/detections", node.id),
+        }],
+        classes: ClassMap::default(),
+        as_fast_as_possible: true,
+        looped: false,
+    };
+    let replay = BagReplay::open(&config, &node.id, 10).unwrap();
+    assert!((replay.rate_hz - 10.0).abs() < 1e-6, "{}", replay.rate_hz);
+    assert_eq!(replay.unmapped_boxes, 0);
+    // tf and CameraInfo place the sensors where the site has them.
+    let err = |a: &Iso3, b: &Iso3| {
+        let (a, b) = (a.to_row_major(), b.to_row_major());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(err(&replay.lidar_to_map, &rig.lidar_to_map) < 1e-12);
+    let cam = &w.renderer.cameras(NODE)[0];
+    assert_eq!(replay.cameras.len(), 1);
+    assert_eq!(replay.cameras[0].intrinsics, cam.intrinsics);
+    assert!(err(&replay.cameras[0].optical_to_map, &cam.optical_to_map) < 1e-12);
+
+    let epoch = w.renderer.options.start_unix_ns;
+    let mut from_bag = NodePipeline::for_bag(&replay, epoch, &perception).unwrap();
+    let mut reference = NodePipeline::from_parts(
+        rig.geometry.clone(),
+        rig.lidar_to_map,
+        corridor_perception::roi::Roi {
+            grid: corridor_edge_agent::roi::load_map(&dir.path().join("roi.yaml")).unwrap(),
+            band: corridor_perception::roi::HeightBand::default(),
+        },
+        vec![cam.clone()],
+        epoch,
+        &perception,
+    );
+    let mut tracked = 0;
+    for (k, want) in w.frames.iter().enumerate() {
+        let got = replay.frames.next_frame().expect("a frame per scan");
+        assert_eq!(got.capture_unix_ns, want.capture_unix_ns);
+        assert_eq!(
+            got.points.len(),
+            want.points.len(),
+            "frame {k}: NaN filler dropped"
+        );
+        assert!(
+            got.points
+                .iter()
+                .zip(&want.points)
+                .all(|(a, b)| a.ring == b.ring)
+        );
+        assert_eq!(
+            got.cameras[0].detections.len(),
+            want.cameras[0].detections.len()
+        );
+        let mut want = want.clone();
+        want.cameras.truncate(1);
+        let a = from_bag.process(&got, StageTimes::default());
+        let b = reference.process(&want, StageTimes::default());
+        assert_eq!(a.points_in_roi, b.points_in_roi, "frame {k}");
+        assert_eq!(a.objects.len(), b.objects.len(), "frame {k}");
+        for (x, y) in a.objects.iter().zip(&b.objects) {
+            assert_eq!((x.id, x.object_class), (y.id, y.object_class), "frame {k}");
+            let (sx, sy) = (x.state.as_ref().unwrap(), y.state.as_ref().unwrap());
+            assert!(
+                (sx.x_m - sy.x_m).abs() < 1e-6 && (sx.y_m - sy.y_m).abs() < 1e-6,
+                "frame {k}"
+            );
+        }
+        tracked = tracked.max(a.objects.len());
+    }
+    assert!(
+        replay.frames.next_frame().is_none(),
+        "the bag ends after its scans"
+    );
+    assert!(tracked >= 2, "the test must track people: {tracked}");
+}
+
+/// `corridor edge` with a `[source] kind = "bag"` config, as the README's
+/// "run on your own recording" shows it, streams a whole bag to a server.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn corridor_edge_streams_a_bag_to_the_server() {
+    use corridor_proto::v1;
+    let Some(python) = common::python() else {
+        return;
+    };
+    const N: u64 = 20;
+    let dir = tempfile::tempdir().unwrap();
+    let (w, out) = simulated_bag(&python, dir.path(), N, "ros1.bag");
+    let token = "token-of-node-a";
+    let server_toml = format!(
+        "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\n[[node]]\nid = \"node-a\"\ntoken = \"{token}\"\n",
+        dir.path().join("data").display()
+    );
+    let server =
+        corridor_server::start(corridor_server::config::ServerConfig::parse(&server_toml).unwrap())
+            .await
+            .unwrap();
+    let addr = format!("http://{}", server.grpc_addr);
+    let node = &w.renderer.scene.site.nodes[NODE];
+    let node_toml = format!(
+        r#"[node]
+id = "node-a"
+token = "{token}"
+server = "{addr}"
+
+[source]
+kind = "bag"
+path = "{bag}"
+lidar_topic = "/{id}/lidar/points"
+lidar = "{lidar}"
+as_fast_as_possible = true
+
+[[source.cameras]]
+info_topic = "/{id}/cam0/camera_info"
+detections_topic = "/{id}/cam0/detections"
+
+[source.classes]
+person = ["0"]
+foot = ["1"]
+bed = ["2"]
+"#,
+        bag = out.join("ros1.bag").display(),
+        id = node.id,
+        lidar = node.lidar,
+    );
+    let config = dir.path().join("node.toml");
+    std::fs::write(&config, node_toml).unwrap();
+    let edge = tokio::task::spawn_blocking(move || {
+        common::corridor()
+            .args(["edge", "--config"])
+            .arg(&config)
+            .env("RUST_LOG", "warn")
+            .output()
+    });
+    let edge = tokio::time::timeout(std::time::Duration::from_secs(120), edge)
+        .await
+        .expect("the agent ends at the end of the bag")
+        .unwrap()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&edge.stderr);
+    assert!(edge.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{N} frames, {N} lists sent")),
+        "{stderr}"
+    );
+    let nodes = v1::fleet_client::FleetClient::connect(addr.clone())
+        .await
+        .unwrap()
+        .list_nodes(v1::ListNodesRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .nodes;
+    let counters = nodes[0].counters.unwrap();
+    assert_eq!(
+        (counters.lists_accepted, counters.lists_rejected),
+        (N, 0),
+        "{counters:?}"
+    );
+    server.shutdown().await.unwrap();
 }

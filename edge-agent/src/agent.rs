@@ -15,7 +15,8 @@ use crate::pipeline::{NodePipeline, PipelineError, StageTimes};
 use corridor_sim::detector::{BoxClass, SimDetection};
 use corridor_sim::render::NodeFrame;
 
-use crate::source::{ReplaySource, SimSource, SourceError, restamp};
+use crate::bag_source::BagReplay;
+use crate::source::{FrameStream, ReplaySource, SimSource, SourceError, restamp};
 use crate::trigger::{SoftTrigger, node_now_ns};
 use crate::uplink::{Uplink, UplinkError, UplinkStats, delay_line};
 
@@ -95,40 +96,53 @@ pub async fn run(
         }
         SourceConfig::Mcap(mcap) => {
             let replay = ReplaySource::open(mcap, &config.node.id)?;
-            let recorded_period = (1e9 / replay.rate_hz).round() as i64;
-            if !mcap.as_fast_as_possible && recorded_period != period_ns {
-                return Err(AgentError::Source(SourceError::Recording {
-                    path: mcap.path.display().to_string(),
-                    message: format!(
-                        "recorded at {} Hz, but trigger.rate_hz is {} (real-time replay plays one frame per trigger)",
-                        replay.rate_hz, config.trigger.rate_hz
-                    ),
-                }));
-            }
-            let afap = mcap.as_fast_as_possible;
-            // as fast as possible: recorded spacing, the last frame stamped now
-            let shift_ns = node_now_ns() - replay.span_unix_ns.1;
-            let epoch = if afap {
-                shift_ns + replay.span_unix_ns.0
-            } else {
-                0
-            };
+            let timing = ReplayTiming::new(
+                &mcap.path,
+                replay.span_unix_ns,
+                replay.rate_hz,
+                mcap.as_fast_as_possible,
+                &config,
+            )?;
             tokio::task::spawn_blocking(move || {
                 NodePipeline::for_site(
                     replay.site(),
                     replay.node_index(),
                     replay.seed(),
-                    epoch,
+                    timing.epoch_unix_ns,
                     &perception,
                 )
-                .map(|p| {
-                    let frames = if afap {
-                        Frames::ReplayFast { replay, shift_ns }
-                    } else {
-                        Frames::Replay(replay)
-                    };
-                    (frames, p)
-                })
+                .map(|p| (timing.frames(replay.frames), p))
+            })
+            .await
+            .map_err(|e| AgentError::Capture(e.to_string()))??
+        }
+        SourceConfig::Bag(bag) => {
+            let (opened, node_id, learn) = (
+                bag.clone(),
+                config.node.id.clone(),
+                perception.roi_learn_frames,
+            );
+            let replay =
+                tokio::task::spawn_blocking(move || BagReplay::open(&opened, &node_id, learn))
+                    .await
+                    .map_err(|e| AgentError::Capture(e.to_string()))??;
+            tracing::info!(
+                node = %config.node.id,
+                rate_hz = replay.rate_hz,
+                cameras = replay.cameras.len(),
+                unmapped_boxes = replay.unmapped_boxes,
+                "bag opened"
+            );
+            let timing = ReplayTiming::new(
+                &bag.path,
+                replay.span_unix_ns,
+                replay.rate_hz,
+                bag.as_fast_as_possible,
+                &config,
+            )?;
+            tokio::task::spawn_blocking(move || {
+                NodePipeline::for_bag(&replay, timing.epoch_unix_ns, &perception)
+                    .map(|p| (timing.frames(replay.frames), p))
             })
             .await
             .map_err(|e| AgentError::Capture(e.to_string()))??
@@ -180,6 +194,62 @@ pub async fn run(
     result.map_err(AgentError::from)
 }
 
+/// How a recording is replayed: in real time (one recorded frame per
+/// trigger, which needs the recording's rate to be the trigger's) or as fast
+/// as possible (recorded spacing, the last frame stamped now).
+#[derive(Debug, Clone, Copy)]
+struct ReplayTiming {
+    as_fast_as_possible: bool,
+    shift_ns: i64,
+    /// The tracker's time 0.
+    epoch_unix_ns: i64,
+}
+
+impl ReplayTiming {
+    fn new(
+        path: &std::path::Path,
+        span_unix_ns: (i64, i64),
+        rate_hz: f64,
+        as_fast_as_possible: bool,
+        config: &EdgeConfig,
+    ) -> Result<Self, AgentError> {
+        let recorded_period = (1e9 / rate_hz).round() as i64;
+        let period_ns = config.period_ns();
+        // Real sensors drift from their nominal rate: 2 % is still "the same rate".
+        if !as_fast_as_possible && (recorded_period - period_ns).abs() * 50 > period_ns {
+            return Err(AgentError::Source(SourceError::Recording {
+                path: path.display().to_string(),
+                message: format!(
+                    "recorded at {rate_hz:.3} Hz, but trigger.rate_hz is {} (real-time replay plays one frame per trigger; or set as_fast_as_possible)",
+                    config.trigger.rate_hz
+                ),
+            }));
+        }
+        let shift_ns = node_now_ns() - span_unix_ns.1;
+        let epoch_unix_ns = if as_fast_as_possible {
+            shift_ns + span_unix_ns.0
+        } else {
+            0
+        };
+        Ok(Self {
+            as_fast_as_possible,
+            shift_ns,
+            epoch_unix_ns,
+        })
+    }
+
+    fn frames(self, stream: FrameStream) -> Frames {
+        if self.as_fast_as_possible {
+            Frames::ReplayFast {
+                stream,
+                shift_ns: self.shift_ns,
+            }
+        } else {
+            Frames::Replay(stream)
+        }
+    }
+}
+
 /// The frames an agent captures.
 #[derive(Debug)]
 enum Frames {
@@ -187,9 +257,9 @@ enum Frames {
     /// simulator's detections.
     Sim(Box<SimSource>, Option<OnnxYolo>),
     /// Real time: one recorded frame per trigger, stamped with it.
-    Replay(ReplaySource),
+    Replay(FrameStream),
     /// As fast as possible: recorded stamps + `shift_ns`.
-    ReplayFast { replay: ReplaySource, shift_ns: i64 },
+    ReplayFast { stream: FrameStream, shift_ns: i64 },
 }
 
 impl Frames {
@@ -242,16 +312,16 @@ impl Frames {
                 };
                 Some((k, at, frame, times))
             }
-            Self::Replay(replay) => {
+            Self::Replay(stream) => {
                 let (k, at) = paced(stats);
                 let t0 = Instant::now();
-                let mut frame = replay.next_frame()?;
+                let mut frame = stream.next_frame()?;
                 restamp(&mut frame, at);
                 Some((k, at, frame, decoded(t0)))
             }
-            Self::ReplayFast { replay, shift_ns } => {
+            Self::ReplayFast { stream, shift_ns } => {
                 let t0 = Instant::now();
-                let mut frame = replay.next_frame()?;
+                let mut frame = stream.next_frame()?;
                 let at = frame.capture_unix_ns + *shift_ns;
                 restamp(&mut frame, at);
                 let k = at.div_euclid(trigger.period_ns()).max(0) as u64;

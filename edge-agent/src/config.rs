@@ -161,6 +161,8 @@ pub enum SourceConfig {
     Sim(SimSource),
     /// A `corridor sim record` file, replayed.
     Mcap(McapSource),
+    /// A ROS bag (ROS 1 `.bag`, ROS 2 MCAP or sqlite3), replayed.
+    Bag(BagSource),
 }
 
 impl Default for SourceConfig {
@@ -218,6 +220,78 @@ pub struct McapSource {
     /// Start again at the end (real time only).
     #[serde(default, rename = "loop")]
     pub looped: bool,
+}
+
+/// A real recording: a ROS 1 or ROS 2 bag with the node's LiDAR scans
+/// (`sensor_msgs/PointCloud2`), optionally camera calibration
+/// (`sensor_msgs/CameraInfo`) and 2D detections (`vision_msgs/
+/// Detection2DArray` or jsk `BoundingBoxArray`), and `/tf_static` / `/tf`
+/// placing the LiDAR and cameras in `map_frame`. Replayed like a recording:
+/// in real time (the bag's LiDAR rate must be the trigger's) or as fast as
+/// possible.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BagSource {
+    /// The bag file or rosbag2 directory.
+    pub path: PathBuf,
+    /// The node's PointCloud2 topic.
+    pub lidar_topic: String,
+    /// LiDAR model (`helios32`, `vlp16`, `os64`): ring elevations for rings
+    /// recovered from elevation, and the clustering's ring spacing.
+    #[serde(default = "default_bag_lidar")]
+    pub lidar: String,
+    /// The frame the node reports in (the root of the tf tree it uses).
+    #[serde(default = "default_map_frame")]
+    pub map_frame: String,
+    #[serde(default)]
+    pub cameras: Vec<BagCamera>,
+    /// Which detector labels are which class.
+    #[serde(default)]
+    pub classes: ClassMap,
+    #[serde(default)]
+    pub as_fast_as_possible: bool,
+    /// Start again at the end (real time only).
+    #[serde(default, rename = "loop")]
+    pub looped: bool,
+}
+
+fn default_bag_lidar() -> String {
+    "vlp16".into()
+}
+
+fn default_map_frame() -> String {
+    "map".into()
+}
+
+/// One camera of a bag: its calibration and detections topics.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BagCamera {
+    pub info_topic: String,
+    pub detections_topic: String,
+}
+
+/// Detector labels (vision_msgs `class_id`, integer ids as text) per class;
+/// boxes with any other label are ignored. Default: the names themselves
+/// (`person`, `foot`, `bed`, `robot`); for a COCO model, `person = ["0"]`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClassMap {
+    pub person: Vec<String>,
+    pub foot: Vec<String>,
+    pub bed: Vec<String>,
+    pub robot: Vec<String>,
+}
+
+impl Default for ClassMap {
+    fn default() -> Self {
+        Self {
+            person: vec!["person".into()],
+            foot: vec!["foot".into()],
+            bed: vec!["bed".into()],
+            robot: vec!["robot".into()],
+        }
+    }
 }
 
 /// `[trigger]`: the soft trigger.
@@ -396,8 +470,26 @@ impl EdgeConfig {
                 return invalid(key, "must be in [0, 60000] ms");
             }
         }
+        if let SourceConfig::Bag(bag) = &self.source {
+            if bag.lidar_topic.trim().is_empty() {
+                return invalid(
+                    "source.lidar_topic",
+                    "must name the bag's PointCloud2 topic",
+                );
+            }
+            if corridor_perception::geometry::LidarGeometry::preset(&bag.lidar).is_none() {
+                return invalid(
+                    "source.lidar",
+                    &format!(
+                        "unknown LiDAR model `{}` (known: {})",
+                        bag.lidar,
+                        corridor_perception::geometry::LIDAR_PRESETS.join(", ")
+                    ),
+                );
+            }
+        }
         if matches!(self.detector, DetectorSection::Onnx { .. })
-            && matches!(self.source, SourceConfig::Mcap(_))
+            && matches!(self.source, SourceConfig::Mcap(_) | SourceConfig::Bag(_))
         {
             return invalid(
                 "detector.kind",
@@ -430,6 +522,25 @@ mod tests {
         assert_eq!(c.node.id, "node-a");
         assert_eq!(c.period_ns(), 100_000_000);
         assert!(matches!(c.source, SourceConfig::Sim(ref s) if s.scenario == "nine-people"));
+    }
+
+    #[test]
+    fn a_bag_source_parses_with_defaults_and_bad_models_are_named() {
+        let text = "[node]\ntoken = \"node-a-secret\"\n[source]\nkind = \"bag\"\npath = \"run.bag\"\nlidar_topic = \"/velodyne_points\"\n[[source.cameras]]\ninfo_topic = \"/cam/camera_info\"\ndetections_topic = \"/cam/detections\"\n[source.classes]\nperson = [\"0\"]\n";
+        let c = EdgeConfig::parse(text).unwrap();
+        let SourceConfig::Bag(b) = &c.source else {
+            panic!("not a bag source")
+        };
+        assert_eq!((b.lidar.as_str(), b.map_frame.as_str()), ("vlp16", "map"));
+        assert_eq!(b.cameras.len(), 1);
+        assert_eq!(b.classes.person, ["0"]);
+        assert_eq!(b.classes.bed, ["bed"], "unset classes keep their defaults");
+        let e = EdgeConfig::parse(&text.replace("lidar_topic", "lidar = \"hdl99\"\nlidar_topic"))
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("source.lidar") && e.to_string().contains("vlp16"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -8,6 +8,7 @@
 //! [`detector`] and [`roi`] map loading are here too.
 
 pub mod agent;
+pub mod bag_source;
 pub mod config;
 pub mod detector;
 pub mod pipeline;

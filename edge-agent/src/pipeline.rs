@@ -92,17 +92,65 @@ impl NodePipeline {
             None => learn_roi(site, &rig, config.roi_learn_frames, seed)
                 .map_err(|e| PipelineError::Roi(e.to_string()))?,
         };
-        Ok(Self {
+        Ok(Self::from_parts(
+            rig.geometry.clone(),
+            rig.lidar_to_map,
+            roi,
+            site.nodes[node].cameras(),
+            epoch_unix_ns,
+            config,
+        ))
+    }
+
+    /// A pipeline from its parts: the sensor geometry and pose, the ROI and
+    /// the calibrated cameras (as a bag's tf and CameraInfo give them).
+    #[must_use]
+    pub fn from_parts(
+        geometry: corridor_perception::geometry::LidarGeometry,
+        lidar_to_map: corridor_perception::geometry::Iso3,
+        roi: corridor_perception::roi::Roi,
+        cameras: Vec<corridor_perception::camera::Camera>,
+        epoch_unix_ns: i64,
+        config: &PerceptionSection,
+    ) -> Self {
+        Self {
             local: LocalPipeline {
-                geometry: rig.geometry.clone(),
-                lidar_to_map: rig.lidar_to_map,
+                geometry,
+                lidar_to_map,
                 roi,
                 config: config.local,
             },
-            cameras: site.nodes[node].cameras(),
+            cameras,
             tracker: Tracker::new(config.tracker),
             epoch_unix_ns,
-        })
+        }
+    }
+
+    /// The pipeline of a bag's node: its ROI from `perception.roi_map` or
+    /// learned from the bag's first scans.
+    ///
+    /// # Errors
+    /// An unreadable ROI map, or no points to learn one from.
+    pub fn for_bag(
+        bag: &crate::bag_source::BagReplay,
+        epoch_unix_ns: i64,
+        config: &PerceptionSection,
+    ) -> Result<Self, PipelineError> {
+        let roi = match &config.roi_map {
+            Some(yaml) => corridor_perception::roi::Roi {
+                grid: crate::roi::load_map(yaml).map_err(|e| PipelineError::Roi(e.to_string()))?,
+                band: corridor_perception::roi::HeightBand::default(),
+            },
+            None => bag.learned_roi().map_err(PipelineError::Roi)?,
+        };
+        Ok(Self::from_parts(
+            bag.geometry.clone(),
+            bag.lidar_to_map,
+            roi,
+            bag.cameras.clone(),
+            epoch_unix_ns,
+            config,
+        ))
     }
 
     /// The pipeline of the simulated node (see [`Self::for_site`]).

@@ -122,6 +122,23 @@ impl SimSource {
     }
 }
 
+/// Recorded frames, decoded on a reader thread a few frames ahead.
+#[derive(Debug)]
+pub struct FrameStream(std::sync::mpsc::Receiver<NodeFrame>);
+
+impl FrameStream {
+    #[must_use]
+    pub fn new(frames: std::sync::mpsc::Receiver<NodeFrame>) -> Self {
+        Self(frames)
+    }
+
+    /// The next recorded frame (recording stamps); `None` at the end.
+    #[must_use]
+    pub fn next_frame(&self) -> Option<NodeFrame> {
+        self.0.recv().ok()
+    }
+}
+
 /// A recording's frames for one node, decoded on a reader thread a few
 /// frames ahead.
 #[derive(Debug)]
@@ -129,7 +146,7 @@ pub struct ReplaySource {
     site: Site,
     node: usize,
     seed: u64,
-    frames: std::sync::mpsc::Receiver<NodeFrame>,
+    pub frames: FrameStream,
     /// First and last capture instant of the recording (recording clock).
     pub span_unix_ns: (i64, i64),
     /// The recording's frame rate (its metadata).
@@ -207,7 +224,7 @@ impl ReplaySource {
             site,
             node,
             seed,
-            frames,
+            frames: FrameStream(frames),
             span_unix_ns,
             rate_hz,
         })
@@ -216,7 +233,7 @@ impl ReplaySource {
     /// The next recorded frame (recording stamps); `None` at the end.
     #[must_use]
     pub fn next_frame(&self) -> Option<NodeFrame> {
-        self.frames.recv().ok()
+        self.frames.next_frame()
     }
 
     #[must_use]

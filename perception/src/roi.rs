@@ -76,6 +76,20 @@ impl RoiGrid {
     /// (returns on walls scatter with range noise). Everything else inside
     /// `min..max` may hold objects.
     ///
+    /// [`Self::learn`] with corridor's defaults: 0.1 m cells, background
+    /// where hit in ≥ 20 % of the frames, dilated by one cell.
+    ///
+    /// # Errors
+    /// As [`Self::learn`].
+    pub fn learn_background<'a>(
+        frames: impl IntoIterator<Item = &'a [Vec3]>,
+        min: Vec2,
+        max: Vec2,
+        band: HeightBand,
+    ) -> Result<Self, RoiError> {
+        Self::learn(frames, min, max, 0.1, band, 0.2, 1)
+    }
+
     /// # Errors
     /// For a bad resolution or bounds, or no frames.
     pub fn learn<'a>(

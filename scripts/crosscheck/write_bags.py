@@ -1,12 +1,13 @@
 """Writes simulator output as ROS bags with the `rosbags` library (a peer
 implementation of the formats), for corridor's bag reader to read back.
 
-Usage: write_bags.py INPUT.json OUT_DIR
+Usage: write_bags.py INPUT.json OUT_DIR [--only NAME[,NAME]]
 
 INPUT.json (written by tests/bags.rs from `corridor-sim` frames):
   {"node": "node_a", "lidar_frame": ..., "rings": R,
-   "frames": [{"stamp_ns", "x", "y", "z", "intensity", "ring", "time",
+   "frames": [{"stamp_ns", "points": "FILE",
                "boxes": [{"class_id", "label", "score", "box": [x0, y0, x1, y1]}]}],
+  FILE (beside INPUT.json): packed little-endian records x y z intensity (f32) ring (u16) time (f32, s)
    "camera": {"frame_id", "width", "height", "k", "d", "r", "p"},
    "tf_static": [{"parent", "child", "t": [x, y, z], "q": [x, y, z, w]}]}
 
@@ -240,29 +241,44 @@ def write_all(inp, add, ser, ros1, layout, det_kind, ts):
     return out
 
 
+POINT = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4"), ("ring", "<u2"), ("time", "<f4")])
+
+
 def main():
-    inp = json.loads(Path(sys.argv[1]).read_text())
+    src = Path(sys.argv[1])
+    inp = json.loads(src.read_text())
+    for fr in inp["frames"]:
+        arr = np.fromfile(src.parent / fr["points"], dtype=POINT)
+        for k in POINT.names:
+            fr[k] = arr[k]
+    only = None
+    if len(sys.argv) > 4 and sys.argv[3] == "--only":
+        only = set(sys.argv[4].split(","))
     out_dir = Path(sys.argv[2])
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {}
 
+    want = lambda name: only is None or name in only
     ts1 = store(Stores.ROS1_NOETIC, VISION_ROS1)
     path = out_dir / "ros1.bag"
-    if path.exists():
+    if want("ros1.bag") and path.exists():
         path.unlink()
-    w = Writer1(path)
-    w.set_compression(Writer1.CompressionFormat.LZ4)  # chunks compressed, as `rosbag record --lz4`
-    w.open()
-    msgs = write_all(inp, lambda t, ty: w.add_connection(t, ty, typestore=ts1), ts1.serialize_ros1,
-                     True, "velodyne", "ros1", ts1)
-    for c, t, d in msgs:
-        w.write(c, t, d)
-    w.close()
-    summary["ros1.bag"] = len(msgs)
+    if want("ros1.bag"):
+        w = Writer1(path)
+        w.set_compression(Writer1.CompressionFormat.LZ4)  # chunks compressed, as `rosbag record --lz4`
+        w.open()
+        msgs = write_all(inp, lambda t, ty: w.add_connection(t, ty, typestore=ts1), ts1.serialize_ros1,
+                         True, "velodyne", "ros1", ts1)
+        for c, t, d in msgs:
+            w.write(c, t, d)
+        w.close()
+        summary["ros1.bag"] = len(msgs)
 
     ts2 = store(Stores.ROS2_HUMBLE, {**VISION_ROS2, **JSK_ROS2})
     for name, plugin, layout, det in [("ros2_mcap", StoragePlugin.MCAP, "ouster", "ros2"),
                                       ("ros2_sqlite3", StoragePlugin.SQLITE3, "xyz64be", "jsk")]:
+        if not want(name):
+            continue
         path = out_dir / name
         if path.exists():
             shutil.rmtree(path)
@@ -274,6 +290,9 @@ def main():
         summary[name] = len(msgs)
 
     humble = out_dir / "ros2_humble_sqlite3"
+    if not (want("ros2_humble_sqlite3") and "ros2_sqlite3" in summary):
+        print(json.dumps(summary))
+        return
     if humble.exists():
         shutil.rmtree(humble)
     shutil.copytree(out_dir / "ros2_sqlite3", humble)

@@ -12,5 +12,6 @@ pub mod decode;
 pub mod msgdef;
 pub mod msgs;
 pub mod scan;
+pub mod tf;
 
 pub use bag::{Bag, BagError, BagInfo, Connection, Format};

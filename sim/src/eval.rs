@@ -72,14 +72,11 @@ pub fn learn_roi(
         (a.min(y), b.max(y))
     });
     let band = HeightBand::default();
-    let grid = RoiGrid::learn(
+    let grid = RoiGrid::learn_background(
         scans.iter().map(Vec::as_slice),
         Vec2::new(min_x - 0.5, min_y - 0.5),
         Vec2::new(max_x + 0.5, max_y + 0.5),
-        0.1,
         band,
-        0.2,
-        1,
     )?;
     Ok(Roi { grid, band })
 }

@@ -1,0 +1,444 @@
+//! A node's frames from a ROS bag: PointCloud2 scans put into corridor's
+//! ring conventions, cameras calibrated from CameraInfo and placed by tf,
+//! 2D detections matched to each scan by stamp.
+//!
+//! Opening reads the bag once for everything but the scans (tf, camera
+//! info, detections: small) and the first scans (for a learned ROI); a
+//! reader thread then decodes the scans a few frames ahead, like the MCAP
+//! replay.
+
+use std::collections::HashMap;
+use std::ops::ControlFlow;
+use std::sync::Arc;
+
+use corridor_perception::camera::{Camera, Intrinsics};
+use corridor_perception::geometry::{Iso3, LidarGeometry, Vec2, Vec3};
+use corridor_perception::roi::{HeightBand, Roi, RoiGrid};
+use corridor_sensor_io::msgs::{self, CameraInfo, Detections, KnownType, PointCloud2};
+use corridor_sensor_io::tf::TfTree;
+use corridor_sensor_io::{Bag, Connection, scan};
+use corridor_sim::detector::{BoxClass, SimDetection};
+use corridor_sim::lidar::LidarPoint;
+use corridor_sim::render::{CameraFrame, NodeFrame};
+
+use crate::config::{BagSource as BagConfig, ClassMap};
+use crate::source::{FrameStream, SourceError};
+
+/// Detections of one camera, by stamp.
+type Shots = Vec<(i64, Vec<SimDetection>)>;
+
+/// A bag opened for one node.
+#[derive(Debug)]
+pub struct BagReplay {
+    pub geometry: LidarGeometry,
+    /// The LiDAR's pose in the map frame (from tf at the first scan).
+    pub lidar_to_map: Iso3,
+    pub cameras: Vec<Camera>,
+    /// The first scans in the map frame (for a learned ROI).
+    pub first_scans_map: Vec<Vec<Vec3>>,
+    pub frames: FrameStream,
+    /// First and last scan stamp.
+    pub span_unix_ns: (i64, i64),
+    /// The scans' mean rate.
+    pub rate_hz: f64,
+    /// Detector boxes whose label no class maps to (ignored).
+    pub unmapped_boxes: u64,
+}
+
+fn class_of(classes: &ClassMap, label: &str) -> Option<BoxClass> {
+    let has = |v: &[String]| v.iter().any(|l| l == label);
+    if has(&classes.person) {
+        Some(BoxClass::Person)
+    } else if has(&classes.foot) {
+        Some(BoxClass::Foot)
+    } else if has(&classes.bed) {
+        Some(BoxClass::Bed)
+    } else if has(&classes.robot) {
+        Some(BoxClass::Robot)
+    } else {
+        None
+    }
+}
+
+/// A scan in corridor's conventions as the pipeline takes it.
+fn lidar_points(cloud: &PointCloud2, geometry: &LidarGeometry) -> Result<Vec<LidarPoint>, String> {
+    let pts = cloud.points().map_err(|e| e.to_string())?;
+    let scan = scan::to_scan(&pts, geometry).map_err(|e| e.to_string())?;
+    Ok(scan
+        .points
+        .iter()
+        .map(|p| LidarPoint {
+            x_m: p.x_m,
+            y_m: p.y_m,
+            z_m: p.z_m,
+            intensity: p.intensity,
+            ring: p.ring,
+            azimuth_rad: p.azimuth_rad,
+            range_m: p.range_m,
+            ground_truth_id: 0,
+        })
+        .collect())
+}
+
+/// The shot of `shots` nearest `t_ns`, within `tolerance_ns`.
+fn nearest(shots: &Shots, t_ns: i64, tolerance_ns: i64) -> Option<&(i64, Vec<SimDetection>)> {
+    let i = shots.partition_point(|(t, _)| *t < t_ns);
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|j| shots.get(j))
+        .filter(|(t, _)| t.abs_diff(t_ns) <= tolerance_ns.unsigned_abs())
+        .min_by_key(|(t, _)| t.abs_diff(t_ns))
+}
+
+impl BagReplay {
+    /// Opens the bag and starts decoding scans; `learn_frames` scans are
+    /// kept for a learned ROI.
+    ///
+    /// # Errors
+    /// Unreadable bag, missing topics, a LiDAR or camera frame tf cannot
+    /// place in `map_frame`.
+    pub fn open(config: &BagConfig, node_id: &str, learn_frames: u64) -> Result<Self, SourceError> {
+        let display = config.path.display().to_string();
+        let err = |message: String| SourceError::Recording {
+            path: display.clone(),
+            message,
+        };
+        let geometry = LidarGeometry::preset(&config.lidar)
+            .ok_or_else(|| err(format!("unknown LiDAR model {}", config.lidar)))?;
+        let bag = Bag::open(&config.path).map_err(|e| err(e.to_string()))?;
+        let topic_list = |ty: KnownType| {
+            bag.connections
+                .iter()
+                .filter(|c| KnownType::of(&c.msgtype) == Some(ty))
+                .map(|c| c.topic.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        if !bag
+            .on_topic(&config.lidar_topic)
+            .any(|c| KnownType::of(&c.msgtype) == Some(KnownType::PointCloud2))
+        {
+            return Err(err(format!(
+                "no sensor_msgs/PointCloud2 on {} (PointCloud2 topics: {})",
+                config.lidar_topic,
+                topic_list(KnownType::PointCloud2)
+            )));
+        }
+        for cam in &config.cameras {
+            for (topic, what) in [
+                (&cam.info_topic, "camera info"),
+                (&cam.detections_topic, "detections"),
+            ] {
+                if bag.on_topic(topic).next().is_none() {
+                    return Err(err(format!("no {what} topic {topic} in the bag")));
+                }
+            }
+        }
+
+        // Pass 1: everything but the scans after the first `learn_frames`.
+        let mut tree = TfTree::default();
+        let mut infos: HashMap<String, CameraInfo> = HashMap::new();
+        let mut shots: HashMap<String, Shots> = HashMap::new();
+        let mut first_clouds: Vec<PointCloud2> = Vec::new();
+        let mut scan_stamps: Vec<i64> = Vec::new();
+        let mut unmapped_boxes = 0_u64;
+        let mut failure: Option<String> = None;
+        let is_lidar = |c: &Connection| c.topic == config.lidar_topic;
+        bag.for_each(
+            |_| true,
+            |conn, _log_ns, data| {
+                let kind = KnownType::of(&conn.msgtype);
+                let wanted_topic = conn.topic == "/tf"
+                    || conn.topic == "/tf_static"
+                    || is_lidar(conn)
+                    || config
+                        .cameras
+                        .iter()
+                        .any(|c| c.info_topic == conn.topic || c.detections_topic == conn.topic);
+                if !wanted_topic || kind.is_none() {
+                    return ControlFlow::Continue(());
+                }
+                if is_lidar(conn) && first_clouds.len() as u64 >= learn_frames {
+                    // Only the stamp: the header comes first, so decode it all
+                    // only for the scans kept.
+                    if let Ok(m) = Bag::decode(conn, data)
+                        && let Ok(c) = PointCloud2::from_message(&m)
+                    {
+                        scan_stamps.push(c.header.stamp_ns);
+                    }
+                    return ControlFlow::Continue(());
+                }
+                let r: Result<(), String> = (|| {
+                    let m = Bag::decode(conn, data).map_err(|e| e.to_string())?;
+                    match kind {
+                        Some(KnownType::Tf) => {
+                            let t = msgs::transforms(&m).map_err(|e| e.to_string())?;
+                            tree.add(&t, conn.topic == "/tf_static")
+                                .map_err(|e| e.to_string())?;
+                        }
+                        Some(KnownType::PointCloud2) => {
+                            let c = PointCloud2::from_message(&m).map_err(|e| e.to_string())?;
+                            scan_stamps.push(c.header.stamp_ns);
+                            first_clouds.push(c);
+                        }
+                        Some(KnownType::CameraInfo) if !infos.contains_key(&conn.topic) => {
+                            let c = CameraInfo::from_message(&m).map_err(|e| e.to_string())?;
+                            infos.insert(conn.topic.clone(), c);
+                        }
+                        Some(KnownType::CameraInfo) => {}
+                        Some(k @ (KnownType::Detection2DArray | KnownType::BoundingBoxArray)) => {
+                            let d = if k == KnownType::Detection2DArray {
+                                Detections::from_detection2d_array(&m)
+                            } else {
+                                Detections::from_bounding_box_array(&m)
+                            }
+                            .map_err(|e| e.to_string())?;
+                            let boxes = d
+                                .boxes
+                                .iter()
+                                .filter_map(|b| {
+                                    let class = class_of(&config.classes, &b.label);
+                                    if class.is_none() {
+                                        unmapped_boxes += 1;
+                                    }
+                                    Some(SimDetection {
+                                        class: class?,
+                                        score: b.score,
+                                        box_px: b.box_px,
+                                        ground_truth_id: 0,
+                                    })
+                                })
+                                .collect();
+                            shots
+                                .entry(conn.topic.clone())
+                                .or_default()
+                                .push((d.header.stamp_ns, boxes));
+                        }
+                        None => {}
+                    }
+                    Ok(())
+                })();
+                match r {
+                    Ok(()) => ControlFlow::Continue(()),
+                    Err(e) => {
+                        failure = Some(format!("{}: {e}", conn.topic));
+                        ControlFlow::Break(())
+                    }
+                }
+            },
+        )
+        .map_err(|e| err(e.to_string()))?;
+        if let Some(f) = failure {
+            return Err(err(f));
+        }
+        let Some(first) = first_clouds.first() else {
+            return Err(err(format!("no scans on {}", config.lidar_topic)));
+        };
+        let t0 = first.header.stamp_ns;
+        let lidar_to_map = tree
+            .lookup(&config.map_frame, &first.header.frame_id, t0)
+            .map_err(|e| err(format!("placing the LiDAR: {e}")))?;
+        let cameras = config
+            .cameras
+            .iter()
+            .map(|c| {
+                let info = infos
+                    .get(&c.info_topic)
+                    .ok_or_else(|| err(format!("no CameraInfo on {}", c.info_topic)))?;
+                let optical_to_map = tree
+                    .lookup(&config.map_frame, &info.header.frame_id, t0)
+                    .map_err(|e| err(format!("placing camera {}: {e}", info.header.frame_id)))?;
+                Ok(Camera {
+                    id: info.header.frame_id.clone(),
+                    intrinsics: Intrinsics {
+                        width_px: info.width,
+                        height_px: info.height,
+                        fx_px: info.k[0],
+                        fy_px: info.k[4],
+                        cx_px: info.k[2],
+                        cy_px: info.k[5],
+                    },
+                    optical_to_map,
+                })
+            })
+            .collect::<Result<Vec<_>, SourceError>>()?;
+        let mut first_scans_map = Vec::new();
+        for c in &first_clouds {
+            let pts = lidar_points(c, &geometry)
+                .map_err(|e| err(format!("{}: {e}", config.lidar_topic)))?;
+            first_scans_map.push(
+                pts.iter()
+                    .map(|p| {
+                        lidar_to_map.apply(Vec3::new(
+                            f64::from(p.x_m),
+                            f64::from(p.y_m),
+                            f64::from(p.z_m),
+                        ))
+                    })
+                    .collect(),
+            );
+        }
+        let span_unix_ns = (
+            scan_stamps.iter().copied().min().unwrap_or(t0),
+            scan_stamps.iter().copied().max().unwrap_or(t0),
+        );
+        let rate_hz = if scan_stamps.len() >= 2 && span_unix_ns.1 > span_unix_ns.0 {
+            (scan_stamps.len() - 1) as f64 / ((span_unix_ns.1 - span_unix_ns.0) as f64 * 1e-9)
+        } else {
+            geometry.rate_hz
+        };
+
+        // Pass 2 (on a thread): the scans, with each camera's nearest shot.
+        let tolerance_ns = (0.5e9 / rate_hz) as i64;
+        let camera_shots: Arc<Vec<(String, Shots)>> = Arc::new(
+            config
+                .cameras
+                .iter()
+                .zip(&cameras)
+                .map(|(c, cam)| {
+                    let mut s = shots.remove(&c.detections_topic).unwrap_or_default();
+                    s.sort_by_key(|(t, _)| *t);
+                    (cam.id.clone(), s)
+                })
+                .collect(),
+        );
+        let (tx, rx) = std::sync::mpsc::sync_channel(4);
+        let looped = config.looped && !config.as_fast_as_possible;
+        let (path, topic, node) = (
+            config.path.clone(),
+            config.lidar_topic.clone(),
+            node_id.to_owned(),
+        );
+        let g = geometry.clone();
+        std::thread::Builder::new()
+            .name(format!("bag-{node}"))
+            .spawn(move || {
+                let bag = match Bag::open(&path) {
+                    Ok(b) => b,
+                    Err(e) => return tracing::error!(node = %node, "bag replay stopped: {e}"),
+                };
+                loop {
+                    let mut open = true;
+                    let r = bag.for_each(
+                        |c| c.topic == topic,
+                        |conn, _, data| {
+                            let frame = Bag::decode(conn, data)
+                                .map_err(|e| e.to_string())
+                                .and_then(|m| {
+                                    PointCloud2::from_message(&m).map_err(|e| e.to_string())
+                                })
+                                .and_then(|c| {
+                                    let points = lidar_points(&c, &g)?;
+                                    Ok((c.header.stamp_ns, points))
+                                });
+                            let (t, points) = match frame {
+                                Ok(f) => f,
+                                Err(e) => {
+                                    tracing::warn!(node = %node, "{topic}: scan skipped: {e}");
+                                    return ControlFlow::Continue(());
+                                }
+                            };
+                            let cameras = camera_shots
+                                .iter()
+                                .map(|(id, s)| {
+                                    let (at, detections) = nearest(s, t, tolerance_ns)
+                                        .map_or((t, Vec::new()), |(at, d)| (*at, d.clone()));
+                                    CameraFrame {
+                                        camera_id: id.clone(),
+                                        capture_unix_ns: at,
+                                        detections,
+                                    }
+                                })
+                                .collect();
+                            open = tx
+                                .send(NodeFrame {
+                                    node_id: node.clone(),
+                                    capture_unix_ns: t,
+                                    points,
+                                    cameras,
+                                })
+                                .is_ok();
+                            if open {
+                                ControlFlow::Continue(())
+                            } else {
+                                ControlFlow::Break(())
+                            }
+                        },
+                    );
+                    if let Err(e) = r {
+                        return tracing::error!(node = %node, "bag replay stopped: {e}");
+                    }
+                    if !(open && looped) {
+                        return;
+                    }
+                }
+            })
+            .map_err(|e| err(e.to_string()))?;
+        Ok(Self {
+            geometry,
+            lidar_to_map,
+            cameras,
+            first_scans_map,
+            frames: FrameStream::new(rx),
+            span_unix_ns,
+            rate_hz,
+            unmapped_boxes,
+        })
+    }
+
+    /// The ROI learned from the first scans: cells hit in most of them are
+    /// background. Use a map file (`perception.roi_map`) where people may
+    /// stand still while those scans were taken.
+    ///
+    /// # Errors
+    /// When the scans hold no points.
+    pub fn learned_roi(&self) -> Result<Roi, String> {
+        let all = self.first_scans_map.iter().flatten();
+        let (mut lo, mut hi) = (
+            Vec2::new(f64::INFINITY, f64::INFINITY),
+            Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+        );
+        for p in all {
+            lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
+            hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
+        }
+        if !(lo.x.is_finite() && hi.x.is_finite()) {
+            return Err("the first scans hold no points".into());
+        }
+        let band = HeightBand::default();
+        let grid = RoiGrid::learn_background(
+            self.first_scans_map.iter().map(Vec::as_slice),
+            Vec2::new(lo.x - 0.5, lo.y - 0.5),
+            Vec2::new(hi.x + 0.5, hi.y + 0.5),
+            band,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(Roi { grid, band })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shots_match_the_nearest_stamp_within_tolerance() {
+        let shots: Shots = vec![(100, vec![]), (200, vec![]), (300, vec![])];
+        assert_eq!(nearest(&shots, 190, 50).map(|s| s.0), Some(200));
+        assert_eq!(nearest(&shots, 260, 50).map(|s| s.0), Some(300));
+        assert_eq!(nearest(&shots, 100, 0).map(|s| s.0), Some(100));
+        assert_eq!(nearest(&shots, 450, 100).map(|s| s.0), None);
+        assert_eq!(nearest(&Vec::new(), 0, 100).map(|s| s.0), None);
+    }
+
+    #[test]
+    fn labels_map_to_classes_or_nothing() {
+        let mut m = ClassMap::default();
+        assert_eq!(class_of(&m, "person"), Some(BoxClass::Person));
+        assert_eq!(class_of(&m, "0"), None);
+        m.person.push("0".into());
+        assert_eq!(class_of(&m, "0"), Some(BoxClass::Person));
+        assert_eq!(class_of(&m, "bed"), Some(BoxClass::Bed));
+    }
+}
