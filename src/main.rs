@@ -352,6 +352,34 @@ struct EvalArgs {
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
+    #[command(flatten)]
+    bag: BagEvalArgs,
+}
+
+/// Table II on a labelled recording instead of the simulator.
+#[derive(Debug, clap::Args)]
+struct BagEvalArgs {
+    /// A ROS bag (file or rosbag2 directory) to evaluate on.
+    #[arg(long, requires_all = ["node_config", "labels"])]
+    bag: Option<PathBuf>,
+    /// The node's `corridor edge` config with a `[source] kind = "bag"`
+    /// section: topics, LiDAR model, cameras, classes, `[perception]`
+    /// (its `path` is replaced by `--bag`).
+    #[arg(long)]
+    node_config: Option<PathBuf>,
+    /// Ground truth: a `frame,id,x,y` CSV (as `corridor metrics`) or a CVAT
+    /// XML export of BEV boxes (frame = scan index in the bag).
+    #[arg(long)]
+    labels: Option<PathBuf>,
+    /// CVAT only: metres per BEV pixel.
+    #[arg(long)]
+    bev_resolution_m: Option<f64>,
+    /// CVAT only: map position of the BEV image's lower-left corner, `x,y`.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    bev_origin_m: Option<Vec<f64>>,
+    /// CVAT only: the labels to evaluate (default: all).
+    #[arg(long, value_delimiter = ',')]
+    label_classes: Option<Vec<String>>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -519,6 +547,64 @@ fn init_logging_quiet() {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .try_init();
+}
+
+/// `corridor eval local --bag`: the node config's bag source, the labels
+/// read by their extension (`.csv` or CVAT `.xml`).
+#[allow(clippy::too_many_arguments)]
+fn eval_on_bag(
+    bag: &std::path::Path,
+    node_config: &std::path::Path,
+    labels: &std::path::Path,
+    bev_resolution_m: Option<f64>,
+    bev_origin_m: Option<&[f64]>,
+    label_classes: Option<&[String]>,
+    gate_m: f64,
+    quiet: bool,
+) -> anyhow::Result<Vec<corridor_sim::eval::LocalRow>> {
+    use corridor_edge_agent::config::{EdgeConfig, SourceConfig};
+    use corridor_sensor_io::labels;
+    let config = EdgeConfig::load(node_config)?;
+    let SourceConfig::Bag(mut source) = config.source else {
+        anyhow::bail!(
+            "{}: [source] must be kind = \"bag\" (topics, LiDAR model, cameras)",
+            node_config.display()
+        );
+    };
+    source.path = bag.to_owned();
+    let text =
+        std::fs::read_to_string(labels).with_context(|| format!("reading {}", labels.display()))?;
+    let table = if labels.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) {
+        let (Some(resolution_m), Some(&[x, y])) = (bev_resolution_m, bev_origin_m) else {
+            anyhow::bail!("CVAT labels need --bev-resolution-m and --bev-origin-m X,Y (where the BEV images lie in map)");
+        };
+        let bev = labels::BevGeometry {
+            resolution_m,
+            origin_x_m: x,
+            origin_y_m: y,
+        };
+        labels::from_cvat(&text, &bev, |c| label_classes.is_none_or(|k| k.iter().any(|w| w == c)))
+    } else {
+        labels::from_csv(&text)
+    }
+    .with_context(|| format!("in {}", labels.display()))?;
+    let bar = progress_bar(
+        quiet,
+        table.keys().next_back().map_or(0, |l| l + 1),
+        "scans",
+    )?;
+    let rows = corridor_edge_agent::eval_bag::eval_bag(
+        &source,
+        &config.node.id,
+        &config.perception,
+        &table,
+        gate_m,
+        |k| {
+            bar.set_position(k);
+        },
+    )?;
+    bar.finish_and_clear();
+    Ok(rows)
 }
 
 fn run_edge(args: EdgeArgs) -> anyhow::Result<()> {
@@ -892,12 +978,44 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             ExitCode::SUCCESS
         }
         Command::Eval(EvalCommand::Local(EvalArgs {
+            gate,
+            json,
+            quiet,
+            bag:
+                BagEvalArgs {
+                    bag: Some(bag),
+                    node_config: Some(node_config),
+                    labels: Some(labels),
+                    bev_resolution_m,
+                    bev_origin_m,
+                    label_classes,
+                },
+            ..
+        })) => {
+            let rows = eval_on_bag(
+                &bag,
+                &node_config,
+                &labels,
+                bev_resolution_m,
+                bev_origin_m.as_deref(),
+                label_classes.as_deref(),
+                gate,
+                quiet,
+            )?;
+            print!("{}", corridor_sim::eval::render_local_table(&rows));
+            if let Some(path) = json {
+                write_json(&path, &serde_json::json!({ "rows": rows }))?;
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Eval(EvalCommand::Local(EvalArgs {
             scenario,
             frames,
             seed,
             gate,
             json,
             quiet,
+            ..
         })) => {
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
@@ -937,8 +1055,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     gate,
                     json,
                     quiet,
+                    bag,
                 },
         }) => {
+            anyhow::ensure!(
+                bag.bag.is_none(),
+                "eval delay runs on the simulator only for now; a recording's Table III needs every node's bag (eval local --bag scores one node)"
+            );
             anyhow::ensure!(
                 delay_ms
                     .iter()

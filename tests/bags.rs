@@ -690,3 +690,148 @@ bed = ["2"]
     );
     server.shutdown().await.unwrap();
 }
+
+/// Table II on a recording: `corridor eval local --bag … --labels …` on a
+/// bag of simulator frames, labelled with the simulator's visible ground
+/// truth as a `corridor metrics` CSV and as a CVAT video export of BEV
+/// boxes, scores every method exactly as the simulator's own evaluation of
+/// the same frames does.
+#[test]
+fn eval_local_on_a_labelled_bag_scores_as_the_simulator() {
+    use corridor_sensor_io::labels::{self, BevGeometry, Labels};
+    let Some(python) = common::python() else {
+        return;
+    };
+    const N: u64 = 40;
+    let dir = tempfile::tempdir().unwrap();
+    let (w, out) = simulated_bag(&python, dir.path(), N, "ros2_mcap");
+    let site = &w.renderer.scene.site;
+    let node = &site.nodes[NODE];
+    let rig = corridor_sim::lidar::LidarRig::new(site, node);
+    let roi = corridor_sim::eval::learn_roi(site, &rig, 10, 3).unwrap();
+    std::fs::write(dir.path().join("roi.pgm"), roi.grid.to_pgm()).unwrap();
+    std::fs::write(dir.path().join("roi.yaml"), roi.grid.to_yaml("roi.pgm")).unwrap();
+
+    // Labels: what the node can see, frame by frame.
+    let mut table = Labels::new();
+    let mut csv = String::from("frame,id,x,y\n");
+    for (k, f) in w.frames.iter().enumerate() {
+        let gt =
+            corridor_sim::eval::visible_ground_truth(&w.renderer, &roi, &rig, &f.points, k as u64);
+        for l in &gt {
+            csv += &format!("{k},{},{},{}\n", l.id, l.x_m, l.y_m);
+        }
+        if !gt.is_empty() {
+            table.insert(k as u64, gt);
+        }
+    }
+    assert!(table.len() as u64 > N / 2, "people in view");
+    std::fs::write(dir.path().join("labels.csv"), &csv).unwrap();
+    let bev = BevGeometry {
+        resolution_m: 0.04,
+        origin_x_m: -2.0,
+        origin_y_m: -3.0,
+    };
+    std::fs::write(
+        dir.path().join("labels.xml"),
+        labels::to_cvat_video(&table, &bev, 1000, 600, "person", 0.6, 25.0),
+    )
+    .unwrap();
+
+    // The simulator's scoring of the same frames, same ROI, same camera.
+    let (first, last) = (
+        *table.keys().next().unwrap(),
+        *table.keys().next_back().unwrap(),
+    );
+    let period_s = 1.0 / node.lidar_geometry().rate_hz;
+    let frames = w.frames.iter().enumerate().map(|(k, f)| {
+        let k = k as u64;
+        let mut f = f.clone();
+        f.cameras.truncate(1);
+        let gt = (first..=last)
+            .contains(&k)
+            .then(|| table.get(&k).cloned().unwrap_or_default());
+        (k, k as f64 * period_s, f, gt)
+    });
+    let reference = corridor_sim::eval::eval_node_frames(
+        &rig.geometry,
+        rig.lidar_to_map,
+        &roi,
+        &w.renderer.cameras(NODE)[..1],
+        frames,
+        0.5,
+    );
+
+    let node_toml = format!(
+        "[node]\nid = \"{id}\"\ntoken = \"token-of-node-a\"\n[source]\nkind = \"bag\"\npath = \"unused\"\nlidar_topic = \"/{id}/lidar/points\"\nlidar = \"{lidar}\"\n[[source.cameras]]\ninfo_topic = \"/{id}/cam0/camera_info\"\ndetections_topic = \"/{id}/cam0/detections\"\n[perception]\nroi_map = \"{roi}\"\n",
+        id = node.id,
+        lidar = node.lidar,
+        roi = dir.path().join("roi.yaml").display(),
+    );
+    std::fs::write(dir.path().join("node.toml"), node_toml).unwrap();
+    let run = |labels: &str, extra: &[&str]| -> Vec<Value> {
+        let json = dir.path().join(format!("{labels}.json"));
+        let mut args: Vec<std::ffi::OsString> =
+            ["eval", "local", "-q", "--bag"].map(Into::into).to_vec();
+        args.push(out.join("ros2_mcap").into());
+        args.extend(["--node-config".into(), dir.path().join("node.toml").into()]);
+        args.extend([
+            "--labels".into(),
+            dir.path().join(labels).into(),
+            "--json".into(),
+            json.clone().into(),
+        ]);
+        args.extend(extra.iter().map(Into::into));
+        let args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsString::as_os_str).collect();
+        let text = String::from_utf8(common::run_ok(&args).stdout).unwrap();
+        assert!(
+            text.contains("scan-pattern") || text.contains("DBSCAN"),
+            "{text}"
+        );
+        let v: Value = serde_json::from_slice(&std::fs::read(json).unwrap()).unwrap();
+        v["rows"].as_array().unwrap().clone()
+    };
+    let from_csv = run("labels.csv", &[]);
+    let from_cvat = run(
+        "labels.xml",
+        &["--bev-resolution-m", "0.04", "--bev-origin-m", "-2,-3"],
+    );
+    assert_eq!(from_csv.len(), reference.len());
+    for ((method, want), (a, b)) in reference.iter().zip(from_csv.iter().zip(&from_cvat)) {
+        assert_eq!(a["method"].as_str(), Some(*method));
+        for (key, v) in [
+            ("precision", want.precision),
+            ("recall", want.recall),
+            ("avg_de_m", want.avg_de_m),
+            ("mota", want.mota),
+            ("idf1", want.idf1),
+        ] {
+            let (x, y) = (a[key].as_f64().unwrap(), b[key].as_f64().unwrap());
+            assert!(
+                (x - v).abs() < 1e-9,
+                "{method} {key}: bag+CSV {x} vs simulator {v}"
+            );
+            assert!(
+                (y - v).abs() < 1e-6,
+                "{method} {key}: bag+CVAT {y} vs simulator {v}"
+            );
+        }
+    }
+    assert!(
+        reference.iter().any(|(_, s)| s.recall > 0.5),
+        "{reference:?}"
+    );
+    // CVAT without its geometry is refused with what is missing.
+    let mut bad = common::corridor();
+    let bad = bad
+        .args(["eval", "local", "-q", "--bag"])
+        .arg(out.join("ros2_mcap"))
+        .arg("--node-config")
+        .arg(dir.path().join("node.toml"))
+        .arg("--labels")
+        .arg(dir.path().join("labels.xml"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--bev-resolution-m"));
+}

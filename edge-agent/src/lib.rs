@@ -11,6 +11,7 @@ pub mod agent;
 pub mod bag_source;
 pub mod config;
 pub mod detector;
+pub mod eval_bag;
 pub mod pipeline;
 pub mod roi;
 pub mod source;

@@ -9,6 +9,7 @@
 pub mod bag;
 pub mod builtin;
 pub mod decode;
+pub mod labels;
 pub mod lidar;
 pub mod msgdef;
 pub mod msgs;

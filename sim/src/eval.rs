@@ -123,7 +123,6 @@ pub fn eval_local(
     gate_m: f64,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<LocalRow>, ScenarioError> {
-    let methods = table2_methods();
     let mut rows = Vec::new();
     let total = scenarios.len() * site.nodes.len();
     let mut done = 0;
@@ -133,50 +132,25 @@ pub fn eval_local(
         for (n, node) in site.nodes.iter().enumerate() {
             let rig = renderer.rig(n);
             let roi = learn_roi(site, rig, 10, seed).expect("site walls bound the grid");
-            let pipelines: Vec<LocalPipeline> = methods
-                .iter()
-                .map(|(_, config)| LocalPipeline {
-                    geometry: rig.geometry.clone(),
-                    lidar_to_map: rig.lidar_to_map,
-                    roi: roi.clone(),
-                    config: *config,
-                })
-                .collect();
-            let mut accs: Vec<MotAccumulator> = methods
-                .iter()
-                .map(|_| MotAccumulator::new(gate_m).expect("valid gate"))
-                .collect();
             let cameras = node.cameras();
-            let mut trackers: Vec<Tracker> = methods
-                .iter()
-                .map(|_| Tracker::new(TrackerConfig::default()))
-                .collect();
-            for k in 0..frames {
+            let frames = (0..frames).map(|k| {
                 let nf = renderer.node_frame(n, k);
-                let points: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
                 let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
-                let time_s = renderer.time_s(k);
-                for ((pipe, acc), tracker) in pipelines.iter().zip(&mut accs).zip(&mut trackers) {
-                    let out = pipe.process(&points);
-                    let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
-                    tracker.step(time_s, &meas);
-                    let hyp: Vec<Labeled> = tracker
-                        .reported()
-                        .map(|t| Labeled {
-                            id: t.id,
-                            x_m: t.state[0],
-                            y_m: t.state[1],
-                        })
-                        .collect();
-                    acc.update(k, &gt, &hyp).expect("ids unique and finite");
-                }
-            }
-            for ((method, _), acc) in methods.iter().zip(&accs) {
-                let s = acc.summary();
+                (k, renderer.time_s(k), nf, Some(gt))
+            });
+            let scored = eval_node_frames(
+                &rig.geometry,
+                rig.lidar_to_map,
+                &roi,
+                &cameras,
+                frames,
+                gate_m,
+            );
+            for (method, s) in scored {
                 rows.push(LocalRow {
                     scenario: name.clone(),
                     node: node.id.clone(),
-                    method: (*method).to_owned(),
+                    method: method.to_owned(),
                     precision: s.precision,
                     recall: s.recall,
                     avg_de_m: s.avg_de_m,
@@ -190,6 +164,65 @@ pub fn eval_local(
         }
     }
     Ok(rows)
+}
+
+/// One node's frames `(k, tracker time s, frame, ground truth)` through
+/// every Table II method; frames whose ground truth is `None` are tracked
+/// but not scored. Used by the simulated tables and by recordings with
+/// labels alike.
+///
+/// # Panics
+/// If `gate_m` is not a positive finite gate.
+pub fn eval_node_frames(
+    geometry: &corridor_perception::geometry::LidarGeometry,
+    lidar_to_map: corridor_perception::geometry::Iso3,
+    roi: &Roi,
+    cameras: &[corridor_perception::camera::Camera],
+    frames: impl IntoIterator<Item = (u64, f64, crate::render::NodeFrame, Option<Vec<Labeled>>)>,
+    gate_m: f64,
+) -> Vec<(&'static str, corridor_perception::metrics::Summary)> {
+    let methods = table2_methods();
+    let pipelines: Vec<LocalPipeline> = methods
+        .iter()
+        .map(|(_, config)| LocalPipeline {
+            geometry: geometry.clone(),
+            lidar_to_map,
+            roi: roi.clone(),
+            config: *config,
+        })
+        .collect();
+    let mut accs: Vec<MotAccumulator> = methods
+        .iter()
+        .map(|_| MotAccumulator::new(gate_m).expect("valid gate"))
+        .collect();
+    let mut trackers: Vec<Tracker> = methods
+        .iter()
+        .map(|_| Tracker::new(TrackerConfig::default()))
+        .collect();
+    for (k, time_s, nf, gt) in frames {
+        let points: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+        for ((pipe, acc), tracker) in pipelines.iter().zip(&mut accs).zip(&mut trackers) {
+            let out = pipe.process(&points);
+            let meas = measurements(cameras, &nf, &out.candidates, &pipe.config.large);
+            tracker.step(time_s, &meas);
+            if let Some(gt) = &gt {
+                let hyp: Vec<Labeled> = tracker
+                    .reported()
+                    .map(|t| Labeled {
+                        id: t.id,
+                        x_m: t.state[0],
+                        y_m: t.state[1],
+                    })
+                    .collect();
+                acc.update(k, gt, &hyp).expect("ids unique and finite");
+            }
+        }
+    }
+    methods
+        .iter()
+        .zip(&accs)
+        .map(|((method, _), acc)| (*method, acc.summary()))
+        .collect()
 }
 
 /// The tracker's measurements of a frame's candidates: the LiDAR shape's
@@ -280,7 +313,7 @@ fn returns_in_roi(
 
 /// Ground-truth objects with at least [`MIN_VISIBLE_RETURNS`] returns in the
 /// node's ROI.
-pub(crate) fn visible_ground_truth(
+pub fn visible_ground_truth(
     renderer: &Renderer,
     roi: &Roi,
     rig: &LidarRig,

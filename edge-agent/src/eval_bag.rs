@@ -1,0 +1,94 @@
+//! Table II on a real recording: a node's bag through every local method,
+//! scored against labels (`corridor eval local --bag … --labels …`).
+//!
+//! Frames are the bag's scans in order (frame 0 = the first scan). Every
+//! frame from the first to the last labelled one is scored; a frame inside
+//! that span without labels has no objects (so false alarms there count),
+//! as an empty BEV image in a CVAT export does.
+
+use corridor_sensor_io::labels::Labels;
+use corridor_sim::eval::{LocalRow, eval_node_frames};
+
+use crate::bag_source::BagReplay;
+use crate::config::{BagSource, PerceptionSection};
+use crate::source::SourceError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalBagError {
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    #[error("ROI: {0}")]
+    Roi(String),
+    #[error("the labels hold no frame")]
+    NoLabels,
+    #[error("the labels go to frame {last}, but the bag has {scans} scans")]
+    PastTheEnd { last: u64, scans: u64 },
+}
+
+/// Runs the Table II methods over the bag of `source` and scores them
+/// against `labels`; `progress(scans done)` after each scan.
+///
+/// # Errors
+/// An unreadable bag, no usable ROI, labels that are empty or past the
+/// bag's end.
+pub fn eval_bag(
+    source: &BagSource,
+    node_id: &str,
+    perception: &PerceptionSection,
+    labels: &Labels,
+    gate_m: f64,
+    mut progress: impl FnMut(u64),
+) -> Result<Vec<LocalRow>, EvalBagError> {
+    let (Some(&first), Some(&last)) = (labels.keys().next(), labels.keys().next_back()) else {
+        return Err(EvalBagError::NoLabels);
+    };
+    let replay = BagReplay::open(source, node_id, perception.roi_learn_frames)?;
+    let roi = match &perception.roi_map {
+        Some(yaml) => corridor_perception::roi::Roi {
+            grid: crate::roi::load_map(yaml).map_err(|e| EvalBagError::Roi(e.to_string()))?,
+            band: corridor_perception::roi::HeightBand::default(),
+        },
+        None => replay.learned_roi().map_err(EvalBagError::Roi)?,
+    };
+    let t0 = replay.span_unix_ns.0;
+    let mut scans = 0_u64;
+    let frames = std::iter::from_fn(|| {
+        let frame = replay.frames.next_frame()?;
+        let k = scans;
+        scans += 1;
+        progress(scans);
+        let gt = (first..=last)
+            .contains(&k)
+            .then(|| labels.get(&k).cloned().unwrap_or_default());
+        Some((k, (frame.capture_unix_ns - t0) as f64 * 1e-9, frame, gt))
+    });
+    let scored = eval_node_frames(
+        &replay.geometry,
+        replay.lidar_to_map,
+        &roi,
+        &replay.cameras,
+        frames,
+        gate_m,
+    );
+    if last >= scans {
+        return Err(EvalBagError::PastTheEnd { last, scans });
+    }
+    let name = source.path.file_name().map_or_else(
+        || source.path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    Ok(scored
+        .into_iter()
+        .map(|(method, s)| LocalRow {
+            scenario: name.clone(),
+            node: node_id.to_owned(),
+            method: method.to_owned(),
+            precision: s.precision,
+            recall: s.recall,
+            avg_de_m: s.avg_de_m,
+            f1: s.f1,
+            mota: s.mota,
+            idf1: s.idf1,
+        })
+        .collect())
+}
