@@ -643,7 +643,7 @@ fn run_edge(args: EdgeArgs) -> anyhow::Result<()> {
                 sim.epoch_unix_ns = Some(v);
             }
         }
-        SourceConfig::Mcap(_) | SourceConfig::Bag(_) => anyhow::ensure!(
+        SourceConfig::Mcap(_) | SourceConfig::Bag(_) | SourceConfig::Lidar(_) => anyhow::ensure!(
             args.scenario.is_none() && args.seed.is_none() && args.epoch_unix_ns.is_none(),
             "--scenario, --seed and --epoch-unix-ns are for the simulator source, not a recording"
         ),

@@ -194,3 +194,198 @@ fn packets_assemble_into_the_simulated_scans() {
         corridor_sensor_io::scan::RingSource::Field
     );
 }
+
+/// A VLP-16 node of the hall, its revolutions `k0..k0+n` as packets.
+struct VelodyneNode {
+    renderer: Renderer,
+    dir: tempfile::TempDir,
+}
+
+impl VelodyneNode {
+    fn new() -> Self {
+        let mut site = corridor_sim::site::Site::hospital_hall();
+        site.nodes[0].lidar = "vlp16".into();
+        let scene = Scene::build(site, ScenarioSpec::named("four-people", 1).unwrap()).unwrap();
+        let renderer = Renderer::new(scene, RenderOptions::default());
+        let dir = tempfile::tempdir().unwrap();
+        let site = &renderer.scene.site;
+        let rig = corridor_sim::lidar::LidarRig::new(site, &site.nodes[0]);
+        let roi = corridor_sim::eval::learn_roi(site, &rig, 10, 1).unwrap();
+        std::fs::write(dir.path().join("roi.pgm"), roi.grid.to_pgm()).unwrap();
+        std::fs::write(dir.path().join("roi.yaml"), roi.grid.to_yaml("roi.pgm")).unwrap();
+        Self { renderer, dir }
+    }
+
+    fn revolution(&self, k: u64, start_us_past_hour: u32) -> Vec<[u8; velodyne::PACKET_BYTES]> {
+        let frame = self.renderer.node_frame(0, k);
+        let firings: Vec<Firing> = frame
+            .points
+            .iter()
+            .map(|p| Firing {
+                ring: p.ring,
+                column: ((TAU - f64::from(p.azimuth_rad)).rem_euclid(TAU) / TAU * 1800.0).round()
+                    as usize
+                    % 1800,
+                range_m: f64::from(p.range_m),
+                intensity: p.intensity.clamp(0.0, 255.0) as u8,
+                last_range_m: None,
+            })
+            .collect();
+        velodyne::encode_revolution(&firings, 1800, start_us_past_hour, ReturnMode::Strongest)
+    }
+
+    /// `[source]` for this node: its pose from the site, `extra` lines added.
+    fn node_toml(&self, server: &str, extra: &str) -> std::path::PathBuf {
+        let n = &self.renderer.scene.site.nodes[0];
+        let text = format!(
+            "[node]\nid = \"node-a\"\ntoken = \"token-of-node-a\"\nserver = \"{server}\"\n[source]\nkind = \"lidar\"\nmodel = \"vlp16\"\n{extra}\n[source.pose]\nx_m = {}\ny_m = {}\nz_m = {}\npitch_rad = {}\nyaw_rad = {}\n[perception]\nroi_map = \"{}\"\n",
+            n.x_m,
+            n.y_m,
+            n.mount_height_m,
+            n.pitch_rad,
+            n.yaw_rad,
+            self.dir.path().join("roi.yaml").display()
+        );
+        let path = self.dir.path().join("node.toml");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+}
+
+async fn server_in_process(dir: &std::path::Path) -> corridor_server::RunningServer {
+    let toml = format!(
+        "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\n[[node]]\nid = \"node-a\"\ntoken = \"token-of-node-a\"\n",
+        dir.join("data").display()
+    );
+    corridor_server::start(corridor_server::config::ServerConfig::parse(&toml).unwrap())
+        .await
+        .unwrap()
+}
+
+async fn lists_accepted(addr: &str) -> u64 {
+    use corridor_proto::v1;
+    let nodes = v1::fleet_client::FleetClient::connect(addr.to_owned())
+        .await
+        .unwrap()
+        .list_nodes(v1::ListNodesRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .nodes;
+    nodes[0].counters.unwrap().lists_accepted
+}
+
+/// `corridor edge` with `[source] kind = "lidar"` and a pcap: every
+/// revolution of the capture becomes a list at the server.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn corridor_edge_replays_a_velodyne_capture() {
+    const N: u64 = 20;
+    let node = VelodyneNode::new();
+    let mut datagrams = Vec::new();
+    let hour_ns = 1_765_000_800_000_000_000_i64;
+    for k in 0..N {
+        let start_us = 600_000_000 + (k as u32) * 100_000;
+        for p in node.revolution(k, start_us) {
+            let ts = u32::from_le_bytes([p[1200], p[1201], p[1202], p[1203]]);
+            datagrams.push(Datagram {
+                time_unix_ns: hour_ns + i64::from(ts) * 1000 + 200_000,
+                dst_port: 2368,
+                payload: p.to_vec(),
+            });
+        }
+    }
+    let capture = node.dir.path().join("run.pcap");
+    pcap::write_udp(std::fs::File::create(&capture).unwrap(), &datagrams).unwrap();
+    let server = server_in_process(node.dir.path()).await;
+    let addr = format!("http://{}", server.grpc_addr);
+    let config = node.node_toml(
+        &addr,
+        &format!(
+            "pcap = \"{}\"\nas_fast_as_possible = true",
+            capture.display()
+        ),
+    );
+    let out = tokio::task::spawn_blocking(move || {
+        common::corridor()
+            .args(["edge", "--config"])
+            .arg(config)
+            .env("RUST_LOG", "warn")
+            .output()
+    })
+    .await
+    .unwrap()
+    .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{N} frames, {N} lists sent")),
+        "{stderr}"
+    );
+    assert_eq!(lists_accepted(&addr).await, N);
+    server.shutdown().await.unwrap();
+}
+
+/// A LiDAR sending its packets to the agent's UDP socket in real time: the
+/// agent takes the newest revolution at each trigger and tracks the people.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_lidar_streams_over_udp_to_the_server() {
+    use corridor_edge_agent::config::EdgeConfig;
+    use corridor_edge_agent::{AgentStats, run};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
+    let node = Arc::new(VelodyneNode::new());
+    let server = server_in_process(node.dir.path()).await;
+    let addr = format!("http://{}", server.grpc_addr);
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let config =
+        EdgeConfig::load(&node.node_toml(&addr, &format!("udp = \"127.0.0.1:{port}\""))).unwrap();
+
+    // The "sensor": revolutions at 10 Hz, packets spread over each 100 ms.
+    let sending = Arc::new(AtomicBool::new(true));
+    let sender = {
+        let (node, sending) = (Arc::clone(&node), Arc::clone(&sending));
+        std::thread::spawn(move || {
+            let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+            let start = std::time::Instant::now();
+            let mut k = 0_u64;
+            while sending.load(Relaxed) && k < 600 {
+                let now_ns = corridor_edge_agent::trigger::node_now_ns();
+                let us_past_hour = ((now_ns % 3_600_000_000_000) / 1000) as u32;
+                let packets = node.revolution(k % 300, us_past_hour);
+                let n = packets.len() as u32;
+                for (i, p) in packets.iter().enumerate() {
+                    let due = std::time::Duration::from_micros(
+                        k * 100_000 + i as u64 * 100_000 / u64::from(n),
+                    );
+                    if let Some(wait) = due.checked_sub(start.elapsed()) {
+                        std::thread::sleep(wait);
+                    }
+                    let _ = socket.send_to(p, ("127.0.0.1", port));
+                }
+                k += 1;
+            }
+        })
+    };
+    let stats = Arc::new(AgentStats::default());
+    let (_stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+    tokio::time::timeout(
+        std::time::Duration::from_secs(60),
+        run(config, Some(15), Arc::clone(&stats), stop_rx),
+    )
+    .await
+    .expect("15 live frames")
+    .unwrap();
+    sending.store(false, Relaxed);
+    sender.join().unwrap();
+    assert_eq!(stats.frames.load(Relaxed), 15);
+    assert!(
+        stats.objects.load(Relaxed) >= 1,
+        "people tracked from live packets"
+    );
+    assert!(lists_accepted(&addr).await >= 15);
+    server.shutdown().await.unwrap();
+}

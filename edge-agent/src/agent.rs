@@ -4,7 +4,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering::Relaxed};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use corridor_proto::v1;
 use tokio::sync::{mpsc, watch};
@@ -16,6 +16,7 @@ use corridor_sim::detector::{BoxClass, SimDetection};
 use corridor_sim::render::NodeFrame;
 
 use crate::bag_source::BagReplay;
+use crate::lidar_source::{LidarPcap, LiveLidar};
 use crate::source::{FrameStream, ReplaySource, SimSource, SourceError, restamp};
 use crate::trigger::{SoftTrigger, node_now_ns};
 use crate::uplink::{Uplink, UplinkError, UplinkStats, delay_line};
@@ -147,6 +148,64 @@ pub async fn run(
             .await
             .map_err(|e| AgentError::Capture(e.to_string()))??
         }
+        SourceConfig::Lidar(lidar) => {
+            let (opened, node_id, learn) = (
+                lidar.clone(),
+                config.node.id.clone(),
+                perception.roi_learn_frames,
+            );
+            let pipeline_of = |geometry,
+                               lidar_to_map,
+                               first: &[Vec<corridor_perception::geometry::Vec3>],
+                               epoch| {
+                crate::lidar_source::roi_of(first, &perception)
+                    .map(|roi| {
+                        NodePipeline::from_parts(
+                            geometry,
+                            lidar_to_map,
+                            roi,
+                            Vec::new(),
+                            epoch,
+                            &perception,
+                        )
+                    })
+                    .map_err(|e| AgentError::Pipeline(crate::pipeline::PipelineError::Roi(e)))
+            };
+            if lidar.pcap.is_some() {
+                let replay =
+                    tokio::task::spawn_blocking(move || LidarPcap::open(&opened, &node_id, learn))
+                        .await
+                        .map_err(|e| AgentError::Capture(e.to_string()))??;
+                let path = lidar.pcap.clone().unwrap_or_default();
+                let timing = ReplayTiming::new(
+                    &path,
+                    replay.span_unix_ns,
+                    replay.rate_hz,
+                    lidar.as_fast_as_possible,
+                    &config,
+                )?;
+                let p = pipeline_of(
+                    replay.geometry.clone(),
+                    replay.lidar_to_map,
+                    &replay.first_scans_map,
+                    timing.epoch_unix_ns,
+                )?;
+                (timing.frames(replay.frames), p)
+            } else {
+                let live =
+                    tokio::task::spawn_blocking(move || LiveLidar::open(&opened, &node_id, learn))
+                        .await
+                        .map_err(|e| AgentError::Capture(e.to_string()))??;
+                tracing::info!(node = %config.node.id, addr = %live.local_addr, "LiDAR packets arriving");
+                let p = pipeline_of(
+                    live.geometry.clone(),
+                    live.lidar_to_map,
+                    &live.first_scans_map,
+                    0,
+                )?;
+                (Frames::Live(Box::new(live)), p)
+            }
+        }
     };
     tracing::info!(node = %config.node.id, "agent ready");
 
@@ -260,6 +319,8 @@ enum Frames {
     Replay(FrameStream),
     /// As fast as possible: recorded stamps + `shift_ns`.
     ReplayFast { stream: FrameStream, shift_ns: i64 },
+    /// A live LiDAR: at each trigger, its newest revolution (own stamp).
+    Live(Box<LiveLidar>),
 }
 
 impl Frames {
@@ -270,6 +331,7 @@ impl Frames {
         trigger: SoftTrigger,
         last_k: Option<u64>,
         stats: &AgentStats,
+        stop: &AtomicBool,
     ) -> Option<(u64, i64, NodeFrame, StageTimes)> {
         let paced = |stats: &AgentStats| {
             let (k, at) = trigger.next_after(node_now_ns());
@@ -319,6 +381,24 @@ impl Frames {
                 restamp(&mut frame, at);
                 Some((k, at, frame, decoded(t0)))
             }
+            Self::Live(lidar) => {
+                let (k, _) = paced(stats);
+                let t0 = Instant::now();
+                let mut warned = Instant::now();
+                loop {
+                    if stop.load(Relaxed) {
+                        return None;
+                    }
+                    if let Some(frame) = lidar.take(Duration::from_millis(200)) {
+                        let at = frame.capture_unix_ns;
+                        return Some((k, at, frame, decoded(t0)));
+                    }
+                    if warned.elapsed() > Duration::from_secs(5) {
+                        tracing::warn!(addr = %lidar.local_addr, "no LiDAR revolution for 5 s");
+                        warned = Instant::now();
+                    }
+                }
+            }
             Self::ReplayFast { stream, shift_ns } => {
                 let t0 = Instant::now();
                 let mut frame = stream.next_frame()?;
@@ -353,7 +433,7 @@ fn capture_loop(
     let mut done = 0_u64;
     let mut last_k: Option<u64> = None;
     while !stop.load(Relaxed) && max_frames.is_none_or(|f| done < f) {
-        let Some((k, at, frame, before)) = frames.next(trigger, last_k, stats) else {
+        let Some((k, at, frame, before)) = frames.next(trigger, last_k, stats, stop) else {
             tracing::info!("end of the recording");
             return;
         };

@@ -387,35 +387,43 @@ impl BagReplay {
         })
     }
 
-    /// The ROI learned from the first scans: cells hit in most of them are
-    /// background. Use a map file (`perception.roi_map`) where people may
-    /// stand still while those scans were taken.
+    /// The ROI learned from the first scans (see [`learned_roi`]).
     ///
     /// # Errors
     /// When the scans hold no points.
     pub fn learned_roi(&self) -> Result<Roi, String> {
-        let all = self.first_scans_map.iter().flatten();
-        let (mut lo, mut hi) = (
-            Vec2::new(f64::INFINITY, f64::INFINITY),
-            Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
-        );
-        for p in all {
-            lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
-            hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
-        }
-        if !(lo.x.is_finite() && hi.x.is_finite()) {
-            return Err("the first scans hold no points".into());
-        }
-        let band = HeightBand::default();
-        let grid = RoiGrid::learn_background(
-            self.first_scans_map.iter().map(Vec::as_slice),
-            Vec2::new(lo.x - 0.5, lo.y - 0.5),
-            Vec2::new(hi.x + 0.5, hi.y + 0.5),
-            band,
-        )
-        .map_err(|e| e.to_string())?;
-        Ok(Roi { grid, band })
+        learned_roi(&self.first_scans_map)
     }
+}
+
+/// The ROI learned from a sensor's first scans (map frame): cells hit in
+/// most of them are background. Use a map file (`perception.roi_map`) where
+/// people may stand still while those scans were taken.
+///
+/// # Errors
+/// When the scans hold no points.
+pub fn learned_roi(first_scans_map: &[Vec<Vec3>]) -> Result<Roi, String> {
+    let all = first_scans_map.iter().flatten();
+    let (mut lo, mut hi) = (
+        Vec2::new(f64::INFINITY, f64::INFINITY),
+        Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+    );
+    for p in all {
+        lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    if !(lo.x.is_finite() && hi.x.is_finite()) {
+        return Err("the first scans hold no points".into());
+    }
+    let band = HeightBand::default();
+    let grid = RoiGrid::learn_background(
+        first_scans_map.iter().map(Vec::as_slice),
+        Vec2::new(lo.x - 0.5, lo.y - 0.5),
+        Vec2::new(hi.x + 0.5, hi.y + 0.5),
+        band,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(Roi { grid, band })
 }
 
 #[cfg(test)]

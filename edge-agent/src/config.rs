@@ -163,6 +163,8 @@ pub enum SourceConfig {
     Mcap(McapSource),
     /// A ROS bag (ROS 1 `.bag`, ROS 2 MCAP or sqlite3), replayed.
     Bag(BagSource),
+    /// A LiDAR's own UDP packets: live from a socket, or a pcap capture.
+    Lidar(LidarSource),
 }
 
 impl Default for SourceConfig {
@@ -253,6 +255,64 @@ pub struct BagSource {
     /// Start again at the end (real time only).
     #[serde(default, rename = "loop")]
     pub looped: bool,
+}
+
+/// A LiDAR streaming its packets (Velodyne VLP-16 here; a vendor is one
+/// decoder file in `corridor-sensor-io`), live on `udp` or replayed from a
+/// `pcap` capture. Raw packets carry no pose and no images: the LiDAR's pose
+/// in `map` is configured, and there are no cameras (classes come from the
+/// clusters' shapes).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LidarSource {
+    /// Packet format and ring table (`vlp16`).
+    #[serde(default = "default_bag_lidar")]
+    pub model: String,
+    /// Listen address for live packets, e.g. `0.0.0.0:2368`.
+    #[serde(default)]
+    pub udp: Option<String>,
+    /// A capture to replay instead.
+    #[serde(default)]
+    pub pcap: Option<PathBuf>,
+    /// The data port in the capture.
+    #[serde(default = "default_lidar_port")]
+    pub port: u16,
+    pub pose: SensorPose,
+    /// pcap only: unpaced, keeping the recorded spacing.
+    #[serde(default)]
+    pub as_fast_as_possible: bool,
+    /// pcap only: start again at the end (real time only).
+    #[serde(default, rename = "loop")]
+    pub looped: bool,
+}
+
+fn default_lidar_port() -> u16 {
+    2368
+}
+
+/// A sensor's pose in `map`: p_map = R(roll, pitch, yaw) · p_sensor + t
+/// (R = Rz(yaw)·Ry(pitch)·Rx(roll), as ROS `static_transform_publisher`).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorPose {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub roll_rad: f64,
+    pub pitch_rad: f64,
+    pub yaw_rad: f64,
+}
+
+impl SensorPose {
+    #[must_use]
+    pub fn to_iso3(&self) -> corridor_perception::geometry::Iso3 {
+        corridor_perception::geometry::Iso3::from_xyz_rpy(
+            corridor_perception::geometry::Vec3::new(self.x_m, self.y_m, self.z_m),
+            self.roll_rad,
+            self.pitch_rad,
+            self.yaw_rad,
+        )
+    }
 }
 
 fn default_bag_lidar() -> String {
@@ -488,8 +548,32 @@ impl EdgeConfig {
                 );
             }
         }
+        if let SourceConfig::Lidar(l) = &self.source {
+            if l.udp.is_some() == l.pcap.is_some() {
+                return invalid(
+                    "source.udp",
+                    "give exactly one of source.udp (live) and source.pcap (a capture)",
+                );
+            }
+            if corridor_sensor_io::lidar::decoder_for(&l.model).is_none() {
+                return invalid(
+                    "source.model",
+                    &format!("no packet decoder for `{}` (known: vlp16)", l.model),
+                );
+            }
+            let p = &l.pose;
+            if ![p.x_m, p.y_m, p.z_m, p.roll_rad, p.pitch_rad, p.yaw_rad]
+                .iter()
+                .all(|v| v.is_finite())
+            {
+                return invalid("source.pose", "must be finite");
+            }
+        }
         if matches!(self.detector, DetectorSection::Onnx { .. })
-            && matches!(self.source, SourceConfig::Mcap(_) | SourceConfig::Bag(_))
+            && matches!(
+                self.source,
+                SourceConfig::Mcap(_) | SourceConfig::Bag(_) | SourceConfig::Lidar(_)
+            )
         {
             return invalid(
                 "detector.kind",

@@ -12,6 +12,7 @@ pub mod bag_source;
 pub mod config;
 pub mod detector;
 pub mod eval_bag;
+pub mod lidar_source;
 pub mod pipeline;
 pub mod roi;
 pub mod source;

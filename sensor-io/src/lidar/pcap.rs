@@ -36,61 +36,114 @@ pub struct Datagram {
 ///
 /// # Errors
 /// A file that is not classic pcap, or a truncated one.
-pub fn read_udp(mut input: impl Read) -> Result<Vec<Datagram>, PcapError> {
-    let mut head = [0_u8; 24];
-    input.read_exact(&mut head)?;
-    let magic = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
-    let (big, nanos) = match magic {
-        0xa1b2_c3d4 => (false, false),
-        0xa1b2_3c4d => (false, true),
-        0xd4c3_b2a1 => (true, false),
-        0x4d3c_b2a1 => (true, true),
-        m => return Err(PcapError::Magic(m)),
-    };
-    let u32_of = |b: &[u8]| {
+pub fn read_udp(input: impl Read) -> Result<Vec<Datagram>, PcapError> {
+    PcapReader::new(input)?.collect()
+}
+
+/// The UDP datagrams of a capture, one record at a time (a capture is never
+/// held in memory whole).
+#[derive(Debug)]
+pub struct PcapReader<R> {
+    input: R,
+    big: bool,
+    nanos: bool,
+    snaplen: u32,
+    link: u32,
+    index: u64,
+    done: bool,
+}
+
+impl<R: Read> PcapReader<R> {
+    /// Reads the file header.
+    ///
+    /// # Errors
+    /// Not classic pcap, or a link type not read here.
+    pub fn new(mut input: R) -> Result<Self, PcapError> {
+        let mut head = [0_u8; 24];
+        input.read_exact(&mut head)?;
+        let magic = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
+        let (big, nanos) = match magic {
+            0xa1b2_c3d4 => (false, false),
+            0xa1b2_3c4d => (false, true),
+            0xd4c3_b2a1 => (true, false),
+            0x4d3c_b2a1 => (true, true),
+            m => return Err(PcapError::Magic(m)),
+        };
+        let mut r = Self {
+            input,
+            big,
+            nanos,
+            snaplen: 0,
+            link: 0,
+            index: 0,
+            done: false,
+        };
+        r.snaplen = r.u32_of(&head[16..20]).max(65_535);
+        r.link = r.u32_of(&head[20..24]);
+        if ![LINK_ETHERNET, LINK_RAW, LINK_SLL].contains(&r.link) {
+            return Err(PcapError::LinkType(r.link));
+        }
+        Ok(r)
+    }
+
+    fn u32_of(&self, b: &[u8]) -> u32 {
         let a = [b[0], b[1], b[2], b[3]];
-        if big {
+        if self.big {
             u32::from_be_bytes(a)
         } else {
             u32::from_le_bytes(a)
         }
-    };
-    let snaplen = u32_of(&head[16..20]).max(65_535);
-    let link = u32_of(&head[20..24]);
-    if ![LINK_ETHERNET, LINK_RAW, LINK_SLL].contains(&link) {
-        return Err(PcapError::LinkType(link));
     }
-    let mut out = Vec::new();
-    let mut rec = [0_u8; 16];
-    let mut index = 0;
-    loop {
-        match input.read_exact(&mut rec) {
-            Ok(()) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => break,
-            Err(e) => return Err(e.into()),
-        }
-        let (sec, frac, len) = (u32_of(&rec[0..4]), u32_of(&rec[4..8]), u32_of(&rec[8..12]));
-        if len > snaplen {
-            return Err(PcapError::Record {
-                index,
-                len,
-                snaplen,
-            });
-        }
-        let mut frame = vec![0_u8; len as usize];
-        input.read_exact(&mut frame)?;
-        index += 1;
-        let time_unix_ns =
-            i64::from(sec) * 1_000_000_000 + i64::from(frac) * if nanos { 1 } else { 1000 };
-        if let Some((dst_port, payload)) = udp_of(&frame, link) {
-            out.push(Datagram {
-                time_unix_ns,
-                dst_port,
-                payload: payload.to_vec(),
-            });
+
+    fn next_record(&mut self) -> Result<Option<Datagram>, PcapError> {
+        loop {
+            let mut rec = [0_u8; 16];
+            match self.input.read_exact(&mut rec) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => return Ok(None),
+                Err(e) => return Err(e.into()),
+            }
+            let (sec, frac, len) = (
+                self.u32_of(&rec[0..4]),
+                self.u32_of(&rec[4..8]),
+                self.u32_of(&rec[8..12]),
+            );
+            if len > self.snaplen {
+                return Err(PcapError::Record {
+                    index: self.index,
+                    len,
+                    snaplen: self.snaplen,
+                });
+            }
+            let mut frame = vec![0_u8; len as usize];
+            self.input.read_exact(&mut frame)?;
+            self.index += 1;
+            let time_unix_ns = i64::from(sec) * 1_000_000_000
+                + i64::from(frac) * if self.nanos { 1 } else { 1000 };
+            if let Some((dst_port, payload)) = udp_of(&frame, self.link) {
+                return Ok(Some(Datagram {
+                    time_unix_ns,
+                    dst_port,
+                    payload: payload.to_vec(),
+                }));
+            }
         }
     }
-    Ok(out)
+}
+
+impl<R: Read> Iterator for PcapReader<R> {
+    type Item = Result<Datagram, PcapError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        let r = self.next_record().transpose();
+        if !matches!(r, Some(Ok(_))) {
+            self.done = true;
+        }
+        r
+    }
 }
 
 /// The destination port and payload of an IPv4/UDP frame.
