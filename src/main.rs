@@ -356,19 +356,22 @@ struct EvalArgs {
     bag: BagEvalArgs,
 }
 
-/// Table II on a labelled recording instead of the simulator.
+/// The tables on a labelled recording instead of the simulator.
 #[derive(Debug, clap::Args)]
 struct BagEvalArgs {
-    /// A ROS bag (file or rosbag2 directory) to evaluate on.
-    #[arg(long, requires_all = ["node_config", "labels"])]
-    bag: Option<PathBuf>,
-    /// The node's `corridor edge` config with a `[source] kind = "bag"`
-    /// section: topics, LiDAR model, cameras, classes, `[perception]`
-    /// (its `path` is replaced by `--bag`).
-    #[arg(long)]
-    node_config: Option<PathBuf>,
-    /// Ground truth: a `frame,id,x,y` CSV (as `corridor metrics`) or a CVAT
-    /// XML export of BEV boxes (frame = scan index in the bag).
+    /// A node's `corridor edge` config with a `[source] kind = "bag"`
+    /// section (topics, LiDAR model, cameras, classes, `[perception]`):
+    /// one for `eval local`, one per node for `eval delay`. Evaluating on a
+    /// recording is asked for by giving it.
+    #[arg(long, requires = "labels")]
+    node_config: Vec<PathBuf>,
+    /// The bag to use instead of each config's `path`: one for all nodes,
+    /// or one per `--node-config`.
+    #[arg(long, requires = "node_config")]
+    bag: Vec<PathBuf>,
+    /// Ground truth in `map`: a `frame,id,x,y` CSV (as `corridor metrics`)
+    /// or a CVAT XML export of BEV boxes; frame = scan index in the (first)
+    /// node's bag.
     #[arg(long)]
     labels: Option<PathBuf>,
     /// CVAT only: metres per BEV pixel.
@@ -549,33 +552,49 @@ fn init_logging_quiet() {
         .try_init();
 }
 
-/// `corridor eval local --bag`: the node config's bag source, the labels
-/// read by their extension (`.csv` or CVAT `.xml`).
-#[allow(clippy::too_many_arguments)]
-fn eval_on_bag(
-    bag: &std::path::Path,
-    node_config: &std::path::Path,
-    labels: &std::path::Path,
-    bev_resolution_m: Option<f64>,
-    bev_origin_m: Option<&[f64]>,
-    label_classes: Option<&[String]>,
-    gate_m: f64,
-    quiet: bool,
-) -> anyhow::Result<Vec<corridor_sim::eval::LocalRow>> {
+/// What `eval local|delay --node-config …` runs on: each node's bag source
+/// (`--bag` replacing its path), and the labels by their extension (`.csv`
+/// or CVAT `.xml`).
+fn bag_eval_inputs(
+    args: &BagEvalArgs,
+) -> anyhow::Result<(
+    Vec<corridor_edge_agent::eval_bag::BagNode>,
+    corridor_sensor_io::labels::Labels,
+)> {
     use corridor_edge_agent::config::{EdgeConfig, SourceConfig};
     use corridor_sensor_io::labels;
-    let config = EdgeConfig::load(node_config)?;
-    let SourceConfig::Bag(mut source) = config.source else {
-        anyhow::bail!(
-            "{}: [source] must be kind = \"bag\" (topics, LiDAR model, cameras)",
-            node_config.display()
-        );
-    };
-    source.path = bag.to_owned();
-    let text =
-        std::fs::read_to_string(labels).with_context(|| format!("reading {}", labels.display()))?;
-    let table = if labels.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) {
-        let (Some(resolution_m), Some(&[x, y])) = (bev_resolution_m, bev_origin_m) else {
+    anyhow::ensure!(
+        args.bag.len() <= 1 || args.bag.len() == args.node_config.len(),
+        "give one --bag for all nodes, or one per --node-config ({} bags, {} configs)",
+        args.bag.len(),
+        args.node_config.len()
+    );
+    let mut nodes = Vec::new();
+    for (i, path) in args.node_config.iter().enumerate() {
+        let config = EdgeConfig::load(path)?;
+        let SourceConfig::Bag(mut source) = config.source else {
+            anyhow::bail!(
+                "{}: [source] must be kind = \"bag\" (topics, LiDAR model, cameras)",
+                path.display()
+            );
+        };
+        if let Some(bag) = args.bag.get(i).or(args.bag.first()) {
+            source.path.clone_from(bag);
+        }
+        nodes.push(corridor_edge_agent::eval_bag::BagNode {
+            source,
+            node_id: config.node.id,
+            perception: config.perception,
+        });
+    }
+    let labels_path = args
+        .labels
+        .as_ref()
+        .context("--labels is needed with --node-config")?;
+    let text = std::fs::read_to_string(labels_path)
+        .with_context(|| format!("reading {}", labels_path.display()))?;
+    let table = if labels_path.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) {
+        let (Some(resolution_m), Some(&[x, y])) = (args.bev_resolution_m, args.bev_origin_m.as_deref()) else {
             anyhow::bail!("CVAT labels need --bev-resolution-m and --bev-origin-m X,Y (where the BEV images lie in map)");
         };
         let bev = labels::BevGeometry {
@@ -583,28 +602,13 @@ fn eval_on_bag(
             origin_x_m: x,
             origin_y_m: y,
         };
-        labels::from_cvat(&text, &bev, |c| label_classes.is_none_or(|k| k.iter().any(|w| w == c)))
+        let keep = args.label_classes.as_deref();
+        labels::from_cvat(&text, &bev, |c| keep.is_none_or(|k| k.iter().any(|w| w == c)))
     } else {
         labels::from_csv(&text)
     }
-    .with_context(|| format!("in {}", labels.display()))?;
-    let bar = progress_bar(
-        quiet,
-        table.keys().next_back().map_or(0, |l| l + 1),
-        "scans",
-    )?;
-    let rows = corridor_edge_agent::eval_bag::eval_bag(
-        &source,
-        &config.node.id,
-        &config.perception,
-        &table,
-        gate_m,
-        |k| {
-            bar.set_position(k);
-        },
-    )?;
-    bar.finish_and_clear();
-    Ok(rows)
+    .with_context(|| format!("in {}", labels_path.display()))?;
+    Ok((nodes, table))
 }
 
 fn run_edge(args: EdgeArgs) -> anyhow::Result<()> {
@@ -981,27 +985,29 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             gate,
             json,
             quiet,
-            bag:
-                BagEvalArgs {
-                    bag: Some(bag),
-                    node_config: Some(node_config),
-                    labels: Some(labels),
-                    bev_resolution_m,
-                    bev_origin_m,
-                    label_classes,
-                },
+            bag,
             ..
-        })) => {
-            let rows = eval_on_bag(
-                &bag,
-                &node_config,
-                &labels,
-                bev_resolution_m,
-                bev_origin_m.as_deref(),
-                label_classes.as_deref(),
-                gate,
+        })) if !bag.node_config.is_empty() => {
+            let (nodes, labels) = bag_eval_inputs(&bag)?;
+            anyhow::ensure!(
+                nodes.len() == 1,
+                "eval local scores one node: give one --node-config (and labels of what it sees)"
+            );
+            let n = &nodes[0];
+            let bar = progress_bar(
                 quiet,
+                labels.keys().next_back().map_or(0, |l| l + 1),
+                "scans",
             )?;
+            let rows = corridor_edge_agent::eval_bag::eval_bag(
+                &n.source,
+                &n.node_id,
+                &n.perception,
+                &labels,
+                gate,
+                |k| bar.set_position(k),
+            )?;
+            bar.finish_and_clear();
             print!("{}", corridor_sim::eval::render_local_table(&rows));
             if let Some(path) = json {
                 write_json(&path, &serde_json::json!({ "rows": rows }))?;
@@ -1059,16 +1065,35 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 },
         }) => {
             anyhow::ensure!(
-                bag.bag.is_none(),
-                "eval delay runs on the simulator only for now; a recording's Table III needs every node's bag (eval local --bag scores one node)"
-            );
-            anyhow::ensure!(
                 delay_ms
                     .iter()
                     .chain([&sd_ms])
                     .all(|d| d.is_finite() && *d >= 0.0),
                 "delays must be finite and >= 0 ms"
             );
+            if !bag.node_config.is_empty() {
+                let (nodes, labels) = bag_eval_inputs(&bag)?;
+                let eval = corridor_sim::eval_delay::DelayEval {
+                    scenarios: Vec::new(),
+                    delays_ms: delay_ms,
+                    sd_ms,
+                    frames: 0,
+                    seed: seed[0],
+                    gate_m: gate,
+                    fusion: corridor_perception::fusion::FusionConfig::default(),
+                };
+                let bar = progress_bar(quiet, nodes.len() as u64, "nodes")?;
+                let rows =
+                    corridor_edge_agent::eval_bag::eval_delay_bags(&nodes, &labels, &eval, |n| {
+                        bar.set_position(n as u64);
+                    })?;
+                bar.finish_and_clear();
+                print!("{}", corridor_sim::eval_delay::render_delay_table(&rows));
+                if let Some(path) = json {
+                    write_json(&path, &serde_json::json!({ "rows": rows }))?;
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             let mut eval = corridor_sim::eval_delay::DelayEval {
                 scenarios: scenario_names(scenario),
                 delays_ms: delay_ms,

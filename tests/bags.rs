@@ -61,17 +61,21 @@ fn write_points(path: &Path, f: &NodeFrame, times: &[f32]) {
 }
 
 fn write_input(dir: &Path, frame_count: u64) -> Written {
+    write_input_of(dir, frame_count, NODE)
+}
+
+fn write_input_of(dir: &Path, frame_count: u64, node_index: usize) -> Written {
     let scene = Scene::build(
         corridor_sim::site::Site::hospital_hall(),
         ScenarioSpec::named("four-people", 3).unwrap(),
     )
     .unwrap();
     let renderer = Renderer::new(scene, RenderOptions::default());
-    let node = renderer.scene.site.nodes[NODE].clone();
+    let node = renderer.scene.site.nodes[node_index].clone();
     let geometry = node.lidar_geometry();
     let period_s = 1.0 / geometry.rate_hz;
     let frames: Vec<NodeFrame> = (0..frame_count)
-        .map(|k| renderer.node_frame(NODE, k))
+        .map(|k| renderer.node_frame(node_index, k))
         .collect();
     let times: Vec<Vec<f32>> = frames
         .iter()
@@ -82,7 +86,7 @@ fn write_input(dir: &Path, frame_count: u64) -> Written {
                 .collect()
         })
         .collect();
-    let cam = &renderer.cameras(NODE)[0];
+    let cam = &renderer.cameras(node_index)[0];
     let k = &cam.intrinsics;
     let lidar = format!("{}/lidar", node.id);
     let base = format!("{}/base", node.id);
@@ -141,7 +145,18 @@ fn simulated_bag(
     frames: u64,
     only: &str,
 ) -> (Written, std::path::PathBuf) {
-    let w = write_input(dir, frames);
+    simulated_bag_of(python, dir, frames, only, NODE)
+}
+
+/// As [`simulated_bag`], for node `node_index` of the site.
+fn simulated_bag_of(
+    python: &Path,
+    dir: &Path,
+    frames: u64,
+    only: &str,
+    node_index: usize,
+) -> (Written, std::path::PathBuf) {
+    let w = write_input_of(dir, frames, node_index);
     let out = dir.join("bags");
     common::crosscheck(
         python,
@@ -834,4 +849,167 @@ fn eval_local_on_a_labelled_bag_scores_as_the_simulator() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--bev-resolution-m"));
+}
+
+/// Table III on a recording: `corridor eval delay --node-config a.toml
+/// --node-config b.toml --labels …` on two nodes' bags of simulator frames
+/// gives exactly the rows the simulator's Table III code gives for the same
+/// node lists, delays and fusion instants.
+#[test]
+fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
+    use corridor_perception::metrics::Labeled;
+    use corridor_perception::pipeline::LocalPipeline;
+    use corridor_sim::eval_delay::{
+        DelayEval, LocalRun, delay_rows, node_lists, scan_pattern_config,
+    };
+    use std::collections::BTreeMap;
+    let Some(python) = common::python() else {
+        return;
+    };
+    const N: u64 = 30;
+    let dir = tempfile::tempdir().unwrap();
+    let mut truth: BTreeMap<u64, BTreeMap<u64, Labeled>> = BTreeMap::new();
+    let mut lists = Vec::new();
+    let mut configs = Vec::new();
+    let mut stamps = Vec::new();
+    for n in 0..2 {
+        let sub = dir.path().join(format!("node{n}"));
+        std::fs::create_dir(&sub).unwrap();
+        let (w, out) = simulated_bag_of(&python, &sub, N, "ros1.bag", n);
+        let site = &w.renderer.scene.site;
+        let node = &site.nodes[n];
+        let rig = corridor_sim::lidar::LidarRig::new(site, node);
+        let roi = corridor_sim::eval::learn_roi(site, &rig, 10, 3).unwrap();
+        std::fs::write(sub.join("roi.pgm"), roi.grid.to_pgm()).unwrap();
+        std::fs::write(sub.join("roi.yaml"), roi.grid.to_yaml("roi.pgm")).unwrap();
+        let pipe = LocalPipeline {
+            geometry: rig.geometry.clone(),
+            lidar_to_map: rig.lidar_to_map,
+            roi: roi.clone(),
+            config: scan_pattern_config(),
+        };
+        let period_s = 1.0 / rig.geometry.rate_hz;
+        let frames = w.frames.iter().enumerate().map(|(k, f)| {
+            let mut f = f.clone();
+            f.cameras.truncate(1);
+            (k as f64 * period_s, f)
+        });
+        lists.push(node_lists(
+            n as u32,
+            &pipe,
+            &w.renderer.cameras(n)[..1],
+            frames,
+            |k, nf| {
+                for g in
+                    corridor_sim::eval::visible_ground_truth(&w.renderer, &roi, &rig, &nf.points, k)
+                {
+                    truth.entry(k).or_default().insert(g.id, g);
+                }
+            },
+        ));
+        if n == 0 {
+            stamps = w.frames.iter().map(|f| f.capture_unix_ns).collect();
+        }
+        let toml = format!(
+            "[node]\nid = \"{id}\"\ntoken = \"token-of-{id}\"\n[source]\nkind = \"bag\"\npath = \"{bag}\"\nlidar_topic = \"/{id}/lidar/points\"\nlidar = \"{lidar}\"\n[[source.cameras]]\ninfo_topic = \"/{id}/cam0/camera_info\"\ndetections_topic = \"/{id}/cam0/detections\"\n[source.classes]\nperson = [\"0\"]\nfoot = [\"1\"]\nbed = [\"2\"]\n[perception]\nroi_map = \"{roi}\"\n",
+            id = node.id,
+            bag = out.join("ros1.bag").display(),
+            lidar = node.lidar,
+            roi = sub.join("roi.yaml").display(),
+        );
+        let config = sub.join("node.toml");
+        std::fs::write(&config, toml).unwrap();
+        configs.push(config);
+    }
+    let mut csv = String::from("frame,id,x,y\n");
+    for (k, objs) in &truth {
+        for l in objs.values() {
+            csv += &format!("{k},{},{},{}\n", l.id, l.x_m, l.y_m);
+        }
+    }
+    std::fs::write(dir.path().join("labels.csv"), csv).unwrap();
+    let (first, last) = (
+        *truth.keys().next().unwrap(),
+        *truth.keys().next_back().unwrap(),
+    );
+    let run = LocalRun {
+        lists,
+        truth: (0..N)
+            .map(|k| {
+                (first..=last).contains(&k).then(|| {
+                    truth
+                        .get(&k)
+                        .map(|m| m.values().copied().collect())
+                        .unwrap_or_default()
+                })
+            })
+            .collect(),
+        stamps_ns: stamps,
+    };
+    let eval = DelayEval {
+        scenarios: Vec::new(),
+        delays_ms: vec![50.0, 150.0],
+        sd_ms: 8.0,
+        frames: N,
+        seed: 4,
+        gate_m: 0.5,
+        fusion: corridor_perception::fusion::FusionConfig::default(),
+    };
+    let want = delay_rows("ros1.bag", 0, &run, &eval);
+
+    let json = dir.path().join("delay.json");
+    let mut cmd = common::corridor();
+    cmd.args([
+        "eval",
+        "delay",
+        "-q",
+        "--delay-ms",
+        "50,150",
+        "--sd-ms",
+        "8",
+        "--seed",
+        "4",
+    ]);
+    for c in &configs {
+        cmd.arg("--node-config").arg(c);
+    }
+    let out = cmd
+        .arg("--labels")
+        .arg(dir.path().join("labels.csv"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("delay-aware") || text.contains("baseline"),
+        "{text}"
+    );
+    let got: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let got = got["rows"].as_array().unwrap();
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(&want) {
+        assert_eq!(g["method"].as_str(), Some(w.method.as_str()));
+        for (key, v) in [
+            ("precision", w.precision),
+            ("recall", w.recall),
+            ("mota", w.mota),
+            ("idf1", w.idf1),
+        ] {
+            let x = g[key].as_f64().unwrap();
+            assert!(
+                (x - v).abs() < 1e-9,
+                "{} {}ms {key}: bag {x} vs simulator {v}",
+                w.method,
+                w.delay_ms
+            );
+        }
+        assert_eq!(g["switches"].as_u64(), Some(w.switches));
+    }
+    assert!(want.iter().any(|r| r.recall > 0.5), "{want:?}");
 }

@@ -92,3 +92,90 @@ pub fn eval_bag(
         })
         .collect())
 }
+
+/// One node of a recording for Table III: its bag source, id and perception.
+#[derive(Debug, Clone)]
+pub struct BagNode {
+    pub source: BagSource,
+    pub node_id: String,
+    pub perception: PerceptionSection,
+}
+
+/// Table III on a recording: each node's bag through the scan-pattern
+/// method, its lists then delayed and fused at the first node's scan
+/// instants (the fusion clock), scored against `labels` in `map` (frame =
+/// the first node's scan index; the span rule of [`eval_bag`]).
+///
+/// # Errors
+/// As [`eval_bag`].
+pub fn eval_delay_bags(
+    nodes: &[BagNode],
+    labels: &Labels,
+    eval: &corridor_sim::eval_delay::DelayEval,
+    mut progress: impl FnMut(usize),
+) -> Result<Vec<corridor_sim::eval_delay::DelayRow>, EvalBagError> {
+    use corridor_perception::pipeline::LocalPipeline;
+    use corridor_sim::eval_delay::{LocalRun, delay_rows, node_lists, scan_pattern_config};
+    let (Some(&first), Some(&last)) = (labels.keys().next(), labels.keys().next_back()) else {
+        return Err(EvalBagError::NoLabels);
+    };
+    let mut lists = Vec::new();
+    for (n, node) in nodes.iter().enumerate() {
+        let replay = BagReplay::open(
+            &node.source,
+            &node.node_id,
+            node.perception.roi_learn_frames,
+        )?;
+        let roi = match &node.perception.roi_map {
+            Some(yaml) => corridor_perception::roi::Roi {
+                grid: crate::roi::load_map(yaml).map_err(|e| EvalBagError::Roi(e.to_string()))?,
+                band: corridor_perception::roi::HeightBand::default(),
+            },
+            None => replay.learned_roi().map_err(EvalBagError::Roi)?,
+        };
+        let pipe = LocalPipeline {
+            geometry: replay.geometry.clone(),
+            lidar_to_map: replay.lidar_to_map,
+            roi,
+            config: scan_pattern_config(),
+        };
+        let t0 = replay.span_unix_ns.0;
+        let frames = std::iter::from_fn(|| {
+            let f = replay.frames.next_frame()?;
+            Some(((f.capture_unix_ns - t0) as f64 * 1e-9, f))
+        });
+        lists.push(node_lists(
+            n as u32,
+            &pipe,
+            &replay.cameras,
+            frames,
+            |_, _| {},
+        ));
+        progress(n + 1);
+    }
+    let stamps_ns: Vec<i64> = lists
+        .first()
+        .map(|l| l.iter().map(|l| l.capture_ns).collect())
+        .unwrap_or_default();
+    let scans = stamps_ns.len() as u64;
+    if last >= scans {
+        return Err(EvalBagError::PastTheEnd { last, scans });
+    }
+    let truth = (0..scans)
+        .map(|k| {
+            (first..=last)
+                .contains(&k)
+                .then(|| labels.get(&k).cloned().unwrap_or_default())
+        })
+        .collect();
+    let run = LocalRun {
+        lists,
+        truth,
+        stamps_ns,
+    };
+    let name = nodes
+        .first()
+        .and_then(|n| n.source.path.file_name())
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    Ok(delay_rows(&name, 0, &run, eval))
+}

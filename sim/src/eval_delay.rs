@@ -54,12 +54,66 @@ pub struct DelayEval {
     pub fusion: FusionConfig,
 }
 
-/// The node lists of one scenario: `lists[node][frame]`, and the ground
-/// truth of each frame (objects visible to at least one node).
-struct LocalRun {
-    lists: Vec<Vec<NodeList>>,
-    truth: Vec<Vec<Labeled>>,
-    stamps_ns: Vec<i64>,
+/// The node lists of one scenario or recording: `lists[node][frame]`, the
+/// fusion instants, and the ground truth at each (objects visible to at
+/// least one node; `None`: that instant is fused but not scored).
+#[derive(Debug, Clone)]
+pub struct LocalRun {
+    pub lists: Vec<Vec<NodeList>>,
+    pub truth: Vec<Option<Vec<Labeled>>>,
+    pub stamps_ns: Vec<i64>,
+}
+
+/// The Table II scan-pattern method's local settings (what each node runs
+/// for Table III).
+///
+/// # Panics
+/// Never: the method is in Table II.
+#[must_use]
+pub fn scan_pattern_config() -> corridor_perception::pipeline::LocalConfig {
+    table2_methods()
+        .into_iter()
+        .find(|(name, _)| *name == "scan-pattern")
+        .map(|(_, c)| c)
+        .expect("the scan-pattern method is in Table II")
+}
+
+/// One node's object lists: its frames `(tracker time s, frame)` through
+/// `pipe`, camera fusion and a tracker; `inspect(k, frame)` sees each frame.
+pub fn node_lists(
+    node: u32,
+    pipe: &LocalPipeline,
+    cameras: &[corridor_perception::camera::Camera],
+    frames: impl IntoIterator<Item = (f64, crate::render::NodeFrame)>,
+    mut inspect: impl FnMut(u64, &crate::render::NodeFrame),
+) -> Vec<NodeList> {
+    let mut tracker = Tracker::new(TrackerConfig::default());
+    let mut lists = Vec::new();
+    for (k, (time_s, nf)) in frames.into_iter().enumerate() {
+        inspect(k as u64, &nf);
+        let points: Vec<_> = nf.points.iter().map(scan_point).collect();
+        let out = pipe.process(&points);
+        let meas = measurements(cameras, &nf, &out.candidates, &pipe.config.large);
+        tracker.step(time_s, &meas);
+        lists.push(NodeList {
+            node,
+            capture_ns: nf.capture_unix_ns,
+            objects: tracker
+                .reported()
+                .map(|t| NodeObject {
+                    local_id: t.id,
+                    class: t.class,
+                    state: t.state,
+                    covariance: t.covariance,
+                    existence_probability: t.existence_probability,
+                    length_m: t.length_m,
+                    width_m: t.width_m,
+                    height_m: t.height_m,
+                })
+                .collect(),
+        });
+    }
+    lists
 }
 
 fn run_local(
@@ -70,10 +124,7 @@ fn run_local(
 ) -> Result<LocalRun, ScenarioError> {
     let scene = Scene::build(site.clone(), ScenarioSpec::named(scenario, seed)?)?;
     let renderer = Renderer::new(scene, RenderOptions::default());
-    let (_, config) = table2_methods()
-        .into_iter()
-        .find(|(name, _)| *name == "scan-pattern")
-        .expect("the scan-pattern method is in Table II");
+    let config = scan_pattern_config();
     let mut lists = Vec::new();
     let mut truth: Vec<HashMap<u64, Labeled>> = vec![HashMap::new(); frames as usize];
     for (n, node) in site.nodes.iter().enumerate() {
@@ -85,44 +136,25 @@ fn run_local(
             roi: roi.clone(),
             config,
         };
-        let cameras = node.cameras();
-        let mut tracker = Tracker::new(TrackerConfig::default());
-        let mut node_lists = Vec::with_capacity(frames as usize);
-        for k in 0..frames {
-            let nf = renderer.node_frame(n, k);
-            let points: Vec<_> = nf.points.iter().map(scan_point).collect();
-            for g in visible_ground_truth(&renderer, &roi, rig, &nf.points, k) {
-                truth[k as usize].insert(g.id, g);
-            }
-            let out = pipe.process(&points);
-            let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
-            tracker.step(renderer.time_s(k), &meas);
-            node_lists.push(NodeList {
-                node: n as u32,
-                capture_ns: renderer.stamp_unix_ns(k),
-                objects: tracker
-                    .reported()
-                    .map(|t| NodeObject {
-                        local_id: t.id,
-                        class: t.class,
-                        state: t.state,
-                        covariance: t.covariance,
-                        existence_probability: t.existence_probability,
-                        length_m: t.length_m,
-                        width_m: t.width_m,
-                        height_m: t.height_m,
-                    })
-                    .collect(),
-            });
-        }
-        lists.push(node_lists);
+        let frames = (0..frames).map(|k| (renderer.time_s(k), renderer.node_frame(n, k)));
+        lists.push(node_lists(
+            n as u32,
+            &pipe,
+            &node.cameras(),
+            frames,
+            |k, nf| {
+                for g in visible_ground_truth(&renderer, &roi, rig, &nf.points, k) {
+                    truth[k as usize].insert(g.id, g);
+                }
+            },
+        ));
     }
     let truth = truth
         .into_iter()
         .map(|m| {
             let mut v: Vec<Labeled> = m.into_values().collect();
             v.sort_by_key(|l| l.id);
-            v
+            Some(v)
         })
         .collect();
     Ok(LocalRun {
@@ -172,8 +204,10 @@ fn fuse_run(
                     y_m: o.state[1],
                 })
                 .collect();
-            acc.update(k as u64, &run.truth[k], &hyp)
-                .expect("ids unique and finite");
+            if let Some(truth) = &run.truth[k] {
+                acc.update(k as u64, truth, &hyp)
+                    .expect("ids unique and finite");
+            }
         }
         (compensation, acc)
     })
@@ -191,28 +225,37 @@ pub fn eval_delay(
     let mut rows = Vec::new();
     for (s, name) in eval.scenarios.iter().enumerate() {
         let run = run_local(site, name, eval.frames, eval.seed)?;
-        for (d, &delay_ms) in eval.delays_ms.iter().enumerate() {
-            let mut rng = Rng::derive(eval.seed, &[11, s as u64, d as u64]);
-            let latency = LatencyModel::from_ms(delay_ms, eval.sd_ms);
-            for (compensation, acc) in fuse_run(&run, latency, &mut rng, eval.fusion, eval.gate_m) {
-                let m = acc.summary();
-                rows.push(DelayRow {
-                    scenario: name.clone(),
-                    delay_ms,
-                    sd_ms: eval.sd_ms,
-                    method: compensation.name().to_owned(),
-                    precision: m.precision,
-                    recall: m.recall,
-                    avg_de_m: m.avg_de_m,
-                    mota: m.mota,
-                    idf1: m.idf1,
-                    switches: m.id_switches,
-                });
-            }
-        }
+        rows.extend(delay_rows(name, s as u64, &run, eval));
         progress(s + 1, eval.scenarios.len());
     }
     Ok(rows)
+}
+
+/// Table III rows of one run: every delay of `eval`, baseline and
+/// delay-aware fusion; message delays drawn from (seed, `index`, delay).
+#[must_use]
+pub fn delay_rows(name: &str, index: u64, run: &LocalRun, eval: &DelayEval) -> Vec<DelayRow> {
+    let mut rows = Vec::new();
+    for (d, &delay_ms) in eval.delays_ms.iter().enumerate() {
+        let mut rng = Rng::derive(eval.seed, &[11, index, d as u64]);
+        let latency = LatencyModel::from_ms(delay_ms, eval.sd_ms);
+        for (compensation, acc) in fuse_run(run, latency, &mut rng, eval.fusion, eval.gate_m) {
+            let m = acc.summary();
+            rows.push(DelayRow {
+                scenario: name.to_owned(),
+                delay_ms,
+                sd_ms: eval.sd_ms,
+                method: compensation.name().to_owned(),
+                precision: m.precision,
+                recall: m.recall,
+                avg_de_m: m.avg_de_m,
+                mota: m.mota,
+                idf1: m.idf1,
+                switches: m.id_switches,
+            });
+        }
+    }
+    rows
 }
 
 /// The mean of the same rows over several seeds (matched by scenario, delay
@@ -328,7 +371,7 @@ mod diagnose {
                     })
                     .collect();
                 for o in fuser.world() {
-                    if let Some(g) = run.truth[k].iter().min_by(|a, b| {
+                    if let Some(g) = run.truth[k].iter().flatten().min_by(|a, b| {
                         let da = (a.x_m - o.state[0]).hypot(a.y_m - o.state[1]);
                         let db = (b.x_m - o.state[0]).hypot(b.y_m - o.state[1]);
                         da.total_cmp(&db)
@@ -341,7 +384,7 @@ mod diagnose {
                         }
                     }
                 }
-                acc.update(k as u64, &run.truth[k], &hyp).unwrap();
+                acc.update(k as u64, run.truth[k].as_deref().unwrap_or_default(), &hyp).unwrap();
             }
             let s = acc.summary();
             println!(
@@ -378,7 +421,7 @@ mod diagnose_fp {
             fuser.offer(run.lists[0][k].clone());
             fuser.offer(run.lists[1][k].clone());
             fuser.fuse(run.stamps_ns[k]);
-            let truth = &run.truth[k];
+            let truth = run.truth[k].as_deref().unwrap_or_default();
             for o in fuser.world() {
                 let d = truth
                     .iter()
