@@ -422,6 +422,7 @@ fn bags_written_by_rosbags_read_back_exactly() {
     );
     assert_eq!(summary["ros1.bag"], json!(1 + 4 * FRAMES));
     check_bag(&w, &out.join("ros1.bag"), Format::Ros1, Layout::Velodyne);
+    check_bag(&w, &out.join("ros1_bz2.bag"), Format::Ros1, Layout::Velodyne);
     check_bag(&w, &out.join("ros2_mcap"), Format::Mcap, Layout::Ouster);
     check_bag(
         &w,
@@ -544,6 +545,7 @@ fn a_bag_replays_through_the_node_pipeline_like_the_simulator() {
         cameras: vec![BagCamera {
             info_topic: format!("/{}/cam0/camera_info", node.id),
             detections_topic: format!("/{}/cam0/detections", node.id),
+            rectified: false,
         }],
         classes: ClassMap::default(),
         as_fast_as_possible: true,

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::ops::ControlFlow;
 use std::sync::Arc;
 
-use corridor_perception::camera::{Camera, Intrinsics};
+use corridor_perception::camera::{Camera, Distortion, Intrinsics};
 use corridor_perception::geometry::{Iso3, LidarGeometry, Vec2, Vec3};
 use corridor_perception::roi::{HeightBand, Roi, RoiGrid};
 use corridor_sensor_io::msgs::{self, CameraInfo, Detections, KnownType, PointCloud2};
@@ -239,6 +239,7 @@ impl BagReplay {
         let lidar_to_map = tree
             .lookup(&config.map_frame, &first.header.frame_id, t0)
             .map_err(|e| err(format!("placing the LiDAR: {e}")))?;
+        let mut distortions = Vec::new();
         let cameras = config
             .cameras
             .iter()
@@ -249,15 +250,27 @@ impl BagReplay {
                 let optical_to_map = tree
                     .lookup(&config.map_frame, &info.header.frame_id, t0)
                     .map_err(|e| err(format!("placing camera {}: {e}", info.header.frame_id)))?;
+                // Rectified images: P is their camera matrix; raw ones: K, and D undistorts the boxes.
+                let (fx, fy, cx, cy) = if c.rectified {
+                    (info.p[0], info.p[5], info.p[2], info.p[6])
+                } else {
+                    (info.k[0], info.k[4], info.k[2], info.k[5])
+                };
+                distortions.push(if c.rectified {
+                    None
+                } else {
+                    Distortion::from_ros(&info.distortion_model, &info.d)
+                        .map_err(|e| err(format!("{}: {e}", c.info_topic)))?
+                });
                 Ok(Camera {
                     id: info.header.frame_id.clone(),
                     intrinsics: Intrinsics {
                         width_px: info.width,
                         height_px: info.height,
-                        fx_px: info.k[0],
-                        fy_px: info.k[4],
-                        cx_px: info.k[2],
-                        cy_px: info.k[5],
+                        fx_px: fx,
+                        fy_px: fy,
+                        cx_px: cx,
+                        cy_px: cy,
                     },
                     optical_to_map,
                 })
@@ -296,9 +309,15 @@ impl BagReplay {
                 .cameras
                 .iter()
                 .zip(&cameras)
-                .map(|(c, cam)| {
+                .zip(&distortions)
+                .map(|((c, cam), distortion)| {
                     let mut s = shots.remove(&c.detections_topic).unwrap_or_default();
                     s.sort_by_key(|(t, _)| *t);
+                    if let Some(d) = distortion {
+                        for det in s.iter_mut().flat_map(|(_, d)| d.iter_mut()) {
+                            det.box_px = d.undistort_box(&cam.intrinsics, det.box_px);
+                        }
+                    }
                     (cam.id.clone(), s)
                 })
                 .collect(),

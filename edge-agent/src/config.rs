@@ -329,6 +329,11 @@ fn default_map_frame() -> String {
 pub struct BagCamera {
     pub info_topic: String,
     pub detections_topic: String,
+    /// The detector ran on rectified images (`image_rect`): boxes are used
+    /// with CameraInfo's P as they are. Default: raw images, so boxes are
+    /// undistorted with K and D (plumb_bob or rational_polynomial).
+    #[serde(default)]
+    pub rectified: bool,
 }
 
 /// Detector labels (vision_msgs `class_id`, integer ids as text) per class;

@@ -12,7 +12,7 @@ INPUT.json (written by tests/bags.rs from `corridor-sim` frames):
    "tf_static": [{"parent", "child", "t": [x, y, z], "q": [x, y, z, w]}]}
 
 OUT_DIR gets four bags, each with a different point layout and detection type:
-  ros1.bag          ROS 1; Velodyne layout (x y z intensity f32, ring u16, time f32, 22 B,
+  ros1.bag          ROS 1, LZ4 chunks (ros1_bz2.bag: the same, bz2); Velodyne layout (x y z intensity f32, ring u16, time f32, 22 B,
                     unorganized); vision_msgs 1.x Detection2DArray (int64 id, center x/y)
   ros2_mcap/        rosbag2 version 9, MCAP; Ouster-like layout (x y z, pad, intensity f32,
                     t u32 ns, ring u16 numbered top-down, 48 B), organized in 4 rows with row
@@ -260,19 +260,22 @@ def main():
 
     want = lambda name: only is None or name in only
     ts1 = store(Stores.ROS1_NOETIC, VISION_ROS1)
-    path = out_dir / "ros1.bag"
-    if want("ros1.bag") and path.exists():
-        path.unlink()
-    if want("ros1.bag"):
+    # Chunks compressed as `rosbag record --lz4` and `--bz2`.
+    for name, fmt in [("ros1.bag", Writer1.CompressionFormat.LZ4), ("ros1_bz2.bag", Writer1.CompressionFormat.BZ2)]:
+        path = out_dir / name
+        if not want(name):
+            continue
+        if path.exists():
+            path.unlink()
         w = Writer1(path)
-        w.set_compression(Writer1.CompressionFormat.LZ4)  # chunks compressed, as `rosbag record --lz4`
+        w.set_compression(fmt)
         w.open()
         msgs = write_all(inp, lambda t, ty: w.add_connection(t, ty, typestore=ts1), ts1.serialize_ros1,
                          True, "velodyne", "ros1", ts1)
         for c, t, d in msgs:
             w.write(c, t, d)
         w.close()
-        summary["ros1.bag"] = len(msgs)
+        summary[name] = len(msgs)
 
     ts2 = store(Stores.ROS2_HUMBLE, {**VISION_ROS2, **JSK_ROS2})
     for name, plugin, layout, det in [("ros2_mcap", StoragePlugin.MCAP, "ouster", "ros2"),

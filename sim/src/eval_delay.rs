@@ -384,7 +384,8 @@ mod diagnose {
                         }
                     }
                 }
-                acc.update(k as u64, run.truth[k].as_deref().unwrap_or_default(), &hyp).unwrap();
+                acc.update(k as u64, run.truth[k].as_deref().unwrap_or_default(), &hyp)
+                    .unwrap();
             }
             let s = acc.summary();
             println!(
