@@ -422,7 +422,12 @@ fn bags_written_by_rosbags_read_back_exactly() {
     );
     assert_eq!(summary["ros1.bag"], json!(1 + 4 * FRAMES));
     check_bag(&w, &out.join("ros1.bag"), Format::Ros1, Layout::Velodyne);
-    check_bag(&w, &out.join("ros1_bz2.bag"), Format::Ros1, Layout::Velodyne);
+    check_bag(
+        &w,
+        &out.join("ros1_bz2.bag"),
+        Format::Ros1,
+        Layout::Velodyne,
+    );
     check_bag(&w, &out.join("ros2_mcap"), Format::Mcap, Layout::Ouster);
     check_bag(
         &w,
