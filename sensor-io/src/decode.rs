@@ -463,6 +463,24 @@ mod tests {
         assert_eq!(decode(&r, "t/T", Encoding::Cdr, &be).unwrap(), m);
     }
 
+    proptest::proptest! {
+        /// Any bytes, as any of the messages corridor reads, in either
+        /// serialization: an error or a message, never a panic.
+        #[test]
+        fn arbitrary_bytes_never_panic(data in proptest::collection::vec(proptest::num::u8::ANY, 0..600), cdr in proptest::bool::ANY) {
+            let reg = crate::builtin::ros2();
+            let enc = if cdr { Encoding::Cdr } else { Encoding::Ros1 };
+            for ty in ["sensor_msgs/PointCloud2", "sensor_msgs/CameraInfo", "tf2_msgs/TFMessage", "vision_msgs/Detection2DArray"] {
+                if let Ok(m) = decode(reg, ty, enc, &data)
+                    && ty == "sensor_msgs/PointCloud2"
+                    && let Ok(c) = crate::msgs::PointCloud2::from_message(&m)
+                {
+                    let _ = c.points();
+                }
+            }
+        }
+    }
+
     #[test]
     fn hostile_lengths_are_errors_not_allocations() {
         let r = reg("float64[] v\nuint8[] d", Dialect::Ros2);

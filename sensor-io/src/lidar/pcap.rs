@@ -21,6 +21,7 @@ pub enum PcapError {
 }
 
 const LINK_ETHERNET: u32 = 1;
+const MAX_SNAPLEN: u32 = 262_144;
 const LINK_RAW: u32 = 101;
 const LINK_SLL: u32 = 113;
 
@@ -78,7 +79,9 @@ impl<R: Read> PcapReader<R> {
             index: 0,
             done: false,
         };
-        r.snaplen = r.u32_of(&head[16..20]).max(65_535);
+        // A record is at most one frame: a corrupt header cannot make us
+        // allocate more than the largest snap length tools write (256 KiB).
+        r.snaplen = r.u32_of(&head[16..20]).clamp(65_535, MAX_SNAPLEN);
         r.link = r.u32_of(&head[20..24]);
         if ![LINK_ETHERNET, LINK_RAW, LINK_SLL].contains(&r.link) {
             return Err(PcapError::LinkType(r.link));

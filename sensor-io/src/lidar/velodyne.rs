@@ -85,11 +85,16 @@ fn u16_at(b: &[u8], at: usize) -> u16 {
 fn packet_time_ns(us_past_hour: u32, receive_unix_ns: i64) -> i64 {
     let within = i64::from(us_past_hour) * 1000;
     let hour = receive_unix_ns.div_euclid(HOUR_NS) * HOUR_NS;
-    [hour - HOUR_NS, hour, hour + HOUR_NS]
-        .into_iter()
-        .map(|h| h + within)
-        .min_by_key(|t| t.abs_diff(receive_unix_ns))
-        .unwrap_or(hour + within)
+    [
+        hour.checked_sub(HOUR_NS),
+        Some(hour),
+        hour.checked_add(HOUR_NS),
+    ]
+    .into_iter()
+    .flatten()
+    .filter_map(|h| h.checked_add(within))
+    .min_by_key(|t| t.abs_diff(receive_unix_ns))
+    .unwrap_or(receive_unix_ns)
 }
 
 impl PacketDecoder for Vlp16 {
@@ -193,7 +198,7 @@ impl PacketDecoder for Vlp16 {
                     ring: ring_of_laser(laser),
                     azimuth_rad: (-alpha).rem_euclid(TAU) as f32,
                     range_m: r as f32,
-                    time_unix_ns: t0 + (time_us * 1000.0).round() as i64,
+                    time_unix_ns: t0.saturating_add((time_us * 1000.0).round() as i64),
                     kind,
                 });
             }
@@ -379,6 +384,29 @@ mod tests {
         assert!((last.range_m - 6.0).abs() < 1e-3 && (strongest.range_m - 4.0).abs() < 1e-3);
         assert_eq!(last.time_unix_ns, strongest.time_unix_ns);
         assert!((last.azimuth_rad - strongest.azimuth_rad).abs() < 1e-6);
+    }
+
+    proptest::proptest! {
+        /// Any 1206 bytes with a valid trailer decode or fail, never panic,
+        /// and every return they give is finite.
+        #[test]
+        fn arbitrary_packets_never_panic(mut p in proptest::collection::vec(proptest::num::u8::ANY, PACKET_BYTES), mode in 0x37_u8..=0x39, receive in proptest::num::i64::ANY) {
+            p[1204] = mode;
+            p[1205] = PRODUCT_VLP16;
+            for b in 0..BLOCKS {
+                p[b * BLOCK_BYTES..b * BLOCK_BYTES + 2].copy_from_slice(&BLOCK_FLAG.to_le_bytes());
+            }
+            let mut out = Vec::new();
+            Vlp16.decode(&p, receive, &mut out).unwrap();
+            proptest::prop_assert!(out.iter().all(|r| r.x_m.is_finite() && r.y_m.is_finite() && r.z_m.is_finite()));
+        }
+
+        #[test]
+        fn arbitrary_captures_never_panic(data in proptest::collection::vec(proptest::num::u8::ANY, 0..2000)) {
+            let mut file = 0xa1b2_c3d4_u32.to_le_bytes().to_vec();
+            file.extend(&data);
+            let _ = super::super::pcap::read_udp(&file[..]);
+        }
     }
 
     #[test]
