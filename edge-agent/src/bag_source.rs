@@ -145,89 +145,92 @@ impl BagReplay {
         let mut unmapped_boxes = 0_u64;
         let mut failure: Option<String> = None;
         let is_lidar = |c: &Connection| c.topic == config.lidar_topic;
-        bag.for_each(
-            |_| true,
-            |conn, _log_ns, data| {
-                let kind = KnownType::of(&conn.msgtype);
-                let wanted_topic = conn.topic == "/tf"
+        // Only the topics used (a bag's image topics are most of its bytes;
+        // sqlite3 storage then never reads them).
+        let wanted = |conn: &Connection| {
+            KnownType::of(&conn.msgtype).is_some()
+                && (conn.topic == "/tf"
                     || conn.topic == "/tf_static"
                     || is_lidar(conn)
                     || config
                         .cameras
                         .iter()
-                        .any(|c| c.info_topic == conn.topic || c.detections_topic == conn.topic);
-                if !wanted_topic || kind.is_none() {
-                    return ControlFlow::Continue(());
+                        .any(|c| c.info_topic == conn.topic || c.detections_topic == conn.topic))
+        };
+        bag.for_each(wanted, |conn, _log_ns, data| {
+            let kind = KnownType::of(&conn.msgtype);
+            if is_lidar(conn) && first_clouds.len() as u64 >= learn_frames {
+                // Only the stamp: the header is the first field, so the
+                // point data of scans not kept is never decoded.
+                if let Ok(m) = Bag::decode_head(conn, data, 1)
+                    && let Some(stamp) = m
+                        .get("header")
+                        .and_then(|h| h.as_message())
+                        .and_then(|h| h.get("stamp"))
+                        .and_then(msgs::time_ns)
+                {
+                    scan_stamps.push(stamp);
                 }
-                if is_lidar(conn) && first_clouds.len() as u64 >= learn_frames {
-                    // Only the stamp: the header comes first, so decode it all
-                    // only for the scans kept.
-                    if let Ok(m) = Bag::decode(conn, data)
-                        && let Ok(c) = PointCloud2::from_message(&m)
-                    {
-                        scan_stamps.push(c.header.stamp_ns);
-                    }
-                    return ControlFlow::Continue(());
-                }
-                let r: Result<(), String> = (|| {
-                    let m = Bag::decode(conn, data).map_err(|e| e.to_string())?;
-                    match kind {
-                        Some(KnownType::Tf) => {
-                            let t = msgs::transforms(&m).map_err(|e| e.to_string())?;
-                            tree.add(&t, conn.topic == "/tf_static")
-                                .map_err(|e| e.to_string())?;
-                        }
-                        Some(KnownType::PointCloud2) => {
-                            let c = PointCloud2::from_message(&m).map_err(|e| e.to_string())?;
-                            scan_stamps.push(c.header.stamp_ns);
-                            first_clouds.push(c);
-                        }
-                        Some(KnownType::CameraInfo) if !infos.contains_key(&conn.topic) => {
-                            let c = CameraInfo::from_message(&m).map_err(|e| e.to_string())?;
-                            infos.insert(conn.topic.clone(), c);
-                        }
-                        Some(KnownType::CameraInfo) => {}
-                        Some(k @ (KnownType::Detection2DArray | KnownType::BoundingBoxArray)) => {
-                            let d = if k == KnownType::Detection2DArray {
-                                Detections::from_detection2d_array(&m)
-                            } else {
-                                Detections::from_bounding_box_array(&m)
-                            }
+                return ControlFlow::Continue(());
+            }
+            let r: Result<(), String> = (|| {
+                let m = Bag::decode(conn, data).map_err(|e| e.to_string())?;
+                match kind {
+                    Some(KnownType::Tf) => {
+                        let t = msgs::transforms(&m).map_err(|e| e.to_string())?;
+                        tree.add(&t, conn.topic == "/tf_static")
                             .map_err(|e| e.to_string())?;
-                            let boxes = d
-                                .boxes
-                                .iter()
-                                .filter_map(|b| {
-                                    let class = class_of(&config.classes, &b.label);
-                                    if class.is_none() {
-                                        unmapped_boxes += 1;
-                                    }
-                                    Some(SimDetection {
-                                        class: class?,
-                                        score: b.score,
-                                        box_px: b.box_px,
-                                        ground_truth_id: 0,
-                                    })
-                                })
-                                .collect();
-                            shots
-                                .entry(conn.topic.clone())
-                                .or_default()
-                                .push((d.header.stamp_ns, boxes));
+                    }
+                    Some(KnownType::PointCloud2) => {
+                        let c = PointCloud2::from_message(&m).map_err(|e| e.to_string())?;
+                        scan_stamps.push(c.header.stamp_ns);
+                        first_clouds.push(c);
+                    }
+                    Some(KnownType::CameraInfo) if !infos.contains_key(&conn.topic) => {
+                        let c = CameraInfo::from_message(&m).map_err(|e| e.to_string())?;
+                        infos.insert(conn.topic.clone(), c);
+                    }
+                    Some(KnownType::CameraInfo) => {}
+                    Some(k @ (KnownType::Detection2DArray | KnownType::BoundingBoxArray)) => {
+                        let d = if k == KnownType::Detection2DArray {
+                            Detections::from_detection2d_array(&m)
+                        } else {
+                            Detections::from_bounding_box_array(&m)
                         }
-                        None => {}
+                        .map_err(|e| e.to_string())?;
+                        let boxes = d
+                            .boxes
+                            .iter()
+                            .filter_map(|b| {
+                                let class = class_of(&config.classes, &b.label);
+                                if class.is_none() {
+                                    unmapped_boxes += 1;
+                                }
+                                Some(SimDetection {
+                                    class: class?,
+                                    score: b.score,
+                                    box_px: b.box_px,
+                                    ground_truth_id: 0,
+                                })
+                            })
+                            .collect();
+                        shots
+                            .entry(conn.topic.clone())
+                            .or_default()
+                            .push((d.header.stamp_ns, boxes));
                     }
-                    Ok(())
-                })();
-                match r {
-                    Ok(()) => ControlFlow::Continue(()),
-                    Err(e) => {
-                        failure = Some(format!("{}: {e}", conn.topic));
-                        ControlFlow::Break(())
-                    }
+                    None => {}
                 }
-            },
-        )
+                Ok(())
+            })();
+            match r {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    failure = Some(format!("{}: {e}", conn.topic));
+                    ControlFlow::Break(())
+                }
+            }
+        })
         .map_err(|e| err(e.to_string()))?;
         if let Some(f) = failure {
             return Err(err(f));

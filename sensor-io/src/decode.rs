@@ -160,6 +160,21 @@ pub fn decode(
     encoding: Encoding,
     data: &[u8],
 ) -> Result<Message, DecodeError> {
+    decode_head(reg, ty, encoding, data, usize::MAX)
+}
+
+/// Decodes only the first `fields` top-level fields of `data` (the bytes
+/// after them are not looked at).
+///
+/// # Errors
+/// As [`decode`], for the fields decoded.
+pub fn decode_head(
+    reg: &Registry,
+    ty: &str,
+    encoding: Encoding,
+    data: &[u8],
+    fields: usize,
+) -> Result<Message, DecodeError> {
     let mut r = match encoding {
         Encoding::Ros1 => Reader {
             data,
@@ -196,7 +211,7 @@ pub fn decode(
             }
         }
     };
-    r.message(reg, ty, 0)
+    r.message(reg, ty, 0, fields)
 }
 
 struct Reader<'a> {
@@ -326,11 +341,22 @@ impl<'a> Reader<'a> {
     ) -> Result<Value, DecodeError> {
         match ty {
             FieldType::Primitive(p) => self.primitive(*p, field),
-            FieldType::Message(m) => Ok(Value::Message(self.message(reg, m, depth + 1)?)),
+            FieldType::Message(m) => Ok(Value::Message(self.message(
+                reg,
+                m,
+                depth + 1,
+                usize::MAX,
+            )?)),
         }
     }
 
-    fn message(&mut self, reg: &Registry, ty: &str, depth: usize) -> Result<Message, DecodeError> {
+    fn message(
+        &mut self,
+        reg: &Registry,
+        ty: &str,
+        depth: usize,
+        max_fields: usize,
+    ) -> Result<Message, DecodeError> {
         if depth > MAX_DEPTH {
             return Err(DecodeError::TooDeep { ty: ty.to_owned() });
         }
@@ -338,7 +364,7 @@ impl<'a> Reader<'a> {
             .get(ty)
             .ok_or_else(|| DecodeError::UnknownType(ty.to_owned()))?;
         let mut fields = Vec::with_capacity(def.fields.len());
-        for f in &def.fields {
+        for f in def.fields.iter().take(max_fields) {
             let name = &*f.name;
             let is_bytes = matches!(f.ty, FieldType::Primitive(Primitive::U8 | Primitive::I8));
             let elem_size = match &f.ty {
@@ -479,6 +505,18 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn decode_head_stops_before_the_rest() {
+        let r = reg("uint32 a\nfloat64[] big", Dialect::Ros1);
+        // `big` claims more elements than there are bytes: only a full decode sees it.
+        let mut b = 7_u32.to_le_bytes().to_vec();
+        b.extend(1000_u32.to_le_bytes());
+        assert!(decode(&r, "t/T", Encoding::Ros1, &b).is_err());
+        let head = decode_head(&r, "t/T", Encoding::Ros1, &b, 1).unwrap();
+        assert_eq!(head.fields.len(), 1);
+        assert_eq!(head.get("a").unwrap().as_u64(), Some(7));
     }
 
     #[test]

@@ -370,6 +370,33 @@ impl Bag {
         })
     }
 
+    /// Decodes only the first `fields` fields of a message of `conn` (a
+    /// header without the point data behind it, say).
+    ///
+    /// # Errors
+    /// As [`Bag::decode`].
+    pub fn decode_head(conn: &Connection, data: &[u8], fields: usize) -> Result<Message, BagError> {
+        let Some(enc) = conn.encoding() else {
+            return Err(BagError::Serialization {
+                topic: conn.topic.clone(),
+                serialization: conn.serialization.clone(),
+            });
+        };
+        let reg = conn
+            .definitions
+            .as_ref()
+            .map_err(|e| BagError::Definition {
+                topic: conn.topic.clone(),
+                source: e.clone(),
+            })?;
+        decode::decode_head(reg, &conn.msgtype, enc, data, fields).map_err(|source| {
+            BagError::Decode {
+                topic: conn.topic.clone(),
+                source,
+            }
+        })
+    }
+
     /// Counts and time span of every topic (reads the whole bag).
     ///
     /// # Errors
