@@ -614,6 +614,26 @@ mod tests {
     }
 
     #[test]
+    fn the_example_configs_in_docs_are_valid() {
+        for (name, text) in [
+            (
+                "node-bag.toml",
+                include_str!("../../docs/examples/node-bag.toml"),
+            ),
+            (
+                "node-lidar.toml",
+                include_str!("../../docs/examples/node-lidar.toml"),
+            ),
+        ] {
+            let c = EdgeConfig::parse(text).unwrap_or_else(|e| panic!("docs/examples/{name}: {e}"));
+            assert!(
+                matches!(c.source, SourceConfig::Bag(_) | SourceConfig::Lidar(_)),
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
     fn a_bag_source_parses_with_defaults_and_bad_models_are_named() {
         let text = "[node]\ntoken = \"node-a-secret\"\n[source]\nkind = \"bag\"\npath = \"run.bag\"\nlidar_topic = \"/velodyne_points\"\n[[source.cameras]]\ninfo_topic = \"/cam/camera_info\"\ndetections_topic = \"/cam/detections\"\n[source.classes]\nperson = [\"0\"]\n";
         let c = EdgeConfig::parse(text).unwrap();
