@@ -159,7 +159,8 @@ impl BagReplay {
         };
         bag.for_each(wanted, |conn, _log_ns, data| {
             let kind = KnownType::of(&conn.msgtype);
-            if is_lidar(conn) && first_clouds.len() as u64 >= learn_frames {
+            // At least one scan is kept: its frame and stamp place the LiDAR.
+            if is_lidar(conn) && first_clouds.len() as u64 >= learn_frames.max(1) {
                 // Only the stamp: the header is the first field, so the
                 // point data of scans not kept is never decoded.
                 if let Ok(m) = Bag::decode_head(conn, data, 1)
