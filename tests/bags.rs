@@ -180,6 +180,11 @@ enum Layout {
 }
 
 fn check_bag(w: &Written, path: &Path, format: Format, layout: Layout) {
+    check_bag_as(w, path, format, layout, format == Format::Ros1);
+}
+
+/// `ros1_messages`: the ROS 1 vision_msgs layout (integer ids; two hypotheses).
+fn check_bag_as(w: &Written, path: &Path, format: Format, layout: Layout, ros1_messages: bool) {
     let bag = Bag::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     assert_eq!(bag.format, format, "{}", path.display());
     let name = path.file_name().unwrap().to_string_lossy().into_owned();
@@ -364,9 +369,9 @@ fn check_bag(w: &Written, path: &Path, format: Format, layout: Layout) {
                                 "{name}: {got:?} vs {want:?}"
                             );
                         }
-                        let (label, score_ok) = match (format, k) {
+                        let (label, score_ok) = match (ros1_messages, k) {
                             // ROS 1 vision_msgs: integer ids; the better of two hypotheses.
-                            (Format::Ros1, _) => (
+                            (true, _) => (
                                 label(want.class).to_string(),
                                 got.score.to_bits() == want.score.to_bits(),
                             ),
@@ -427,6 +432,13 @@ fn bags_written_by_rosbags_read_back_exactly() {
         &out.join("ros1_bz2.bag"),
         Format::Ros1,
         Layout::Velodyne,
+    );
+    check_bag_as(
+        &w,
+        &out.join("ros1.mcap"),
+        Format::Mcap,
+        Layout::Velodyne,
+        true,
     );
     check_bag(&w, &out.join("ros2_mcap"), Format::Mcap, Layout::Ouster);
     check_bag(

@@ -14,6 +14,7 @@ INPUT.json (written by tests/bags.rs from `corridor-sim` frames):
 OUT_DIR gets four bags, each with a different point layout and detection type:
   ros1.bag          ROS 1, LZ4 chunks (ros1_bz2.bag: the same, bz2); Velodyne layout (x y z intensity f32, ring u16, time f32, 22 B,
                     unorganized); vision_msgs 1.x Detection2DArray (int64 id, center x/y)
+  ros1.mcap         the ROS 1 bag's messages in MCAP (ros1msg schemas), as `mcap convert` writes them
   ros2_mcap/        rosbag2 version 9, MCAP; Ouster-like layout (x y z, pad, intensity f32,
                     t u32 ns, ring u16 numbered top-down, 48 B), organized in 4 rows with row
                     padding and NaN filler; vision_msgs 4.x (hypothesis.class_id, center.position)
@@ -32,6 +33,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from mcap.writer import Writer as McapWriter
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin, Writer as Writer2
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -276,6 +278,23 @@ def main():
             w.write(c, t, d)
         w.close()
         summary[name] = len(msgs)
+
+    # ROS 1 messages in MCAP (ros1msg schemas, ros1 encoding), as `mcap convert run.bag run.mcap` writes
+    # them: the `mcap` library's writer, rosbags' ROS 1 serialization and definitions.
+    if want("ros1.mcap"):
+        path = out_dir / "ros1.mcap"
+        with open(path, "wb") as f:
+            mw = McapWriter(f)
+            mw.start(profile="ros1")
+            def add(topic, ty):
+                text, _ = ts1.generate_msgdef(ty)
+                schema = mw.register_schema(ty.replace("/msg/", "/"), "ros1msg", text.encode())
+                return mw.register_channel(topic, "ros1", schema)
+            msgs = write_all(inp, add, ts1.serialize_ros1, True, "velodyne", "ros1", ts1)
+            for c, t, d in msgs:
+                mw.add_message(c, log_time=t, data=bytes(d), publish_time=t)
+            mw.finish()
+        summary["ros1.mcap"] = len(msgs)
 
     ts2 = store(Stores.ROS2_HUMBLE, {**VISION_ROS2, **JSK_ROS2})
     for name, plugin, layout, det in [("ros2_mcap", StoragePlugin.MCAP, "ouster", "ros2"),
