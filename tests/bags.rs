@@ -644,22 +644,14 @@ fn a_bag_replays_through_the_node_pipeline_like_the_simulator() {
 /// "run on your own recording" shows it, streams a whole bag to a server.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn corridor_edge_streams_a_bag_to_the_server() {
-    use corridor_proto::v1;
     let Some(python) = common::python() else {
         return;
     };
     const N: u64 = 20;
     let dir = tempfile::tempdir().unwrap();
     let (w, out) = simulated_bag(&python, dir.path(), N, "ros1.bag");
-    let token = "token-of-node-a";
-    let server_toml = format!(
-        "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\n[[node]]\nid = \"node-a\"\ntoken = \"{token}\"\n",
-        dir.path().join("data").display()
-    );
-    let server =
-        corridor_server::start(corridor_server::config::ServerConfig::parse(&server_toml).unwrap())
-            .await
-            .unwrap();
+    let token = common::NODE_A_TOKEN;
+    let server = common::server_with_node_a(dir.path()).await;
     let addr = format!("http://{}", server.grpc_addr);
     let node = &w.renderer.scene.site.nodes[NODE];
     let node_toml = format!(
@@ -708,15 +700,7 @@ bed = ["2"]
         stderr.contains(&format!("{N} frames, {N} lists sent")),
         "{stderr}"
     );
-    let nodes = v1::fleet_client::FleetClient::connect(addr.clone())
-        .await
-        .unwrap()
-        .list_nodes(v1::ListNodesRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .nodes;
-    let counters = nodes[0].counters.unwrap();
+    let counters = common::first_node_counters(&addr).await;
     assert_eq!(
         (counters.lists_accepted, counters.lists_rejected),
         (N, 0),

@@ -237,8 +237,9 @@ impl VelodyneNode {
     /// `[source]` for this node: its pose from the site, `extra` lines added.
     fn node_toml(&self, server: &str, extra: &str) -> std::path::PathBuf {
         let n = &self.renderer.scene.site.nodes[0];
+        let token = common::NODE_A_TOKEN;
         let text = format!(
-            "[node]\nid = \"node-a\"\ntoken = \"token-of-node-a\"\nserver = \"{server}\"\n[source]\nkind = \"lidar\"\nmodel = \"vlp16\"\n{extra}\n[source.pose]\nx_m = {}\ny_m = {}\nz_m = {}\npitch_rad = {}\nyaw_rad = {}\n[perception]\nroi_map = \"{}\"\n",
+            "[node]\nid = \"node-a\"\ntoken = \"{token}\"\nserver = \"{server}\"\n[source]\nkind = \"lidar\"\nmodel = \"vlp16\"\n{extra}\n[source.pose]\nx_m = {}\ny_m = {}\nz_m = {}\npitch_rad = {}\nyaw_rad = {}\n[perception]\nroi_map = \"{}\"\n",
             n.x_m,
             n.y_m,
             n.mount_height_m,
@@ -250,29 +251,6 @@ impl VelodyneNode {
         std::fs::write(&path, text).unwrap();
         path
     }
-}
-
-async fn server_in_process(dir: &std::path::Path) -> corridor_server::RunningServer {
-    let toml = format!(
-        "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\n[[node]]\nid = \"node-a\"\ntoken = \"token-of-node-a\"\n",
-        dir.join("data").display()
-    );
-    corridor_server::start(corridor_server::config::ServerConfig::parse(&toml).unwrap())
-        .await
-        .unwrap()
-}
-
-async fn lists_accepted(addr: &str) -> u64 {
-    use corridor_proto::v1;
-    let nodes = v1::fleet_client::FleetClient::connect(addr.to_owned())
-        .await
-        .unwrap()
-        .list_nodes(v1::ListNodesRequest::default())
-        .await
-        .unwrap()
-        .into_inner()
-        .nodes;
-    nodes[0].counters.unwrap().lists_accepted
 }
 
 /// `corridor edge` with `[source] kind = "lidar"` and a pcap: every
@@ -296,7 +274,7 @@ async fn corridor_edge_replays_a_velodyne_capture() {
     }
     let capture = node.dir.path().join("run.pcap");
     pcap::write_udp(std::fs::File::create(&capture).unwrap(), &datagrams).unwrap();
-    let server = server_in_process(node.dir.path()).await;
+    let server = common::server_with_node_a(node.dir.path()).await;
     let addr = format!("http://{}", server.grpc_addr);
     let config = node.node_toml(
         &addr,
@@ -321,7 +299,7 @@ async fn corridor_edge_replays_a_velodyne_capture() {
         stderr.contains(&format!("{N} frames, {N} lists sent")),
         "{stderr}"
     );
-    assert_eq!(lists_accepted(&addr).await, N);
+    assert_eq!(common::first_node_counters(&addr).await.lists_accepted, N);
     server.shutdown().await.unwrap();
 }
 
@@ -334,7 +312,7 @@ async fn a_live_lidar_streams_over_udp_to_the_server() {
     use std::sync::Arc;
     use std::sync::atomic::{AtomicBool, Ordering::Relaxed};
     let node = Arc::new(VelodyneNode::new());
-    let server = server_in_process(node.dir.path()).await;
+    let server = common::server_with_node_a(node.dir.path()).await;
     let addr = format!("http://{}", server.grpc_addr);
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
@@ -386,6 +364,6 @@ async fn a_live_lidar_streams_over_udp_to_the_server() {
         stats.objects.load(Relaxed) >= 1,
         "people tracked from live packets"
     );
-    assert!(lists_accepted(&addr).await >= 15);
+    assert!(common::first_node_counters(&addr).await.lists_accepted >= 15);
     server.shutdown().await.unwrap();
 }

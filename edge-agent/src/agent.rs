@@ -158,7 +158,7 @@ pub async fn run(
                                lidar_to_map,
                                first: &[Vec<corridor_perception::geometry::Vec3>],
                                epoch| {
-                crate::lidar_source::roi_of(first, &perception)
+                crate::roi::map_or_learned(perception.roi_map.as_deref(), first)
                     .map(|roi| {
                         NodePipeline::from_parts(
                             geometry,
@@ -176,6 +176,9 @@ pub async fn run(
                     tokio::task::spawn_blocking(move || LidarPcap::open(&opened, &node_id, learn))
                         .await
                         .map_err(|e| AgentError::Capture(e.to_string()))??;
+                if replay.refused_packets > 0 {
+                    tracing::warn!(node = %config.node.id, refused = replay.refused_packets, "capture packets the decoder refused (skipped)");
+                }
                 let path = lidar.pcap.clone().unwrap_or_default();
                 let timing = ReplayTiming::new(
                     &path,

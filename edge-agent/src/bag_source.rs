@@ -9,11 +9,9 @@
 
 use std::collections::HashMap;
 use std::ops::ControlFlow;
-use std::sync::Arc;
 
 use corridor_perception::camera::{Camera, Distortion, Intrinsics};
-use corridor_perception::geometry::{Iso3, LidarGeometry, Vec2, Vec3};
-use corridor_perception::roi::{HeightBand, Roi, RoiGrid};
+use corridor_perception::geometry::{Iso3, LidarGeometry, Vec3};
 use corridor_sensor_io::msgs::{self, CameraInfo, Detections, KnownType, PointCloud2};
 use corridor_sensor_io::tf::TfTree;
 use corridor_sensor_io::{Bag, Connection, scan};
@@ -308,145 +306,79 @@ impl BagReplay {
 
         // Pass 2 (on a thread): the scans, with each camera's nearest shot.
         let tolerance_ns = (0.5e9 / rate_hz) as i64;
-        let camera_shots: Arc<Vec<(String, Shots)>> = Arc::new(
-            config
-                .cameras
-                .iter()
-                .zip(&cameras)
-                .zip(&distortions)
-                .map(|((c, cam), distortion)| {
-                    let mut s = shots.remove(&c.detections_topic).unwrap_or_default();
-                    s.sort_by_key(|(t, _)| *t);
-                    if let Some(d) = distortion {
-                        for det in s.iter_mut().flat_map(|(_, d)| d.iter_mut()) {
-                            det.box_px = d.undistort_box(&cam.intrinsics, det.box_px);
-                        }
-                    }
-                    (cam.id.clone(), s)
-                })
-                .collect(),
-        );
-        let (tx, rx) = std::sync::mpsc::sync_channel(4);
-        let looped = config.looped && !config.as_fast_as_possible;
-        let (path, topic, node) = (
-            config.path.clone(),
-            config.lidar_topic.clone(),
-            node_id.to_owned(),
-        );
-        let g = geometry.clone();
-        std::thread::Builder::new()
-            .name(format!("bag-{node}"))
-            .spawn(move || {
-                let bag = match Bag::open(&path) {
-                    Ok(b) => b,
-                    Err(e) => return tracing::error!(node = %node, "bag replay stopped: {e}"),
-                };
-                loop {
-                    let mut open = true;
-                    let r = bag.for_each(
-                        |c| c.topic == topic,
-                        |conn, _, data| {
-                            let frame = Bag::decode(conn, data)
-                                .map_err(|e| e.to_string())
-                                .and_then(|m| {
-                                    PointCloud2::from_message(&m).map_err(|e| e.to_string())
-                                })
-                                .and_then(|c| {
-                                    let points = lidar_points(&c, &g)?;
-                                    Ok((c.header.stamp_ns, points))
-                                });
-                            let (t, points) = match frame {
-                                Ok(f) => f,
-                                Err(e) => {
-                                    tracing::warn!(node = %node, "{topic}: scan skipped: {e}");
-                                    return ControlFlow::Continue(());
-                                }
-                            };
-                            let cameras = camera_shots
-                                .iter()
-                                .map(|(id, s)| {
-                                    let (at, detections) = nearest(s, t, tolerance_ns)
-                                        .map_or((t, Vec::new()), |(at, d)| (*at, d.clone()));
-                                    CameraFrame {
-                                        camera_id: id.clone(),
-                                        capture_unix_ns: at,
-                                        detections,
-                                    }
-                                })
-                                .collect();
-                            open = tx
-                                .send(NodeFrame {
-                                    node_id: node.clone(),
-                                    capture_unix_ns: t,
-                                    points,
-                                    cameras,
-                                })
-                                .is_ok();
-                            if open {
-                                ControlFlow::Continue(())
-                            } else {
-                                ControlFlow::Break(())
-                            }
-                        },
-                    );
-                    if let Err(e) = r {
-                        return tracing::error!(node = %node, "bag replay stopped: {e}");
-                    }
-                    if !(open && looped) {
-                        return;
+        let camera_shots: Vec<(String, Shots)> = config
+            .cameras
+            .iter()
+            .zip(&cameras)
+            .zip(&distortions)
+            .map(|((c, cam), distortion)| {
+                let mut s = shots.remove(&c.detections_topic).unwrap_or_default();
+                s.sort_by_key(|(t, _)| *t);
+                if let Some(d) = distortion {
+                    for det in s.iter_mut().flat_map(|(_, d)| d.iter_mut()) {
+                        det.box_px = d.undistort_box(&cam.intrinsics, det.box_px);
                     }
                 }
+                (cam.id.clone(), s)
             })
-            .map_err(|e| err(e.to_string()))?;
+            .collect();
+        let looped = config.looped && !config.as_fast_as_possible;
+        let (topic, node) = (config.lidar_topic.clone(), node_id.to_owned());
+        let g = geometry.clone();
+        let frames = FrameStream::spawn(format!("bag-{node}"), looped, move |send| {
+            bag.for_each(
+                |c| c.topic == topic,
+                |conn, _, data| {
+                    let scan = Bag::decode(conn, data)
+                        .map_err(|e| e.to_string())
+                        .and_then(|m| PointCloud2::from_message(&m).map_err(|e| e.to_string()))
+                        .and_then(|c| Ok((c.header.stamp_ns, lidar_points(&c, &g)?)));
+                    let (t, points) = match scan {
+                        Ok(f) => f,
+                        Err(e) => {
+                            tracing::warn!(node = %node, "{topic}: scan skipped: {e}");
+                            return ControlFlow::Continue(());
+                        }
+                    };
+                    let cameras = camera_shots
+                        .iter()
+                        .map(|(id, s)| {
+                            let (at, detections) = nearest(s, t, tolerance_ns)
+                                .map_or((t, Vec::new()), |(at, d)| (*at, d.clone()));
+                            CameraFrame {
+                                camera_id: id.clone(),
+                                capture_unix_ns: at,
+                                detections,
+                            }
+                        })
+                        .collect();
+                    let frame = NodeFrame {
+                        node_id: node.clone(),
+                        capture_unix_ns: t,
+                        points,
+                        cameras,
+                    };
+                    if send(frame) {
+                        ControlFlow::Continue(())
+                    } else {
+                        ControlFlow::Break(())
+                    }
+                },
+            )
+            .map_err(|e| e.to_string())
+        })
+        .map_err(|e| err(e.to_string()))?;
         Ok(Self {
             geometry,
             lidar_to_map,
             cameras,
             first_scans_map,
-            frames: FrameStream::new(rx),
+            frames,
             span_unix_ns,
             rate_hz,
             unmapped_boxes,
         })
     }
-
-    /// The ROI learned from the first scans (see [`learned_roi`]).
-    ///
-    /// # Errors
-    /// When the scans hold no points.
-    pub fn learned_roi(&self) -> Result<Roi, String> {
-        learned_roi(&self.first_scans_map)
-    }
-}
-
-/// The ROI learned from a sensor's first scans (map frame): cells hit in
-/// most of them are background. Use a map file (`perception.roi_map`) where
-/// people may stand still while those scans were taken.
-///
-/// # Errors
-/// When the scans hold no points.
-pub fn learned_roi(first_scans_map: &[Vec<Vec3>]) -> Result<Roi, String> {
-    let all = first_scans_map.iter().flatten();
-    let (mut lo, mut hi) = (
-        Vec2::new(f64::INFINITY, f64::INFINITY),
-        Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
-    );
-    for p in all {
-        lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
-        hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
-    }
-    if !(lo.x.is_finite() && hi.x.is_finite()) {
-        return Err("the first scans hold no points".into());
-    }
-    let band = HeightBand::default();
-    let grid = RoiGrid::learn_background(
-        first_scans_map.iter().map(Vec::as_slice),
-        Vec2::new(lo.x - 0.5, lo.y - 0.5),
-        Vec2::new(hi.x + 0.5, hi.y + 0.5),
-        band,
-    )
-    .map_err(|e| e.to_string())?;
-    Ok(Roi { grid, band })
 }
 
 #[cfg(test)]

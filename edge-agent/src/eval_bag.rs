@@ -43,13 +43,8 @@ pub fn eval_bag(
         return Err(EvalBagError::NoLabels);
     };
     let replay = BagReplay::open(source, node_id, perception.roi_learn_frames)?;
-    let roi = match &perception.roi_map {
-        Some(yaml) => corridor_perception::roi::Roi {
-            grid: crate::roi::load_map(yaml).map_err(|e| EvalBagError::Roi(e.to_string()))?,
-            band: corridor_perception::roi::HeightBand::default(),
-        },
-        None => replay.learned_roi().map_err(EvalBagError::Roi)?,
-    };
+    let roi = crate::roi::map_or_learned(perception.roi_map.as_deref(), &replay.first_scans_map)
+        .map_err(EvalBagError::Roi)?;
     let t0 = replay.span_unix_ns.0;
     let mut scans = 0_u64;
     let frames = std::iter::from_fn(|| {
@@ -78,18 +73,8 @@ pub fn eval_bag(
         |n| n.to_string_lossy().into_owned(),
     );
     Ok(scored
-        .into_iter()
-        .map(|(method, s)| LocalRow {
-            scenario: name.clone(),
-            node: node_id.to_owned(),
-            method: method.to_owned(),
-            precision: s.precision,
-            recall: s.recall,
-            avg_de_m: s.avg_de_m,
-            f1: s.f1,
-            mota: s.mota,
-            idf1: s.idf1,
-        })
+        .iter()
+        .map(|(method, s)| LocalRow::new(&name, node_id, method, s))
         .collect())
 }
 
@@ -126,13 +111,9 @@ pub fn eval_delay_bags(
             &node.node_id,
             node.perception.roi_learn_frames,
         )?;
-        let roi = match &node.perception.roi_map {
-            Some(yaml) => corridor_perception::roi::Roi {
-                grid: crate::roi::load_map(yaml).map_err(|e| EvalBagError::Roi(e.to_string()))?,
-                band: corridor_perception::roi::HeightBand::default(),
-            },
-            None => replay.learned_roi().map_err(EvalBagError::Roi)?,
-        };
+        let roi =
+            crate::roi::map_or_learned(node.perception.roi_map.as_deref(), &replay.first_scans_map)
+                .map_err(EvalBagError::Roi)?;
         let pipe = LocalPipeline {
             geometry: replay.geometry.clone(),
             lidar_to_map: replay.lidar_to_map,

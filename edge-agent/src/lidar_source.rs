@@ -9,7 +9,6 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use corridor_perception::geometry::{Iso3, LidarGeometry, Vec3};
-use corridor_perception::roi::Roi;
 use corridor_sensor_io::lidar::pcap::PcapReader;
 use corridor_sensor_io::lidar::{AssembledScan, ScanAssembler, decoder_for};
 use corridor_sim::lidar::LidarPoint;
@@ -144,31 +143,17 @@ impl LidarPcap {
         } else {
             geometry.rate_hz
         };
-        let (tx, rx) = std::sync::mpsc::sync_channel(4);
         let (cfg, node) = (config.clone(), node_id.to_owned());
         let looped = config.looped && !config.as_fast_as_possible;
-        std::thread::Builder::new()
-            .name(format!("pcap-{node}"))
-            .spawn(move || {
-                loop {
-                    let mut open = true;
-                    if let Err(e) = scans_of(&cfg, |s| {
-                        open = tx.send(to_frame(&node, &s)).is_ok();
-                        open
-                    }) {
-                        return tracing::error!(node = %node, "pcap replay stopped: {e}");
-                    }
-                    if !(open && looped) {
-                        return;
-                    }
-                }
-            })
-            .map_err(|e| err(e.to_string()))?;
+        let frames = FrameStream::spawn(format!("pcap-{node}"), looped, move |send| {
+            scans_of(&cfg, |s| send(to_frame(&node, &s))).map(|_| ())
+        })
+        .map_err(|e| err(e.to_string()))?;
         Ok(Self {
             geometry,
             lidar_to_map,
             first_scans_map,
-            frames: FrameStream::new(rx),
+            frames,
             span_unix_ns: (first, last),
             rate_hz,
             refused_packets,
@@ -333,22 +318,5 @@ impl LiveLidar {
 impl Drop for LiveLidar {
     fn drop(&mut self) {
         self.stop.store(true, Relaxed);
-    }
-}
-
-/// The ROI of a LiDAR source: the configured map, or learned from its first scans.
-///
-/// # Errors
-/// An unreadable map, or first scans without points.
-pub fn roi_of(
-    first_scans_map: &[Vec<Vec3>],
-    config: &crate::config::PerceptionSection,
-) -> Result<Roi, String> {
-    match &config.roi_map {
-        Some(yaml) => Ok(Roi {
-            grid: crate::roi::load_map(yaml).map_err(|e| e.to_string())?,
-            band: corridor_perception::roi::HeightBand::default(),
-        }),
-        None => crate::bag_source::learned_roi(first_scans_map),
     }
 }

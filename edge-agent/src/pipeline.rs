@@ -85,10 +85,9 @@ impl NodePipeline {
     ) -> Result<Self, PipelineError> {
         let rig = LidarRig::new(site, &site.nodes[node]);
         let roi = match &config.roi_map {
-            Some(yaml) => corridor_perception::roi::Roi {
-                grid: crate::roi::load_map(yaml).map_err(|e| PipelineError::Roi(e.to_string()))?,
-                band: corridor_perception::roi::HeightBand::default(),
-            },
+            Some(yaml) => {
+                crate::roi::load_roi(yaml).map_err(|e| PipelineError::Roi(e.to_string()))?
+            }
             None => learn_roi(site, &rig, config.roi_learn_frames, seed)
                 .map_err(|e| PipelineError::Roi(e.to_string()))?,
         };
@@ -136,13 +135,8 @@ impl NodePipeline {
         epoch_unix_ns: i64,
         config: &PerceptionSection,
     ) -> Result<Self, PipelineError> {
-        let roi = match &config.roi_map {
-            Some(yaml) => corridor_perception::roi::Roi {
-                grid: crate::roi::load_map(yaml).map_err(|e| PipelineError::Roi(e.to_string()))?,
-                band: corridor_perception::roi::HeightBand::default(),
-            },
-            None => bag.learned_roi().map_err(PipelineError::Roi)?,
-        };
+        let roi = crate::roi::map_or_learned(config.roi_map.as_deref(), &bag.first_scans_map)
+            .map_err(PipelineError::Roi)?;
         Ok(Self::from_parts(
             bag.geometry.clone(),
             bag.lidar_to_map,

@@ -1,8 +1,10 @@
-//! Loading a node's region-of-interest map from disk.
+//! A node's region of interest: a map_server map from disk, or learned
+//! from a real sensor's first scans.
 
 use std::path::{Path, PathBuf};
 
-use corridor_perception::roi::{RoiError, RoiGrid, map_server_image};
+use corridor_perception::geometry::{Vec2, Vec3};
+use corridor_perception::roi::{HeightBand, Roi, RoiError, RoiGrid, map_server_image};
 
 /// Why a map file cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +45,61 @@ pub fn load_map(yaml_path: &Path) -> Result<RoiGrid, MapLoadError> {
         path: image_path,
         source,
     })
+}
+
+/// The ROI of a map file: its grid with the default height band.
+///
+/// # Errors
+/// As [`load_map`].
+pub fn load_roi(yaml_path: &Path) -> Result<Roi, MapLoadError> {
+    Ok(Roi {
+        grid: load_map(yaml_path)?,
+        band: HeightBand::default(),
+    })
+}
+
+/// The ROI learned from a sensor's first scans (map frame): cells hit in
+/// most of them are background. Use a map file where people may stand still
+/// while those scans were taken.
+///
+/// # Errors
+/// When the scans hold no points.
+pub fn learned_from_scans(first_scans_map: &[Vec<Vec3>]) -> Result<Roi, String> {
+    let (mut lo, mut hi) = (
+        Vec2::new(f64::INFINITY, f64::INFINITY),
+        Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+    );
+    for p in first_scans_map.iter().flatten() {
+        lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    if !(lo.x.is_finite() && hi.x.is_finite()) {
+        return Err("the first scans hold no points".into());
+    }
+    let band = HeightBand::default();
+    let grid = RoiGrid::learn_background(
+        first_scans_map.iter().map(Vec::as_slice),
+        Vec2::new(lo.x - 0.5, lo.y - 0.5),
+        Vec2::new(hi.x + 0.5, hi.y + 0.5),
+        band,
+    )
+    .map_err(|e| e.to_string())?;
+    Ok(Roi { grid, band })
+}
+
+/// The ROI of a recorded or live sensor: the map file when one is
+/// configured (`perception.roi_map`), else learned from its first scans.
+///
+/// # Errors
+/// An unreadable map, or first scans without points.
+pub fn map_or_learned(
+    roi_map: Option<&Path>,
+    first_scans_map: &[Vec<Vec3>],
+) -> Result<Roi, String> {
+    match roi_map {
+        Some(yaml) => load_roi(yaml).map_err(|e| e.to_string()),
+        None => learned_from_scans(first_scans_map),
+    }
 }
 
 #[cfg(test)]

@@ -127,9 +127,37 @@ impl SimSource {
 pub struct FrameStream(std::sync::mpsc::Receiver<NodeFrame>);
 
 impl FrameStream {
-    #[must_use]
-    pub fn new(frames: std::sync::mpsc::Receiver<NodeFrame>) -> Self {
-        Self(frames)
+    /// Runs `pass` on a reader thread named `name`, a few frames ahead of
+    /// the consumer: a pass hands each frame to its callback, which answers
+    /// false once nobody listens. With `looped` the passes repeat while the
+    /// consumer listens; a pass's error ends the stream (logged).
+    ///
+    /// # Errors
+    /// When the thread cannot start.
+    pub fn spawn(
+        name: String,
+        looped: bool,
+        mut pass: impl FnMut(&mut dyn FnMut(NodeFrame) -> bool) -> Result<(), String> + Send + 'static,
+    ) -> std::io::Result<Self> {
+        let (tx, rx) = std::sync::mpsc::sync_channel(4);
+        std::thread::Builder::new()
+            .name(name.clone())
+            .spawn(move || {
+                loop {
+                    let mut open = true;
+                    let r = pass(&mut |f| {
+                        open = tx.send(f).is_ok();
+                        open
+                    });
+                    if let Err(e) = r {
+                        return tracing::error!(thread = %name, "replay stopped: {e}");
+                    }
+                    if !(open && looped) {
+                        return;
+                    }
+                }
+            })?;
+        Ok(Self(rx))
     }
 
     /// The next recorded frame (recording stamps); `None` at the end.
@@ -199,41 +227,19 @@ impl ReplaySource {
             let ids: Vec<&str> = site.nodes.iter().map(|n| n.id.as_str()).collect();
             return Err(SourceError::UnknownNode(wanted, ids.join(", ")));
         };
-        let (tx, frames) = std::sync::mpsc::sync_channel(4);
         let looped = config.looped && !config.as_fast_as_possible;
-        std::thread::Builder::new()
-            .name(format!("replay-{wanted}"))
-            .spawn(move || {
-                loop {
-                    let mut open = true;
-                    let r = corridor_sim::record::node_frames(&bytes, &wanted, |f| {
-                        open = tx.send(f).is_ok();
-                        open
-                    });
-                    if let Err(e) = r {
-                        tracing::error!(node = %wanted, "replay stopped: {e}");
-                        return;
-                    }
-                    if !(open && looped) {
-                        return;
-                    }
-                }
-            })
-            .map_err(|e| err(e.to_string()))?;
+        let frames = FrameStream::spawn(format!("replay-{wanted}"), looped, move |send| {
+            corridor_sim::record::node_frames(&bytes, &wanted, send).map_err(|e| e.to_string())
+        })
+        .map_err(|e| err(e.to_string()))?;
         Ok(Self {
             site,
             node,
             seed,
-            frames: FrameStream(frames),
+            frames,
             span_unix_ns,
             rate_hz,
         })
-    }
-
-    /// The next recorded frame (recording stamps); `None` at the end.
-    #[must_use]
-    pub fn next_frame(&self) -> Option<NodeFrame> {
-        self.frames.next_frame()
     }
 
     #[must_use]

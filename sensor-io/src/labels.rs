@@ -58,14 +58,19 @@ pub fn from_csv(text: &str) -> Result<Labels, LabelError> {
     Ok(parse_frame_table(text)?)
 }
 
-fn attr_f64(n: roxmltree::Node<'_, '_>, name: &str) -> Result<f64, LabelError> {
-    let v = n.attribute(name).ok_or_else(|| {
+/// An attribute's text, or an error naming the element and attribute.
+fn attr<'a>(n: roxmltree::Node<'a, '_>, name: &str) -> Result<&'a str, LabelError> {
+    n.attribute(name).ok_or_else(|| {
         LabelError::Cvat(format!(
             "<{}> at byte {} has no `{name}`",
             n.tag_name().name(),
             n.range().start
         ))
-    })?;
+    })
+}
+
+fn attr_f64(n: roxmltree::Node<'_, '_>, name: &str) -> Result<f64, LabelError> {
+    let v = attr(n, name)?;
     match v.trim().parse::<f64>() {
         Ok(f) if f.is_finite() => Ok(f),
         _ => Err(LabelError::Cvat(format!(
@@ -75,13 +80,7 @@ fn attr_f64(n: roxmltree::Node<'_, '_>, name: &str) -> Result<f64, LabelError> {
 }
 
 fn attr_u64(n: roxmltree::Node<'_, '_>, name: &str) -> Result<u64, LabelError> {
-    let v = n.attribute(name).ok_or_else(|| {
-        LabelError::Cvat(format!(
-            "<{}> at byte {} has no `{name}`",
-            n.tag_name().name(),
-            n.range().start
-        ))
-    })?;
+    let v = attr(n, name)?;
     v.trim()
         .parse()
         .map_err(|_| LabelError::Cvat(format!("`{name}=\"{v}\"` is not a non-negative integer")))

@@ -110,6 +110,29 @@ pub struct LocalRow {
     pub idf1: f64,
 }
 
+impl LocalRow {
+    /// The row of `method` on `node` in `scenario`, from its metrics.
+    #[must_use]
+    pub fn new(
+        scenario: &str,
+        node: &str,
+        method: &str,
+        s: &corridor_perception::metrics::Summary,
+    ) -> Self {
+        Self {
+            scenario: scenario.to_owned(),
+            node: node.to_owned(),
+            method: method.to_owned(),
+            precision: s.precision,
+            recall: s.recall,
+            avg_de_m: s.avg_de_m,
+            f1: s.f1,
+            mota: s.mota,
+            idf1: s.idf1,
+        }
+    }
+}
+
 /// Runs every method on every node of each scenario for `frames` frames.
 /// `progress(done, total)` after each scenario × node.
 ///
@@ -146,19 +169,11 @@ pub fn eval_local(
                 frames,
                 gate_m,
             );
-            for (method, s) in scored {
-                rows.push(LocalRow {
-                    scenario: name.clone(),
-                    node: node.id.clone(),
-                    method: method.to_owned(),
-                    precision: s.precision,
-                    recall: s.recall,
-                    avg_de_m: s.avg_de_m,
-                    f1: s.f1,
-                    mota: s.mota,
-                    idf1: s.idf1,
-                });
-            }
+            rows.extend(
+                scored
+                    .iter()
+                    .map(|(method, s)| LocalRow::new(name, &node.id, method, s)),
+            );
             done += 1;
             progress(done, total);
         }

@@ -252,3 +252,32 @@ pub fn browser_driver() -> Option<PathBuf> {
     );
     None
 }
+
+/// The token `node-a` has on [`server_with_node_a`].
+pub const NODE_A_TOKEN: &str = "token-of-node-a";
+
+/// A server in this process on loopback ports (`127.0.0.1:0`), `node-a`
+/// registered with [`NODE_A_TOKEN`], its data under `dir/data`.
+pub async fn server_with_node_a(dir: &Path) -> corridor_server::RunningServer {
+    let toml = format!(
+        "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\n[[node]]\nid = \"node-a\"\ntoken = \"{NODE_A_TOKEN}\"\n",
+        dir.join("data").display()
+    );
+    corridor_server::start(corridor_server::config::ServerConfig::parse(&toml).unwrap())
+        .await
+        .unwrap()
+}
+
+/// The ingest counters of the server's first node (`Fleet.ListNodes`).
+pub async fn first_node_counters(addr: &str) -> corridor_proto::v1::IngestCounters {
+    use corridor_proto::v1;
+    let nodes = v1::fleet_client::FleetClient::connect(addr.to_owned())
+        .await
+        .unwrap()
+        .list_nodes(v1::ListNodesRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .nodes;
+    nodes[0].counters.unwrap()
+}

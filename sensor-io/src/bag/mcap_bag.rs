@@ -15,7 +15,7 @@ use mcap::sans_io::{
     LinearReadEvent, LinearReader, SummaryReadEvent, SummaryReader, SummaryReaderOptions,
 };
 
-use super::{BagError, ChannelSpec, Connection, Layout, Visit};
+use super::{BagError, ChannelSpec, Layout, Visit};
 use crate::msgdef::Dialect;
 
 fn err(path: &Path, message: impl ToString) -> BagError {
@@ -159,7 +159,7 @@ fn file_channels(path: &Path) -> Result<HashMap<u16, ChannelDef>, BagError> {
 }
 
 /// Per file: its channel ids → connection ids.
-fn layout(files: &[PathBuf]) -> Result<Layout<u16>, BagError> {
+pub(super) fn layout(files: &[PathBuf]) -> Result<Layout<u16>, BagError> {
     Layout::merge(files.iter().map(|path| {
         let mut chans: Vec<(u16, ChannelDef)> = file_channels(path)?.into_iter().collect();
         chans.sort_by_key(|(id, _)| *id);
@@ -184,13 +184,12 @@ fn layout(files: &[PathBuf]) -> Result<Layout<u16>, BagError> {
     }))
 }
 
-pub(super) fn connections(files: &[PathBuf]) -> Result<Vec<Connection>, BagError> {
-    Ok(layout(files)?.connections)
-}
-
-pub(super) fn for_each(files: &[PathBuf], visit: &mut Visit<'_>) -> Result<(), BagError> {
-    let maps = layout(files)?.per_file;
-    for (path, map) in files.iter().zip(&maps) {
+pub(super) fn for_each(
+    files: &[PathBuf],
+    maps: &[HashMap<u16, u32>],
+    visit: &mut Visit<'_>,
+) -> Result<(), BagError> {
+    for (path, map) in files.iter().zip(maps) {
         let mut stopped = false;
         linear(path, &mut |rec| {
             if let Record::Message { header, data } = rec

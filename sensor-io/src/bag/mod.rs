@@ -34,6 +34,14 @@ struct Layout<K> {
     per_file: Vec<std::collections::HashMap<K, u32>>,
 }
 
+/// Per storage format, what reading needs beyond the connections.
+#[derive(Debug)]
+enum Storage {
+    Ros1,
+    Mcap(Vec<std::collections::HashMap<u16, u32>>),
+    Sqlite3(Vec<std::collections::HashMap<i64, u32>>),
+}
+
 /// A channel as one storage file declares it.
 #[derive(Debug, Clone)]
 struct ChannelSpec {
@@ -208,6 +216,8 @@ pub struct Bag {
     pub connections: Vec<Connection>,
     /// The storage files, in reading order (one unless a rosbag2 bag was split).
     files: Vec<PathBuf>,
+    /// Each file's own channel ids → connection ids (read once, at open).
+    storage: Storage,
 }
 
 const ROS1_MAGIC: &[u8] = b"#ROSBAG V2.0\n";
@@ -293,16 +303,23 @@ impl Bag {
                 return Err(BagError::UnknownFormat { path: f.clone() });
             }
         }
-        let connections = match format {
-            Format::Ros1 => ros1::connections(first)?,
-            Format::Mcap => mcap_bag::connections(&files)?,
-            Format::Sqlite3 => sqlite3::connections(&files)?,
+        let (connections, storage) = match format {
+            Format::Ros1 => (ros1::connections(first)?, Storage::Ros1),
+            Format::Mcap => {
+                let l = mcap_bag::layout(&files)?;
+                (l.connections, Storage::Mcap(l.per_file))
+            }
+            Format::Sqlite3 => {
+                let l = sqlite3::layout(&files)?;
+                (l.connections, Storage::Sqlite3(l.per_file))
+            }
         };
         Ok(Self {
             format,
             path,
             connections,
             files,
+            storage,
         })
     }
 
@@ -335,12 +352,12 @@ impl Bag {
             Some(c) => f(c, t, data),
             None => ControlFlow::Continue(()),
         };
-        match self.format {
-            Format::Ros1 => ros1::for_each(&self.files[0], &mut visit),
-            Format::Mcap => mcap_bag::for_each(&self.files, &mut visit),
-            Format::Sqlite3 => {
+        match &self.storage {
+            Storage::Ros1 => ros1::for_each(&self.files[0], &mut visit),
+            Storage::Mcap(maps) => mcap_bag::for_each(&self.files, maps, &mut visit),
+            Storage::Sqlite3(maps) => {
                 let ids: Vec<u32> = wanted.keys().copied().collect();
-                sqlite3::for_each(&self.files, &ids, &mut visit)
+                sqlite3::for_each(&self.files, maps, &ids, &mut visit)
             }
         }
     }
@@ -351,23 +368,7 @@ impl Bag {
     /// When the connection has no usable definition or serialization, or the
     /// bytes do not match it.
     pub fn decode(conn: &Connection, data: &[u8]) -> Result<Message, BagError> {
-        let Some(enc) = conn.encoding() else {
-            return Err(BagError::Serialization {
-                topic: conn.topic.clone(),
-                serialization: conn.serialization.clone(),
-            });
-        };
-        let reg = conn
-            .definitions
-            .as_ref()
-            .map_err(|e| BagError::Definition {
-                topic: conn.topic.clone(),
-                source: e.clone(),
-            })?;
-        decode::decode(reg, &conn.msgtype, enc, data).map_err(|source| BagError::Decode {
-            topic: conn.topic.clone(),
-            source,
-        })
+        Self::decode_head(conn, data, usize::MAX)
     }
 
     /// Decodes only the first `fields` fields of a message of `conn` (a

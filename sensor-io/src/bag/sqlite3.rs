@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use rusqlite::{Connection as Db, OpenFlags, OptionalExtension as _};
 
-use super::{BagError, ChannelSpec, Connection, Layout, Visit};
+use super::{BagError, ChannelSpec, Layout, Visit};
 
 /// A file's topics (id, key) and the definitions it stores by type (encoding, text).
 type Topics = (Vec<(i64, Key)>, HashMap<String, (String, String)>);
@@ -89,7 +89,7 @@ fn topics(path: &Path) -> Result<Topics, BagError> {
     Ok((rows, defs))
 }
 
-fn layout(files: &[PathBuf]) -> Result<Layout<i64>, BagError> {
+pub(super) fn layout(files: &[PathBuf]) -> Result<Layout<i64>, BagError> {
     Layout::merge(files.iter().map(|path| {
         let (rows, defs) = topics(path)?;
         Ok(rows
@@ -113,20 +113,16 @@ fn layout(files: &[PathBuf]) -> Result<Layout<i64>, BagError> {
     }))
 }
 
-pub(super) fn connections(files: &[PathBuf]) -> Result<Vec<Connection>, BagError> {
-    Ok(layout(files)?.connections)
-}
-
 /// Rows per query page.
 const PAGE_ROWS: i64 = 256;
 
 pub(super) fn for_each(
     files: &[PathBuf],
+    maps: &[HashMap<i64, u32>],
     wanted: &[u32],
     visit: &mut Visit<'_>,
 ) -> Result<(), BagError> {
-    let maps = layout(files)?.per_file;
-    for (path, map) in files.iter().zip(&maps) {
+    for (path, map) in files.iter().zip(maps) {
         let topic_ids: Vec<String> = map
             .iter()
             .filter(|(_, c)| wanted.contains(c))
