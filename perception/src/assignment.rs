@@ -263,6 +263,53 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
     out
 }
 
+/// The association form: every row may also stay unassigned at `miss_cost`,
+/// and the result has the smallest total (pair costs plus `miss_cost` per
+/// unassigned row) with no preference for more pairs. A pair dearer than
+/// `miss_cost` is never taken.
+///
+/// Tracking wants this, not [`solve`]'s largest matching: with tracks A, B
+/// and objects a, b, where A–a is cheap and B–a and A–b are allowed but
+/// dear, the largest matching takes A–b and B–a (a swap), while here A–a
+/// is kept and b starts afresh.
+///
+/// Solved as [`solve_sparse`] with one extra column per row, allowed for
+/// that row only, at `miss_cost`.
+#[must_use]
+pub fn solve_sparse_or_miss(
+    rows: usize,
+    cols: usize,
+    pairs: &[(usize, usize, f64)],
+    miss_cost: f64,
+) -> Vec<Pair> {
+    let mut with_miss: Vec<(usize, usize, f64)> = pairs
+        .iter()
+        .copied()
+        .filter(|&(r, c, cost)| r < rows && c < cols && cost < miss_cost)
+        .collect();
+    let mut has_pair = vec![false; rows];
+    for &(r, _, _) in &with_miss {
+        has_pair[r] = true;
+    }
+    for (r, _) in has_pair.iter().enumerate().filter(|(_, h)| **h) {
+        with_miss.push((r, cols + r, miss_cost));
+    }
+    let mut out = solve_sparse(rows, cols + rows, &with_miss);
+    out.retain(|p| p.col < cols);
+    out
+}
+
+/// [`solve_sparse_or_miss`] for a dense matrix (non-finite costs forbidden).
+#[must_use]
+pub fn solve_or_miss(costs: &CostMatrix, miss_cost: f64) -> Vec<Pair> {
+    let pairs: Vec<(usize, usize, f64)> = (0..costs.rows)
+        .flat_map(|r| (0..costs.cols).map(move |c| (r, c)))
+        .map(|(r, c)| (r, c, costs.get(r, c)))
+        .filter(|p| p.2.is_finite())
+        .collect();
+    solve_sparse_or_miss(costs.rows, costs.cols, &pairs, miss_cost)
+}
+
 /// [`solve`] on the whole matrix at once.
 fn solve_dense(costs: &CostMatrix) -> Vec<Pair> {
     let (rows, cols) = (costs.rows, costs.cols);
@@ -461,7 +508,60 @@ mod tests {
         })
     }
 
+    /// Exhaustive search of the association objective: pair costs plus
+    /// `miss` per unassigned row, smallest.
+    fn brute_force_or_miss(c: &CostMatrix, miss: f64) -> f64 {
+        fn go(c: &CostMatrix, miss: f64, row: usize, used: &mut Vec<bool>, acc: f64) -> f64 {
+            if row == c.rows() {
+                return acc;
+            }
+            let mut best = go(c, miss, row + 1, used, acc + miss);
+            for col in 0..c.cols() {
+                let v = c.get(row, col);
+                if !used[col] && v.is_finite() {
+                    used[col] = true;
+                    best = best.min(go(c, miss, row + 1, used, acc + v));
+                    used[col] = false;
+                }
+            }
+            best
+        }
+        go(c, miss, 0, &mut vec![false; c.cols()], 0.0)
+    }
+
+    #[test]
+    fn with_a_miss_cost_a_cheap_pair_is_not_traded_for_two_dear_ones() {
+        // Track 0 sits on object 0 (cost 0); track 1 and object 1 are each
+        // within the gate (12) of the other's partner only.
+        let inf = f64::INFINITY;
+        let c = CostMatrix::from_row_major(2, 2, vec![0.0, 9.0, 9.0, inf]);
+        let largest: Vec<_> = solve(&c).iter().map(|p| (p.row, p.col)).collect();
+        assert_eq!(largest, [(0, 1), (1, 0)], "the largest matching swaps");
+        let kept: Vec<_> = solve_or_miss(&c, 12.0)
+            .iter()
+            .map(|p| (p.row, p.col))
+            .collect();
+        assert_eq!(kept, [(0, 0)]);
+        // dearer than a miss: never taken
+        assert!(solve_or_miss(&CostMatrix::from_row_major(1, 1, vec![13.0]), 12.0).is_empty());
+    }
+
     proptest! {
+        #[test]
+        fn or_miss_is_optimal_against_brute_force(c in matrix(), miss in -2.0_f64..12.0) {
+            let pairs = solve_or_miss(&c, miss);
+            let unassigned = c.rows() - pairs.len();
+            let total: f64 = pairs.iter().map(|p| p.cost).sum::<f64>() + miss * unassigned as f64;
+            let best = brute_force_or_miss(&c, miss);
+            prop_assert!((total - best).abs() < 1e-9, "{} vs {}", total, best);
+            let mut rows = std::collections::HashSet::new();
+            let mut cols = std::collections::HashSet::new();
+            for p in &pairs {
+                prop_assert!(p.cost.is_finite() && p.cost < miss);
+                prop_assert!(rows.insert(p.row) && cols.insert(p.col));
+            }
+        }
+
         #[test]
         fn sparse_input_gives_the_same_optimum(c in matrix()) {
             let pairs: Vec<(usize, usize, f64)> = (0..c.rows())

@@ -463,8 +463,10 @@ impl Fuser {
         //    gated), each vote of a group's node tracks for a track's id
         //    lowering that pair's cost: positions decide where the nodes'
         //    ids disagree (one node swapped two people), votes where the
-        //    positions are ambiguous. Beds keep the votes' id (step 2): their
-        //    fused centre jumps as their visible sides change.
+        //    positions are ambiguous. A group may also stay unmatched at the
+        //    gate's cost: a larger matching would trade one sure pair for two
+        //    poor ones, a swap. Beds keep the votes' id (step 2): their fused
+        //    centre jumps as their visible sides change.
         let predicted: Vec<(TrackClass, State, Cov)> = self
             .tracks
             .iter()
@@ -508,7 +510,9 @@ impl Fuser {
         }
         let mut id_of: Vec<Option<u64>> = vec![None; groups.len()];
         let mut taken: HashSet<u64> = HashSet::default();
-        for p in assignment::solve_sparse(groups.len(), self.tracks.len(), &edges) {
+        for p in
+            assignment::solve_sparse_or_miss(groups.len(), self.tracks.len(), &edges, cfg.gate_chi2)
+        {
             let id = self.tracks[p.col].id;
             id_of[p.row] = Some(id);
             taken.insert(id);
@@ -536,6 +540,42 @@ impl Fuser {
                 id_of[g] = Some(id);
                 taken.insert(id);
             }
+        }
+        // 2b. People whose node tracks are all new (both nodes lost and
+        //    found them again) take the nearest recently seen track left
+        //    without a group, inside the Euclidean gate: that track's last
+        //    velocity came from node tracks that were losing the person, so
+        //    its prediction is worth less than its chi-squared gate says.
+        let mut reacquire: Vec<(usize, usize, f64)> = Vec::new();
+        for (g, group) in groups.iter().enumerate() {
+            if id_of[g].is_some()
+                || group.class == TrackClass::Bed
+                || group.sources.iter().any(|s| self.by_source.contains_key(s))
+            {
+                continue;
+            }
+            grid.for_each_near(group.state[0], group.state[1], |ti| {
+                let (class, x, _) = &predicted[ti];
+                if !compatible(group.class, *class)
+                    || *class == TrackClass::Bed
+                    || taken.contains(&self.tracks[ti].id)
+                {
+                    return;
+                }
+                // a pair beyond the gate costs more than a miss: dropped
+                let d = (x[0] - group.state[0]).hypot(x[1] - group.state[1]);
+                reacquire.push((g, ti, d));
+            });
+        }
+        for p in assignment::solve_sparse_or_miss(
+            groups.len(),
+            self.tracks.len(),
+            &reacquire,
+            cfg.gate_m,
+        ) {
+            let id = self.tracks[p.col].id;
+            id_of[p.row] = Some(id);
+            taken.insert(id);
         }
         // 3. New ids for the rest; the world and the tracks are rebuilt.
         let first_seen: HashMap<u64, i64> = self
@@ -833,7 +873,7 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                 .unwrap_or(f64::INFINITY)
             });
             let mut used = vec![false; batch.len()];
-            for p in assignment::solve(&costs) {
+            for p in assignment::solve_or_miss(&costs, cfg.gate_chi2) {
                 used[p.col] = true;
                 groups[p.row].absorb(&items[batch[p.col]]);
             }

@@ -401,7 +401,10 @@ impl Tracker {
                     f64::INFINITY
                 }
             });
-            for p in assignment::solve(&costs) {
+            // A pair dearer than its gate is gated out already; at the gate a
+            // track is as well left unmatched (no swap for a larger matching).
+            let miss_cost = cfg.person.gate_chi2.max(cfg.bed.gate_chi2);
+            for p in assignment::solve_or_miss(&costs, miss_cost) {
                 let (ti, mi) = (rows[p.row], cols[p.col]);
                 taken[mi] = true;
                 hit[ti] = true;

@@ -453,3 +453,113 @@ mod diagnose_fp {
         println!("FP (d > 0.5 m from any truth): {tally:#?}\nnear truth: {tp:#?}");
     }
 }
+
+#[cfg(test)]
+mod diagnose_ids {
+    use super::*;
+
+    /// How often truths come close, and where the fused world's identity
+    /// switches happen (by the nearest other truth in the second before),
+    /// at 150 ± 8 ms for both methods; then each truth's runs of fused ids.
+    /// `DIAG_SCENARIO`, `DIAG_SEED`.
+    /// `cargo test -p corridor-sim --release fused_ids -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn fused_ids() {
+        let site = Site::hospital_hall();
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
+        let seed: u64 = std::env::var("DIAG_SEED")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
+        let run = run_local(&site, &name, 300, seed).unwrap();
+        let nearest_other = |k: usize, id: u64| {
+            let truth = run.truth[k].as_deref().unwrap_or_default();
+            truth
+                .iter()
+                .find(|g| g.id == id)
+                .map_or(f64::INFINITY, |me| nearest_other_in(truth, me))
+        };
+        const BANDS_M: [f64; 4] = [0.3, 0.45, 0.6, 0.8];
+        let mut close = [0usize; 4];
+        for t in run.truth.iter().flatten() {
+            let d = t
+                .iter()
+                .map(|g| nearest_other_in(t, g))
+                .fold(f64::INFINITY, f64::min);
+            for (j, lim) in BANDS_M.iter().enumerate() {
+                close[j] += usize::from(d < *lim);
+            }
+        }
+        println!("frames with a truth pair closer than {BANDS_M:?} m: {close:?}");
+        let mut rng = Rng::derive(seed, &[11, 0, 0]);
+        let latency = LatencyModel::from_ms(150.0, 8.0);
+        let mut arrivals: Vec<(i64, usize, usize)> = Vec::new();
+        for (n, lists) in run.lists.iter().enumerate() {
+            for (k, l) in lists.iter().enumerate() {
+                arrivals.push((l.capture_ns + latency.sample_ns(&mut rng), n, k));
+            }
+        }
+        arrivals.sort_unstable();
+        for compensation in [Compensation::Baseline, Compensation::DelayAware] {
+            let mut fuser = Fuser::new(FusionConfig {
+                compensation,
+                ..FusionConfig::default()
+            });
+            let mut runs: std::collections::BTreeMap<u64, Vec<(u64, usize, usize)>> =
+                Default::default();
+            let mut switches_near = [0usize; 5];
+            let mut next = 0;
+            for (k, &t) in run.stamps_ns.iter().enumerate() {
+                while next < arrivals.len() && arrivals[next].0 <= t {
+                    let (_, n, f) = arrivals[next];
+                    fuser.offer(run.lists[n][f].clone());
+                    next += 1;
+                }
+                fuser.fuse(t);
+                for g in run.truth[k].iter().flatten() {
+                    let best = fuser
+                        .world()
+                        .iter()
+                        .map(|o| (o.id, (o.state[0] - g.x_m).hypot(o.state[1] - g.y_m)))
+                        .filter(|(_, d)| *d < 0.5)
+                        .min_by(|a, b| a.1.total_cmp(&b.1))
+                        .map_or(0, |(id, _)| id);
+                    let r = runs.entry(g.id).or_default();
+                    let last_id = r.iter().rev().map(|x| x.0).find(|id| *id != 0);
+                    if best != 0 && last_id.is_some_and(|id| id != best) {
+                        let d = (k.saturating_sub(10)..=k)
+                            .map(|kk| nearest_other(kk, g.id))
+                            .fold(f64::INFINITY, f64::min);
+                        switches_near[BANDS_M.iter().position(|b| d < *b).unwrap_or(4)] += 1;
+                    }
+                    match r.last_mut() {
+                        Some((id, _, end)) if *id == best && *end + 1 == k => *end = k,
+                        _ => r.push((best, k, k)),
+                    }
+                }
+            }
+            println!(
+                "{compensation:?}: id changes by nearest other truth in the second before \
+                 (bands {BANDS_M:?} m, then farther): {switches_near:?}"
+            );
+            for (g, r) in runs {
+                println!(
+                    "  truth {g}: {}",
+                    r.iter()
+                        .map(|(id, a, b)| format!("{id}@{a}-{b}"))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                );
+            }
+        }
+    }
+
+    fn nearest_other_in(truth: &[Labeled], me: &Labeled) -> f64 {
+        truth
+            .iter()
+            .filter(|g| g.id != me.id)
+            .map(|g| (g.x_m - me.x_m).hypot(g.y_m - me.y_m))
+            .fold(f64::INFINITY, f64::min)
+    }
+}

@@ -4,7 +4,9 @@
 
 use corridor_perception::geometry::Vec2;
 
-use crate::actors::{Actor, ActorClass, BED_LENGTH_M, PersonBody, Route};
+use crate::actors::{
+    Actor, ActorClass, BED_LENGTH_M, BED_WIDTH_M, PersonBody, ROBOT_LENGTH_M, ROBOT_WIDTH_M, Route,
+};
 use crate::rng::Rng;
 use crate::site::Site;
 
@@ -27,7 +29,28 @@ pub struct ScenarioSpec {
     /// walkers that push no bed).
     pub groups: Vec<usize>,
     pub seed: u64,
+    /// Walkers keep at least this centre-to-centre distance from each other
+    /// (and from beds and robots) over the first [`GAP_HORIZON_S`] of the
+    /// scene, metres; 0 lets them walk through each other.
+    pub walker_gap_m: f64,
 }
+
+/// The default [`ScenarioSpec::walker_gap_m`]: people passing strangers keep
+/// out of each other's intimate zone (Hall's proxemics: 0.45 m), so their
+/// centres stay half a metre apart or more.
+pub const WALKER_GAP_M: f64 = 0.5;
+/// How far into a scene [`ScenarioSpec::walker_gap_m`] is guaranteed
+/// (routes are closed loops of different periods: later they may meet).
+pub const GAP_HORIZON_S: f64 = 40.0;
+/// Time step of the gap check (a 3 m/s closing speed moves 0.15 m).
+const GAP_STEP_S: f64 = 0.05;
+/// Start and speed draws tried per walker, group or bed before the one
+/// that comes least close is kept.
+const PLACEMENT_TRIES: usize = 128;
+/// At most this many tries × actors already placed per unit.
+const PLACEMENT_WORK: usize = 2000;
+/// Redraws on one route before another route is drawn.
+const TRIES_PER_ROUTE: usize = 16;
 
 /// Why a scenario cannot be built.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -66,6 +89,7 @@ impl ScenarioSpec {
             robots: 0,
             groups,
             seed,
+            walker_gap_m: WALKER_GAP_M,
         })
     }
 
@@ -82,6 +106,7 @@ impl ScenarioSpec {
             robots,
             groups,
             seed,
+            walker_gap_m: WALKER_GAP_M,
         }
     }
 }
@@ -158,45 +183,55 @@ impl Scene {
         }
         let mut rng = Rng::derive(spec.seed, &[0x5CE4E]);
         let mut actors = Vec::new();
+        let mut placer = Placer::new(spec.walker_gap_m);
         let mut next_id = 1_u32;
 
         // Beds, each pushed by a person walking behind it.
         for _ in 0..spec.beds {
             let bed_id = next_id;
-            let route = make_route(&site, &mut rng, Style::Lane, 0.8, bed_id)?;
-            let speed = rng.range(0.6, 0.9);
-            let start = rng.range(0.0, route.length_m());
-            actors.push(Actor {
-                id: bed_id,
-                class: ActorClass::Bed,
-                route: route.clone(),
-                speed_mps: speed,
-                start_m: start,
-                body: None,
-                reflectivity: 0.7,
-            });
-            actors.push(Actor {
-                id: bed_id + 1,
-                class: ActorClass::Person,
-                route,
-                speed_mps: speed,
-                start_m: start - (BED_LENGTH_M / 2.0 + 0.45),
-                body: Some(random_body(&mut rng)),
-                reflectivity: rng.range(0.3, 0.6),
-            });
+            let draw = Draw::new(&site, &mut rng, Style::Lane, 0.8, bed_id, (0.6, 0.9))?;
+            let body = random_body(&mut rng);
+            let pusher_reflectivity = rng.range(0.3, 0.6);
+            let unit = |route: &Route, speed: f64, start: f64| {
+                vec![
+                    Actor {
+                        id: bed_id,
+                        class: ActorClass::Bed,
+                        route: route.clone(),
+                        speed_mps: speed,
+                        start_m: start,
+                        body: None,
+                        reflectivity: 0.7,
+                    },
+                    Actor {
+                        id: bed_id + 1,
+                        class: ActorClass::Person,
+                        route: route.clone(),
+                        speed_mps: speed,
+                        start_m: start - (BED_LENGTH_M / 2.0 + 0.45),
+                        body: Some(body),
+                        reflectivity: pusher_reflectivity,
+                    },
+                ]
+            };
+            actors.extend(placer.place(&site, spec.seed, draw, unit));
             next_id += 2;
         }
         for _ in 0..spec.robots {
-            let route = make_route(&site, &mut rng, Style::Lane, 0.6, next_id)?;
-            actors.push(Actor {
-                id: next_id,
-                class: ActorClass::Robot,
-                speed_mps: rng.range(0.5, 1.0),
-                start_m: rng.range(0.0, route.length_m()),
-                route,
-                body: None,
-                reflectivity: 0.8,
-            });
+            let id = next_id;
+            let draw = Draw::new(&site, &mut rng, Style::Lane, 0.6, id, (0.5, 1.0))?;
+            let unit = |route: &Route, speed_mps: f64, start_m: f64| {
+                vec![Actor {
+                    id,
+                    class: ActorClass::Robot,
+                    speed_mps,
+                    start_m,
+                    route: route.clone(),
+                    body: None,
+                    reflectivity: 0.8,
+                }]
+            };
+            actors.extend(placer.place(&site, spec.seed, draw, unit));
             next_id += 1;
         }
 
@@ -208,30 +243,48 @@ impl Scene {
             }
             let spacing = 0.65;
             let half_width = spacing * (size as f64 - 1.0) / 2.0;
-            let base = make_route(&site, &mut rng, Style::Wander, 0.6 + half_width, next_id)?;
-            let speed = rng.range(0.7, 1.4);
-            let start = rng.range(0.0, base.length_m());
-            for k in 0..size {
-                let off = -half_width + spacing * k as f64;
-                let route = if off.abs() < 1e-9 {
-                    base.clone()
-                } else {
-                    base.offset(off)
-                };
-                // Same loop period keeps the group abreast.
-                let speed_k = speed * route.length_m() / base.length_m();
-                let start_k = start * route.length_m() / base.length_m() + rng.range(-0.1, 0.1);
-                actors.push(Actor {
-                    id: next_id,
-                    class: ActorClass::Person,
-                    route,
-                    speed_mps: speed_k,
-                    start_m: start_k,
-                    body: Some(random_body(&mut rng)),
-                    reflectivity: rng.range(0.3, 0.6),
-                });
-                next_id += 1;
-            }
+            let draw = Draw::new(
+                &site,
+                &mut rng,
+                Style::Wander,
+                0.6 + half_width,
+                next_id,
+                (0.7, 1.4),
+            )?;
+            let members: Vec<(f64, f64, PersonBody, f64)> = (0..size)
+                .map(|k| {
+                    let off = -half_width + spacing * k as f64;
+                    let jitter = rng.range(-0.1, 0.1);
+                    (off, jitter, random_body(&mut rng), rng.range(0.3, 0.6))
+                })
+                .collect();
+            let first_id = next_id;
+            let unit = |base: &Route, speed: f64, start: f64| {
+                members
+                    .iter()
+                    .zip(first_id..)
+                    .map(|(&(off, jitter, body, reflectivity), id)| {
+                        let route = if off.abs() < 1e-9 {
+                            base.clone()
+                        } else {
+                            base.offset(off)
+                        };
+                        // Same loop period keeps the group abreast.
+                        let scale = route.length_m() / base.length_m();
+                        Actor {
+                            id,
+                            class: ActorClass::Person,
+                            route,
+                            speed_mps: speed * scale,
+                            start_m: start * scale + jitter,
+                            body: Some(body),
+                            reflectivity,
+                        }
+                    })
+                    .collect()
+            };
+            actors.extend(placer.place(&site, spec.seed, draw, unit));
+            next_id += size as u32;
             free -= size;
         }
         let styles = [
@@ -243,20 +296,26 @@ impl Scene {
         ];
         for k in 0..free {
             let style = styles[k % styles.len()];
-            let route = make_route(&site, &mut rng, style, 0.5, next_id)?;
-            let speed = match style {
-                Style::Turn => rng.range(0.5, 1.1),
-                _ => rng.range(0.5, 1.6),
+            let speeds = match style {
+                Style::Turn => (0.5, 1.1),
+                _ => (0.5, 1.6),
             };
-            actors.push(Actor {
-                id: next_id,
-                class: ActorClass::Person,
-                speed_mps: speed,
-                start_m: rng.range(0.0, route.length_m()),
-                route,
-                body: Some(random_body(&mut rng)),
-                reflectivity: rng.range(0.3, 0.6),
-            });
+            let id = next_id;
+            let draw = Draw::new(&site, &mut rng, style, 0.5, id, speeds)?;
+            let body = random_body(&mut rng);
+            let reflectivity = rng.range(0.3, 0.6);
+            let unit = |route: &Route, speed_mps: f64, start_m: f64| {
+                vec![Actor {
+                    id,
+                    class: ActorClass::Person,
+                    speed_mps,
+                    start_m,
+                    route: route.clone(),
+                    body: Some(body),
+                    reflectivity,
+                }]
+            };
+            actors.extend(placer.place(&site, spec.seed, draw, unit));
             next_id += 1;
         }
         Ok(Self { site, spec, actors })
@@ -276,6 +335,203 @@ impl Scene {
             a.parts_at(t_s, &mut out);
         }
         out
+    }
+}
+
+/// Places actors one unit (a walker, a group, a bed and its pusher) at a
+/// time, so that each keeps [`ScenarioSpec::walker_gap_m`] from those placed
+/// before it: a unit whose first draw comes too close is drawn again (start
+/// and speed on the same route), and after [`PLACEMENT_TRIES`] the draw that
+/// came least close is kept. A first draw that keeps clear is used as is.
+struct Placer {
+    gap_m: f64,
+    steps: usize,
+    /// Footprints of every placed actor at every step.
+    placed: Vec<Vec<Capsule>>,
+    /// Their bounding boxes over the horizon (min x, min y, max x, max y).
+    bounds: Vec<[f64; 4]>,
+}
+
+/// A footprint: the points within `radius_m` of the segment `a`–`b`.
+#[derive(Debug, Clone, Copy)]
+struct Capsule {
+    a: Vec2,
+    b: Vec2,
+    radius_m: f64,
+}
+
+impl Capsule {
+    fn of(actor: &Actor, t_s: f64, gap_m: f64) -> Self {
+        let (p, yaw) = actor.pose_at(t_s);
+        // Half the segment and the radius: a person is a disc of half the
+        // gap; beds and robots are their footprint, rounded.
+        let (half_m, radius_m) = match actor.class {
+            ActorClass::Person => (0.0, gap_m / 2.0),
+            ActorClass::Bed => ((BED_LENGTH_M - BED_WIDTH_M) / 2.0, BED_WIDTH_M / 2.0),
+            ActorClass::Robot => ((ROBOT_LENGTH_M - ROBOT_WIDTH_M) / 2.0, ROBOT_WIDTH_M / 2.0),
+        };
+        let d = Vec2::from_angle(yaw) * half_m;
+        Self {
+            a: p + d,
+            b: p - d,
+            radius_m,
+        }
+    }
+
+    /// Distance between the two footprints (negative: they overlap).
+    fn clearance_m(&self, other: &Self) -> f64 {
+        segment_distance_m(self.a, self.b, other.a, other.b) - self.radius_m - other.radius_m
+    }
+}
+
+fn segment_distance_m(a: Vec2, b: Vec2, c: Vec2, d: Vec2) -> f64 {
+    let cross = |o: Vec2, p: Vec2, q: Vec2| (p - o).cross(q - o);
+    let (d1, d2) = (cross(a, b, c), cross(a, b, d));
+    let (d3, d4) = (cross(c, d, a), cross(c, d, b));
+    if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+        return 0.0;
+    }
+    crate::site::segment_distance(a, c, d)
+        .min(crate::site::segment_distance(b, c, d))
+        .min(crate::site::segment_distance(c, a, b))
+        .min(crate::site::segment_distance(d, a, b))
+}
+
+impl Placer {
+    fn new(gap_m: f64) -> Self {
+        Self {
+            gap_m,
+            steps: (GAP_HORIZON_S / GAP_STEP_S).round() as usize,
+            placed: Vec::new(),
+            bounds: Vec::new(),
+        }
+    }
+
+    fn footprints(&self, actor: &Actor) -> (Vec<Capsule>, [f64; 4]) {
+        let mut bounds = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let caps: Vec<Capsule> = (0..self.steps)
+            .map(|k| {
+                let c = Capsule::of(actor, k as f64 * GAP_STEP_S, self.gap_m);
+                for p in [c.a, c.b] {
+                    bounds[0] = bounds[0].min(p.x - c.radius_m);
+                    bounds[1] = bounds[1].min(p.y - c.radius_m);
+                    bounds[2] = bounds[2].max(p.x + c.radius_m);
+                    bounds[3] = bounds[3].max(p.y + c.radius_m);
+                }
+                c
+            })
+            .collect();
+        (caps, bounds)
+    }
+
+    /// The least clearance of `unit` from the placed actors and of its
+    /// members from each other (a group's offset routes close in at corners)
+    /// over the horizon, stopping early once below `stop_below_m`.
+    fn clearance_m(&self, unit: &[(Vec<Capsule>, [f64; 4])], stop_below_m: f64) -> f64 {
+        let mut least = f64::INFINITY;
+        for (i, (caps, b)) in unit.iter().enumerate() {
+            let others = self.placed.iter().zip(&self.bounds);
+            let mates = unit[i + 1..].iter().map(|(c, b)| (c, b));
+            for (other, ob) in others.chain(mates) {
+                if b[0] > ob[2] || ob[0] > b[2] || b[1] > ob[3] || ob[1] > b[3] {
+                    continue;
+                }
+                for (c, o) in caps.iter().zip(other) {
+                    least = least.min(c.clearance_m(o));
+                    if least < stop_below_m {
+                        return least;
+                    }
+                }
+            }
+        }
+        least
+    }
+
+    /// Places the unit of `draw`'s first route, speed and start, or a redraw
+    /// that keeps clear. Redraws come from a generator of their own (seeded by
+    /// the scene and the unit's first id), so the scene's other draws do not
+    /// depend on how many were needed: first other starts and speeds on the
+    /// same route, then other routes of the same style.
+    fn place(
+        &mut self,
+        site: &Site,
+        seed: u64,
+        mut draw: Draw,
+        unit: impl Fn(&Route, f64, f64) -> Vec<Actor>,
+    ) -> Vec<Actor> {
+        let mut actors = unit(&draw.route, draw.speed_mps, draw.start_m);
+        if self.gap_m <= 0.0 {
+            return actors;
+        }
+        let mut rng = Rng::derive(seed, &[0x6A9, u64::from(draw.id)]);
+        let mut prints: Vec<_> = actors.iter().map(|a| self.footprints(a)).collect();
+        let mut clearance = self.clearance_m(&prints, f64::NEG_INFINITY);
+        // In a large crowd each try meets more actors and the gap is rarely
+        // kept anyway: fewer tries bound the work.
+        let tries = (PLACEMENT_WORK / self.placed.len().max(1)).clamp(4, PLACEMENT_TRIES);
+        for attempt in 1..tries {
+            if clearance >= 0.0 {
+                break;
+            }
+            if attempt % TRIES_PER_ROUTE == 0
+                && let Ok(route) = make_route(site, &mut rng, draw.style, draw.clearance_m, draw.id)
+            {
+                draw.route = route;
+            }
+            let speed = rng.range(draw.speeds_mps.0, draw.speeds_mps.1);
+            let start = rng.range(0.0, draw.route.length_m());
+            let cand = unit(&draw.route, speed, start);
+            let cand_prints: Vec<_> = cand.iter().map(|a| self.footprints(a)).collect();
+            let c = self.clearance_m(&cand_prints, clearance);
+            if c > clearance {
+                (actors, prints, clearance) = (cand, cand_prints, c);
+            }
+        }
+        for (caps, b) in prints {
+            self.placed.push(caps);
+            self.bounds.push(b);
+        }
+        actors
+    }
+}
+
+/// A unit's first draw: its route, speed and start, and what redraws need.
+struct Draw {
+    id: u32,
+    style: Style,
+    clearance_m: f64,
+    speeds_mps: (f64, f64),
+    route: Route,
+    speed_mps: f64,
+    start_m: f64,
+}
+
+impl Draw {
+    fn new(
+        site: &Site,
+        rng: &mut Rng,
+        style: Style,
+        clearance_m: f64,
+        id: u32,
+        speeds_mps: (f64, f64),
+    ) -> Result<Self, ScenarioError> {
+        let route = make_route(site, rng, style, clearance_m, id)?;
+        let speed_mps = rng.range(speeds_mps.0, speeds_mps.1);
+        let start_m = rng.range(0.0, route.length_m());
+        Ok(Self {
+            id,
+            style,
+            clearance_m,
+            speeds_mps,
+            route,
+            speed_mps,
+            start_m,
+        })
     }
 }
 
@@ -430,6 +686,65 @@ mod tests {
                 assert!(scene.site.clearance_m(s.position) > 0.3);
             }
         }
+    }
+
+    #[test]
+    fn walkers_keep_the_gap_and_nobody_walks_through_a_bed() {
+        for name in SCENARIOS {
+            for seed in 1..=4 {
+                let spec = ScenarioSpec::named(name, seed).unwrap();
+                let scene = Scene::build(Site::hospital_hall(), spec).unwrap();
+                let mut least = f64::INFINITY;
+                for k in 0..(GAP_HORIZON_S / 0.1) as usize {
+                    let t = k as f64 * 0.1;
+                    let caps: Vec<Capsule> = scene
+                        .actors
+                        .iter()
+                        .map(|a| Capsule::of(a, t, WALKER_GAP_M))
+                        .collect();
+                    for i in 0..caps.len() {
+                        for j in i + 1..caps.len() {
+                            least = least.min(caps[i].clearance_m(&caps[j]));
+                        }
+                    }
+                }
+                // the gap, less what one 0.05 s check step can hide
+                assert!(least > -0.05, "{name} seed {seed}: clearance {least}");
+            }
+        }
+        // without the gap people may overlap (the scene before the check)
+        let mut spec = ScenarioSpec::named("nine-people", 1).unwrap();
+        spec.walker_gap_m = 0.0;
+        let scene = Scene::build(Site::hospital_hall(), spec).unwrap();
+        let people: Vec<&Actor> = scene
+            .actors
+            .iter()
+            .filter(|a| a.class == ActorClass::Person)
+            .collect();
+        let mut closest = f64::INFINITY;
+        for k in 0..300 {
+            let t = f64::from(k) * 0.1;
+            for (i, a) in people.iter().enumerate() {
+                for b in &people[i + 1..] {
+                    closest = closest.min(a.pose_at(t).0.distance(b.pose_at(t).0));
+                }
+            }
+        }
+        assert!(closest < 0.3, "{closest}");
+    }
+
+    #[test]
+    fn footprint_distances() {
+        let v = Vec2::new;
+        // crossing segments touch; parallel ones are their offset apart
+        assert!(segment_distance_m(v(0.0, -1.0), v(0.0, 1.0), v(-1.0, 0.0), v(1.0, 0.0)) < 1e-12);
+        let d = segment_distance_m(v(0.0, 0.0), v(2.0, 0.0), v(0.0, 0.7), v(2.0, 0.7));
+        assert!((d - 0.7).abs() < 1e-12);
+        // a point beyond a segment's end is measured to that end
+        assert!(
+            (crate::site::segment_distance(v(3.0, 4.0), v(-1.0, 0.0), v(0.0, 0.0)) - 5.0).abs()
+                < 1e-12
+        );
     }
 
     #[test]
