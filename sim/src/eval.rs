@@ -976,3 +976,64 @@ mod id_diagnose {
         }
     }
 }
+
+#[cfg(test)]
+mod dont_care_diagnose {
+    use super::*;
+    use corridor_perception::assignment::{self, CostMatrix};
+
+    /// Table II's scan-pattern precision as scored (a track on a person with
+    /// fewer than 10 returns in the ROI is a false positive) and with a
+    /// don't-care rule (such a track is left out, as py-motmetrics' MOT16
+    /// preprocessing leaves out hypotheses matched to distractors): each
+    /// frame's tracks are matched to every actor, visible or not, within the
+    /// gate; those matched to an actor that is not visible are dropped.
+    /// `DIAG_SEED`. `cargo test -p corridor-sim --release dont_care -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn precision_with_a_dont_care_rule() {
+        let gate_m = corridor_perception::metrics::DEFAULT_GATE_M;
+        for name in crate::scenario::SCENARIOS {
+            for n in 0..2 {
+                let mut strict = MotAccumulator::new(gate_m).unwrap();
+                let mut dont_care = MotAccumulator::new(gate_m).unwrap();
+                diag_track_node(name, n, |k, renderer, _, tracker, visible| {
+                    let hyps: Vec<Labeled> = tracker
+                        .reported()
+                        .map(|t| Labeled {
+                            id: t.id,
+                            x_m: t.state[0],
+                            y_m: t.state[1],
+                        })
+                        .collect();
+                    strict.update(k, visible, &hyps).unwrap();
+                    let all = renderer.ground_truth(k);
+                    let dist = CostMatrix::from_fn(all.len(), hyps.len(), |r, c| {
+                        let d = (all[r].position.x - hyps[c].x_m)
+                            .hypot(all[r].position.y - hyps[c].y_m);
+                        if d <= gate_m { d } else { f64::INFINITY }
+                    });
+                    let mut keep = vec![true; hyps.len()];
+                    for p in assignment::solve(&dist) {
+                        let id = u64::from(all[p.row].id);
+                        if !visible.iter().any(|g| g.id == id) {
+                            keep[p.col] = false;
+                        }
+                    }
+                    let kept: Vec<Labeled> = hyps
+                        .iter()
+                        .zip(&keep)
+                        .filter(|(_, k)| **k)
+                        .map(|(h, _)| *h)
+                        .collect();
+                    dont_care.update(k, visible, &kept).unwrap();
+                });
+                let (s, d) = (strict.summary(), dont_care.summary());
+                println!(
+                    "{name:<17} node {n}: precision {:.3} -> {:.3} with don't-care, recall {:.3} -> {:.3}",
+                    s.precision, d.precision, s.recall, d.recall
+                );
+            }
+        }
+    }
+}
