@@ -1140,6 +1140,42 @@ mod tests {
     }
 
     #[test]
+    fn a_person_every_node_finds_again_keeps_the_id_of_the_track_left_behind() {
+        // Both nodes' tracks stall (speed 0) while the person walks on; then
+        // both drop them and start new ones 0.8 m further: outside the χ²
+        // gate of the stalled global track, inside its Euclidean gate.
+        let mut f = Fuser::new(FusionConfig::default());
+        for node in [1, 2] {
+            f.offer(list(node, 0, vec![person(3, 0.0, 0.0, 0.0, 0.05)]));
+        }
+        f.fuse(0);
+        let id = f.world()[0].id;
+        let t = 100 * MS;
+        for node in [1, 2] {
+            f.offer(list(node, t, vec![person(9, 0.8, 0.0, 1.2, 0.05)]));
+        }
+        f.fuse(t);
+        assert_eq!(f.world().len(), 1);
+        assert_eq!(f.world()[0].id, id);
+        // a person next to a track another group kept is somebody else
+        let t = 200 * MS;
+        for node in [1, 2] {
+            f.offer(list(
+                node,
+                t,
+                vec![
+                    person(9, 0.92, 0.0, 1.2, 0.05),
+                    person(12, 0.92, 0.9, 1.2, 0.05),
+                ],
+            ));
+        }
+        f.fuse(t);
+        let ids: Vec<u64> = f.world().iter().map(|o| o.id).collect();
+        assert_eq!(ids.len(), 2);
+        assert!(ids.contains(&id) && ids.iter().any(|&i| i != id), "{ids:?}");
+    }
+
+    #[test]
     fn stale_nodes_age_out_and_older_lists_are_superseded() {
         let mut f = Fuser::new(FusionConfig::default());
         f.offer(list(1, 0, vec![person(1, 0.0, 0.0, 0.0, 0.05)]));
