@@ -44,8 +44,8 @@ pub const WALKER_GAP_M: f64 = 0.5;
 pub const GAP_HORIZON_S: f64 = 40.0;
 /// Time step of the gap check (a 3 m/s closing speed moves 0.15 m).
 const GAP_STEP_S: f64 = 0.05;
-/// Start and speed draws tried per walker, group or bed before the one
-/// that comes least close is kept.
+/// Draws tried per unit (a walker, a group, a bed and its pusher) before the
+/// one that came least close is kept.
 const PLACEMENT_TRIES: usize = 128;
 /// At most this many tries × actors already placed per unit.
 const PLACEMENT_WORK: usize = 2000;
@@ -340,8 +340,9 @@ impl Scene {
 
 /// Places actors one unit (a walker, a group, a bed and its pusher) at a
 /// time, so that each keeps [`ScenarioSpec::walker_gap_m`] from those placed
-/// before it: a unit whose first draw comes too close is drawn again (start
-/// and speed on the same route), and after [`PLACEMENT_TRIES`] the draw that
+/// before it (and its members from each other): a unit whose first draw
+/// comes too close is drawn again (starts and speeds on the same route, then
+/// other routes of its style), and after [`PLACEMENT_TRIES`] the draw that
 /// came least close is kept. A first draw that keeps clear is used as is.
 struct Placer {
     gap_m: f64,
