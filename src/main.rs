@@ -254,6 +254,10 @@ enum BenchCommand {
         /// Seconds measured per server (after 3 s of warm-up); 600 for a soak.
         #[arg(long, default_value_t = 20.0)]
         duration: f64,
+        /// corridor stores the world every n-th fusion cycle
+        /// (`storage.sample_every_cycles`; 1 = every cycle, the default).
+        #[arg(long, default_value_t = 1)]
+        sample_every_cycles: u32,
         /// Only corridor, no baseline run (a soak: watch the RSS samples).
         #[arg(long)]
         corridor_only: bool,
@@ -882,9 +886,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             subscriber_hz,
             subscriber_radius_m,
             duration,
+            sample_every_cycles,
             corridor_only,
             json,
         }) => {
+            anyhow::ensure!(
+                sample_every_cycles >= 1,
+                "--sample-every-cycles must be at least 1"
+            );
             anyhow::ensure!((1..=1000).contains(&nodes), "--nodes must be in 1..=1000");
             anyhow::ensure!(
                 rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 100.0,
@@ -907,6 +916,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 subscriber_hz,
                 subscriber_radius_m,
                 duration_s: duration,
+                sample_every_cycles,
             };
             eprintln!(
                 "corridor bench load: {nodes} nodes x {rate_hz} Hz x {objects} objects, {subscribers} subscribers; {duration} s against corridor{} ...",

@@ -443,6 +443,8 @@ fn bench_load_runs_both_servers_and_reports() {
             "3",
             "--duration",
             "1",
+            "--sample-every-cycles",
+            "2",
         ])
         .arg("--json")
         .arg(&json)
@@ -456,6 +458,7 @@ fn bench_load_runs_both_servers_and_reports() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("corridor / baseline server CPU"), "{text}");
     let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(b["options"]["sample_every_cycles"], 2, "{b}");
     for server in ["corridor", "baseline"] {
         let r = &b[server];
         assert_eq!(r["server"], server);

@@ -32,6 +32,9 @@ pub struct LoadOptions {
     pub subscriber_radius_m: f64,
     /// Measured time (after a warm-up of 3 s).
     pub duration_s: f64,
+    /// corridor stores the world every n-th fusion cycle
+    /// (`storage.sample_every_cycles`).
+    pub sample_every_cycles: u32,
 }
 
 /// Subscriptions multiplexed on one HTTP/2 connection.
@@ -475,8 +478,9 @@ pub fn run(
     let srv = runtime("srv-corridor")?;
     let mut text = format!(
         "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\
-         max_past_s = 60.0\n[fusion]\nstale_after_s = 1.0\n",
-        dir.join("corridor").display()
+         max_past_s = 60.0\n[fusion]\nstale_after_s = 1.0\n[storage]\nsample_every_cycles = {}\n",
+        dir.join("corridor").display(),
+        o.sample_every_cycles
     );
     for n in 0..o.nodes {
         text.push_str(&format!(
