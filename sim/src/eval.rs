@@ -221,14 +221,7 @@ pub fn eval_node_frames(
             let meas = measurements(cameras, &nf, &out.candidates, &pipe.config.large);
             tracker.step(time_s, &meas);
             if let Some(gt) = &gt {
-                let hyp: Vec<Labeled> = tracker
-                    .reported()
-                    .map(|t| Labeled {
-                        id: t.id,
-                        x_m: t.state[0],
-                        y_m: t.state[1],
-                    })
-                    .collect();
+                let hyp: Vec<Labeled> = track_labels(tracker);
                 acc.update(k, gt, &hyp).expect("ids unique and finite");
             }
         }
@@ -480,6 +473,18 @@ pub(crate) fn diag_track_node(
         let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
         each(k, &renderer, &out, &tracker, &gt);
     }
+}
+
+/// A tracker's reported tracks as metric hypotheses.
+pub(crate) fn track_labels(tracker: &Tracker) -> Vec<Labeled> {
+    tracker
+        .reported()
+        .map(|t| Labeled {
+            id: t.id,
+            x_m: t.state[0],
+            y_m: t.state[1],
+        })
+        .collect()
 }
 
 /// Table II as text.
@@ -998,14 +1003,7 @@ mod dont_care_diagnose {
                 let mut strict = MotAccumulator::new(gate_m).unwrap();
                 let mut dont_care = MotAccumulator::new(gate_m).unwrap();
                 diag_track_node(name, n, |k, renderer, _, tracker, visible| {
-                    let hyps: Vec<Labeled> = tracker
-                        .reported()
-                        .map(|t| Labeled {
-                            id: t.id,
-                            x_m: t.state[0],
-                            y_m: t.state[1],
-                        })
-                        .collect();
+                    let hyps: Vec<Labeled> = track_labels(tracker);
                     strict.update(k, visible, &hyps).unwrap();
                     let all = renderer.ground_truth(k);
                     let dist = CostMatrix::from_fn(all.len(), hyps.len(), |r, c| {

@@ -164,6 +164,18 @@ fn run_local(
     })
 }
 
+/// Every message's arrival `(arrival ns, node, frame)`, in arrival order.
+fn arrivals(run: &LocalRun, latency: LatencyModel, rng: &mut Rng) -> Vec<(i64, usize, usize)> {
+    let mut arrivals = Vec::new();
+    for (n, lists) in run.lists.iter().enumerate() {
+        for (k, l) in lists.iter().enumerate() {
+            arrivals.push((l.capture_ns + latency.sample_ns(rng), n, k));
+        }
+    }
+    arrivals.sort_unstable();
+    arrivals
+}
+
 /// Fuses one scenario's lists after delays drawn from `latency`; the
 /// center fuses at every frame instant.
 fn fuse_run(
@@ -173,14 +185,7 @@ fn fuse_run(
     config: FusionConfig,
     gate_m: f64,
 ) -> [(Compensation, MotAccumulator); 2] {
-    // Every message's arrival, in arrival order.
-    let mut arrivals: Vec<(i64, usize, usize)> = Vec::new(); // (arrival, node, frame)
-    for (n, lists) in run.lists.iter().enumerate() {
-        for (k, l) in lists.iter().enumerate() {
-            arrivals.push((l.capture_ns + latency.sample_ns(rng), n, k));
-        }
-    }
-    arrivals.sort_unstable();
+    let arrivals = arrivals(run, latency, rng);
     [Compensation::Baseline, Compensation::DelayAware].map(|compensation| {
         let mut fuser = Fuser::new(FusionConfig {
             compensation,
@@ -493,14 +498,7 @@ mod diagnose_ids {
         }
         println!("frames with a truth pair closer than {BANDS_M:?} m: {close:?}");
         let mut rng = Rng::derive(seed, &[11, 0, 0]);
-        let latency = LatencyModel::from_ms(150.0, 8.0);
-        let mut arrivals: Vec<(i64, usize, usize)> = Vec::new();
-        for (n, lists) in run.lists.iter().enumerate() {
-            for (k, l) in lists.iter().enumerate() {
-                arrivals.push((l.capture_ns + latency.sample_ns(&mut rng), n, k));
-            }
-        }
-        arrivals.sort_unstable();
+        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
             let mut fuser = Fuser::new(FusionConfig {
                 compensation,
