@@ -221,6 +221,27 @@ enum BenchCommand {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// The whole per-frame node pipeline (ROI, scan-pattern clustering,
+    /// camera fusion, tracking) timed frame by frame on one thread over a
+    /// simulated scenario: median, p99 and worst per stage (capture and the
+    /// 2D detector excluded).
+    Pipeline {
+        /// four-people, nine-people or three-people-bed.
+        #[arg(long, default_value = "nine-people")]
+        scenario: String,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Which of the hall's nodes runs it.
+        #[arg(long, default_value = "node-a")]
+        node: String,
+        #[arg(long, default_value_t = 600)]
+        frames: u64,
+        /// Write the timings here (JSON).
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Center server throughput: SQLite track samples/s, a 24 h occupancy
     /// query, ingest lists/s over gRPC on loopback.
     Server {
@@ -258,6 +279,10 @@ enum BenchCommand {
         /// (`storage.sample_every_cycles`; 1 = every cycle, the default).
         #[arg(long, default_value_t = 1)]
         sample_every_cycles: u32,
+        /// corridor's storage writer commits at most this often, in seconds
+        /// (`storage.commit_interval_s`; 0 = as soon as it is free).
+        #[arg(long, default_value_t = corridor_server::store::COMMIT_INTERVAL_S)]
+        commit_interval_s: f64,
         /// Only corridor, no baseline run (a soak: watch the RSS samples).
         #[arg(long)]
         corridor_only: bool,
@@ -844,6 +869,56 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             run_sim(cmd)?;
             ExitCode::SUCCESS
         }
+        Command::Bench(BenchCommand::Pipeline {
+            scenario,
+            seed,
+            node,
+            frames,
+            json,
+            quiet,
+        }) => {
+            anyhow::ensure!(frames >= 1, "--frames must be at least 1");
+            let bar = progress_bar(quiet, 2 * frames, "frames rendered, then processed")?;
+            let b = corridor_edge_agent::bench::pipeline_timings(
+                &scenario,
+                seed,
+                &node,
+                frames,
+                |k| bar.set_position(k),
+            )?;
+            bar.finish_and_clear();
+            println!(
+                "{scenario} seed {seed}, {node}: {frames} frames, {:.0} returns ({:.0} in the ROI), {:.1} tracks a frame",
+                b.points_per_frame, b.points_in_roi_per_frame, b.objects_per_frame
+            );
+            println!(
+                "{:<36} {:>9} {:>9} {:>9}",
+                "stage", "median ms", "p99 ms", "max ms"
+            );
+            for (name, s) in [
+                ("ROI + clustering + candidates", b.lidar),
+                ("camera fusion (ground contact)", b.camera_fusion),
+                ("tracking", b.tracking),
+                ("whole pipeline", b.total),
+            ] {
+                println!(
+                    "{name:<36} {:>9.3} {:>9.3} {:>9.3}",
+                    s.median_ms, s.p99_ms, s.max_ms
+                );
+            }
+            println!(
+                "target: whole pipeline < 5 ms p99 single-threaded: {}",
+                if b.total.p99_ms < 5.0 {
+                    "met"
+                } else {
+                    "NOT met"
+                }
+            );
+            if let Some(path) = json {
+                write_json(&path, &b)?;
+            }
+            ExitCode::SUCCESS
+        }
         Command::Bench(BenchCommand::Clustering {
             points,
             repeats,
@@ -887,12 +962,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             subscriber_radius_m,
             duration,
             sample_every_cycles,
+            commit_interval_s,
             corridor_only,
             json,
         }) => {
             anyhow::ensure!(
                 sample_every_cycles >= 1,
                 "--sample-every-cycles must be at least 1"
+            );
+            anyhow::ensure!(
+                commit_interval_s.is_finite() && (0.0..=60.0).contains(&commit_interval_s),
+                "--commit-interval-s must be in [0, 60]"
             );
             anyhow::ensure!((1..=1000).contains(&nodes), "--nodes must be in 1..=1000");
             anyhow::ensure!(
@@ -917,6 +997,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 subscriber_radius_m,
                 duration_s: duration,
                 sample_every_cycles,
+                commit_interval_s,
             };
             eprintln!(
                 "corridor bench load: {nodes} nodes x {rate_hz} Hz x {objects} objects, {subscribers} subscribers; {duration} s against corridor{} ...",

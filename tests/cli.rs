@@ -428,6 +428,56 @@ fn token_new_and_hash_agree() {
 }
 
 #[test]
+fn bench_pipeline_times_every_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("pipeline.json");
+    let out = corridor()
+        .args([
+            "bench",
+            "pipeline",
+            "-q",
+            "--scenario",
+            "four-people",
+            "--node",
+            "node-b",
+            "--frames",
+            "4",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("whole pipeline") && text.contains("target:"),
+        "{text}"
+    );
+    let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(
+        (b["frames"].as_u64(), b["node"].as_str()),
+        (Some(4), Some("node-b"))
+    );
+    for stage in ["lidar", "camera_fusion", "tracking", "total"] {
+        assert!(b[stage]["p99_ms"].as_f64().unwrap() > 0.0, "{b}");
+    }
+    let out = corridor()
+        .args(["bench", "pipeline", "--scenario", "nope", "--frames", "1"])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("unknown scenario"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
 fn bench_load_runs_both_servers_and_reports() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("load.json");
@@ -445,6 +495,8 @@ fn bench_load_runs_both_servers_and_reports() {
             "1",
             "--sample-every-cycles",
             "2",
+            "--commit-interval-s",
+            "0.25",
         ])
         .arg("--json")
         .arg(&json)
@@ -459,6 +511,7 @@ fn bench_load_runs_both_servers_and_reports() {
     assert!(text.contains("corridor / baseline server CPU"), "{text}");
     let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
     assert_eq!(b["options"]["sample_every_cycles"], 2, "{b}");
+    assert_eq!(b["options"]["commit_interval_s"], 0.25, "{b}");
     for server in ["corridor", "baseline"] {
         let r = &b[server];
         assert_eq!(r["server"], server);

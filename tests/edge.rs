@@ -130,7 +130,7 @@ async fn stored_after_kill(path: &std::path::Path, kill_unix_ns: i64) -> f64 {
         .await
         .unwrap();
     assert_eq!(check, "ok");
-    let (newest,): (Option<i64>,) = sqlx::query_as("SELECT MAX(stamp_unix_ns) FROM track_samples")
+    let (newest,): (Option<i64>,) = sqlx::query_as("SELECT MAX(last_unix_ns) FROM track_chunks")
         .fetch_one(&mut db)
         .await
         .unwrap();
@@ -172,7 +172,12 @@ async fn the_agent_reconnects_and_delivers_what_it_buffered() {
     // batch that was being written.
     let loss_ms = stored_after_kill(&dir.path().join("data/corridor.db"), kill_unix_ns).await;
     eprintln!("kill -9: the newest stored sample is {loss_ms:.0} ms older than the kill");
-    assert!(loss_ms < 1_000.0, "{loss_ms} ms of samples lost");
+    // One writer batch: up to a commit interval, plus a cycle and the commit.
+    let batch_ms = corridor_server::store::COMMIT_INTERVAL_S * 1e3;
+    assert!(
+        loss_ms < batch_ms + 1_000.0,
+        "{loss_ms} ms of samples lost (commit interval {batch_ms} ms)"
+    );
     wait_for("the agent to notice", Duration::from_secs(10), || {
         !up.connected.load(Relaxed)
     })

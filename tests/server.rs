@@ -790,6 +790,8 @@ async fn a_locked_database_loses_history_not_the_world() {
     })
     .await;
     let id = snapshot(&ch).await.objects[0].id;
+    // What was fused so far is committed (the writer commits once a second).
+    server.shared.store.flush().await.unwrap();
 
     // Another process takes the write lock.
     let mut lock = sqlx::SqliteConnection::connect_with(
@@ -824,6 +826,7 @@ async fn a_locked_database_loses_history_not_the_world() {
     })
     .await;
     tokio::time::sleep(Duration::from_millis(500)).await;
+    server.shared.store.flush().await.unwrap();
     let history = WorldStateClient::new(ch.clone())
         .get_track_history(v1::TrackHistoryRequest {
             track_id: id,

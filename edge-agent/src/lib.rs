@@ -9,6 +9,7 @@
 
 pub mod agent;
 pub mod bag_source;
+pub mod bench;
 pub mod config;
 pub mod detector;
 pub mod eval_bag;

@@ -20,6 +20,7 @@
 //! retention_days = 7.0
 //! sample_every_cycles = 1          # store the world every n-th fusion cycle
 //! occupancy_period_s = 1.0
+//! commit_interval_s = 1.0          # the writer commits at most this often (a kill -9 loses up to this)
 //! # max_size_mb = 2048.0           # cap on the database; past it writes fail as on a full disk
 //!
 //! [[node]]
@@ -182,6 +183,10 @@ pub struct StorageSection {
     pub retention_days: f64,
     pub sample_every_cycles: u32,
     pub occupancy_period_s: f64,
+    /// The storage writer commits at most once per this interval (group
+    /// commit); 0 = as soon as it is free. A `kill -9` loses at most this
+    /// much history.
+    pub commit_interval_s: f64,
     /// Cap on the database size (SQLite `max_page_count`): when reached,
     /// writes fail as on a full disk (history is lost, the world is not)
     /// until retention frees pages. None: the disk is the limit.
@@ -194,6 +199,7 @@ impl Default for StorageSection {
             retention_days: 7.0,
             sample_every_cycles: 1,
             occupancy_period_s: 1.0,
+            commit_interval_s: crate::store::COMMIT_INTERVAL_S,
             max_size_mb: None,
         }
     }
@@ -357,6 +363,12 @@ impl ServerConfig {
             return bad(format!(
                 "storage.occupancy_period_s must be >= 0.01, not {}",
                 st.occupancy_period_s
+            ));
+        }
+        if !(st.commit_interval_s.is_finite() && (0.0..=60.0).contains(&st.commit_interval_s)) {
+            return bad(format!(
+                "storage.commit_interval_s must be in [0, 60], not {}",
+                st.commit_interval_s
             ));
         }
         if let Some(mb) = st.max_size_mb

@@ -12,6 +12,7 @@
 
 pub mod auth;
 pub mod bench;
+pub mod chunk;
 pub mod clock;
 pub mod config;
 pub mod convert;
@@ -163,7 +164,15 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         .storage
         .max_size_mb
         .map(|mb| (mb * 1024.0 * 1024.0) as u64);
-    let store = Store::open_capped(&config.database_path(), retention, max_bytes).await?;
+    let store = Store::open_with(
+        &config.database_path(),
+        &store::StoreOptions {
+            retention,
+            max_bytes,
+            commit_interval: Duration::from_secs_f64(config.storage.commit_interval_s),
+        },
+    )
+    .await?;
     let sequences = store.node_sequences().await?;
     let first_id = store.max_track_id().await? + 1;
 

@@ -35,6 +35,9 @@ pub struct LoadOptions {
     /// corridor stores the world every n-th fusion cycle
     /// (`storage.sample_every_cycles`).
     pub sample_every_cycles: u32,
+    /// corridor's storage writer commits at most this often
+    /// (`storage.commit_interval_s`).
+    pub commit_interval_s: f64,
 }
 
 /// Subscriptions multiplexed on one HTTP/2 connection.
@@ -478,9 +481,11 @@ pub fn run(
     let srv = runtime("srv-corridor")?;
     let mut text = format!(
         "[server]\ngrpc_addr = \"127.0.0.1:0\"\nhttp_addr = \"127.0.0.1:0\"\ndata_dir = \"{}\"\n\
-         max_past_s = 60.0\n[fusion]\nstale_after_s = 1.0\n[storage]\nsample_every_cycles = {}\n",
+         max_past_s = 60.0\n[fusion]\nstale_after_s = 1.0\n[storage]\nsample_every_cycles = {}\n\
+         commit_interval_s = {}\n",
         dir.join("corridor").display(),
-        o.sample_every_cycles
+        o.sample_every_cycles,
+        o.commit_interval_s
     );
     for n in 0..o.nodes {
         text.push_str(&format!(

@@ -15,8 +15,14 @@ use tokio::sync::{mpsc, oneshot};
 use crate::occupancy::ClassCounts;
 
 /// The migrations, embedded so that the binary needs no files beside it.
-const MIGRATIONS: &[(i64, &str, &str)] =
-    &[(1, "init", include_str!("../../migrations/0001_init.sql"))];
+const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (1, "init", include_str!("../../migrations/0001_init.sql")),
+    (
+        2,
+        "track chunks",
+        include_str!("../../migrations/0002_track_chunks.sql"),
+    ),
+];
 
 #[derive(Debug)]
 struct Embedded;
@@ -66,6 +72,11 @@ pub enum StoreError {
     Sql(#[from] sqlx::Error),
     #[error("the storage writer has stopped")]
     WriterGone,
+    #[error("stored samples of track {track_id}: {source}")]
+    Chunk {
+        track_id: u64,
+        source: crate::chunk::ChunkError,
+    },
 }
 
 /// One stored state of one track.
@@ -140,6 +151,39 @@ pub struct WriteHealth {
 
 /// Batches queued to the writer before new ones are dropped.
 pub const WRITE_QUEUE: usize = 1024;
+
+/// How the store is opened.
+#[derive(Debug, Clone)]
+pub struct StoreOptions {
+    /// Rows older than this are deleted at open and every hour.
+    pub retention: Duration,
+    /// Cap on the database (SQLite's `max_page_count`): past it, writes fail
+    /// with "database or disk is full", exactly as on a full disk. None: the
+    /// disk is the limit.
+    pub max_bytes: Option<u64>,
+    /// The writer commits at most once per this interval (group commit),
+    /// with everything that arrived meanwhile; a flush or close commits at
+    /// once. Zero: commit as soon as the writer is free.
+    pub commit_interval: Duration,
+}
+
+impl Default for StoreOptions {
+    fn default() -> Self {
+        Self {
+            retention: Duration::from_secs(7 * 86_400),
+            max_bytes: None,
+            commit_interval: Duration::from_secs_f64(COMMIT_INTERVAL_S),
+        }
+    }
+}
+
+/// Default of [`StoreOptions::commit_interval`] and of
+/// `storage.commit_interval_s`, in seconds.
+///
+/// Samples are stored clustered by track, so each commit rewrites one page
+/// per live track whatever the number of rows; committing every fusion
+/// cycle made SQLite copy ~8 MB of WAL pages per cycle at 1920 tracks.
+pub const COMMIT_INTERVAL_S: f64 = 1.0;
 
 impl StoreWriter {
     fn send(&self, msg: WriteMsg) {
@@ -259,20 +303,22 @@ impl Store {
     /// # Errors
     /// When the folder, the file or a migration fails.
     pub async fn open(path: &Path, retention: Duration) -> Result<Self, StoreError> {
-        Self::open_capped(path, retention, None).await
+        Self::open_with(
+            path,
+            &StoreOptions {
+                retention,
+                ..StoreOptions::default()
+            },
+        )
+        .await
     }
 
-    /// [`Store::open`] with the database capped at about `max_bytes`
-    /// (SQLite's `max_page_count`): past it, writes fail with "database or
-    /// disk is full", exactly as on a full disk.
+    /// [`Store::open`] with every option.
     ///
     /// # Errors
     /// As [`Store::open`].
-    pub async fn open_capped(
-        path: &Path,
-        retention: Duration,
-        max_bytes: Option<u64>,
-    ) -> Result<Self, StoreError> {
+    pub async fn open_with(path: &Path, o: &StoreOptions) -> Result<Self, StoreError> {
+        let (retention, max_bytes) = (o.retention, o.max_bytes);
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| StoreError::CreateDir {
                 path: dir.to_path_buf(),
@@ -306,6 +352,7 @@ impl Store {
                 path: path.to_path_buf(),
                 source,
             })?;
+        convert_revision_1_samples(&write).await?;
         let read = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(options(path).read_only(true))
@@ -314,7 +361,13 @@ impl Store {
         let (tx, rx) = mpsc::channel(WRITE_QUEUE);
         let health = std::sync::Arc::new(WriteHealth::default());
         // Detached: `close` waits for it through its Close message.
-        tokio::spawn(writer_task(write, rx, retention, health.clone()));
+        tokio::spawn(writer_task(
+            write,
+            rx,
+            retention,
+            o.commit_interval,
+            health.clone(),
+        ));
         Ok(Self {
             path: path.to_path_buf(),
             read,
@@ -375,8 +428,12 @@ impl Store {
     /// # Errors
     /// On a database error.
     pub async fn track(&self, id: u64) -> Result<Option<(i32, String, i64, i64)>, StoreError> {
+        // The row's last stamp is written lazily (TRACK_ROW_STALE_NS); the
+        // newest chunk has the exact one.
         let row: Option<(i64, String, i64, i64)> = sqlx::query_as(
-            "SELECT object_class, level_name, first_seen_unix_ns, last_seen_unix_ns FROM tracks WHERE id = ?",
+            "SELECT object_class, level_name, first_seen_unix_ns, MAX(last_seen_unix_ns, \
+             COALESCE((SELECT last_unix_ns FROM track_chunks WHERE track_id = tracks.id \
+             ORDER BY first_unix_ns DESC LIMIT 1), last_seen_unix_ns)) FROM tracks WHERE id = ?",
         )
         .bind(id as i64)
         .fetch_optional(&self.read)
@@ -387,37 +444,39 @@ impl Store {
     /// A track's samples in `[from, to]` (inclusive), oldest first.
     ///
     /// # Errors
-    /// On a database error.
+    /// On a database error, or a stored chunk this build cannot read.
     pub async fn samples(
         &self,
         id: u64,
         from_ns: i64,
         to_ns: i64,
     ) -> Result<Vec<Sample>, StoreError> {
-        type Row = (i64, i64, f64, f64, f64, f64, f64, f64, f64, f64);
-        let rows: Vec<Row> = sqlx::query_as(
-            "SELECT stamp_unix_ns, object_class, x_m, y_m, yaw_rad, speed_mps, yaw_rate_radps, \
-             var_x_m2, var_y_m2, existence_probability FROM track_samples \
-             WHERE track_id = ? AND stamp_unix_ns BETWEEN ? AND ? ORDER BY stamp_unix_ns",
+        // A chunk holding a stamp >= from starts at most MAX_SPAN before it.
+        let chunks: Vec<(Vec<u8>,)> = sqlx::query_as(
+            "SELECT data FROM track_chunks WHERE track_id = ? AND first_unix_ns BETWEEN ? AND ? \
+             AND last_unix_ns >= ? ORDER BY first_unix_ns",
         )
         .bind(id as i64)
-        .bind(from_ns)
+        .bind(from_ns.saturating_sub(crate::chunk::MAX_SPAN_NS))
         .bind(to_ns)
+        .bind(from_ns)
         .fetch_all(&self.read)
         .await?;
-        Ok(rows
-            .into_iter()
-            .map(|(t, c, x, y, yaw, v, w, vx, vy, e)| Sample {
+        let mut out = Vec::new();
+        for (data,) in &chunks {
+            crate::chunk::decode_into(id, data, &mut out).map_err(|source| StoreError::Chunk {
                 track_id: id,
-                stamp_unix_ns: t,
-                first_seen_unix_ns: 0,
-                object_class: c as i32,
-                state: [x, y, yaw, v, w],
-                var_x_m2: vx,
-                var_y_m2: vy,
-                existence_probability: e,
-            })
-            .collect())
+                source,
+            })?;
+        }
+        out.retain(|s| (from_ns..=to_ns).contains(&s.stamp_unix_ns));
+        // Chunks do not overlap unless a stamp was written again in a later
+        // commit: one sample per stamp, that of the chunk that starts later
+        // (the newer write), as a replaced row was.
+        out.reverse();
+        out.sort_by_key(|s| s.stamp_unix_ns);
+        out.dedup_by_key(|s| s.stamp_unix_ns);
+        Ok(out)
     }
 
     /// Occupancy buckets of one zone: for each `bucket_ns` slice of
@@ -598,7 +657,7 @@ impl Store {
     /// On a database error.
     pub async fn counts(&self) -> Result<(u64, u64, u64), StoreError> {
         let (a, b, c): (i64, i64, i64) = sqlx::query_as(
-            "SELECT (SELECT COUNT(*) FROM tracks), (SELECT COUNT(*) FROM track_samples), \
+            "SELECT (SELECT COUNT(*) FROM tracks), (SELECT COALESCE(SUM(samples), 0) FROM track_chunks), \
              (SELECT COUNT(*) FROM occupancy)",
         )
         .fetch_one(&self.read)
@@ -640,6 +699,7 @@ async fn writer_task(
     pool: SqlitePool,
     mut rx: mpsc::Receiver<WriteMsg>,
     retention: Duration,
+    commit_interval: Duration,
     health: std::sync::Arc<WriteHealth>,
 ) {
     let sweep = |pool: SqlitePool| async move {
@@ -651,6 +711,8 @@ async fn writer_task(
     sweep(pool.clone()).await;
     let hour = Duration::from_secs(3600);
     let mut prune = tokio::time::interval_at(tokio::time::Instant::now() + hour, hour);
+    let mut last_commit = tokio::time::Instant::now();
+    let mut track_rows = TrackRows::default();
     loop {
         let first = tokio::select! {
             biased;
@@ -661,18 +723,33 @@ async fn writer_task(
             }
         };
         let Some(first) = first else { break };
-        // Everything already queued goes into one transaction.
+        // Everything that arrives until the commit interval is up goes into
+        // one transaction; a flush or close ends the wait.
+        let deadline = last_commit + commit_interval;
         let mut batch = vec![first];
-        while batch.len() < 256 {
-            match rx.try_recv() {
-                Ok(m) => batch.push(m),
-                Err(_) => break,
+        while batch.len() < WRITE_QUEUE
+            && !matches!(batch.last(), Some(WriteMsg::Flush(_) | WriteMsg::Close(_)))
+        {
+            let next = match rx.try_recv() {
+                Ok(m) => Some(m),
+                Err(mpsc::error::TryRecvError::Disconnected) => None,
+                Err(mpsc::error::TryRecvError::Empty) => {
+                    tokio::time::timeout_at(deadline, rx.recv())
+                        .await
+                        .ok()
+                        .flatten()
+                }
+            };
+            match next {
+                Some(m) => batch.push(m),
+                None => break,
             }
         }
+        last_commit = tokio::time::Instant::now();
         let close = batch.iter().position(|m| matches!(m, WriteMsg::Close(_)));
         let closer = close.map(|i| batch.split_off(i));
         let mut flushes = Vec::new();
-        let result = write_batch(&pool, batch, &mut flushes).await;
+        let result = write_batch(&pool, batch, &mut flushes, &mut track_rows).await;
         {
             let mut failing = health
                 .failing
@@ -707,10 +784,46 @@ async fn writer_task(
     pool.close().await;
 }
 
+/// A track row's `last_seen_unix_ns` is rewritten once it lags the track's
+/// newest sample by this much, not at every commit: rewriting every live
+/// track's row each commit cost as much as storing its samples. Readers take
+/// the exact stamp from the newest chunk.
+pub const TRACK_ROW_STALE_NS: i64 = 10_000_000_000;
+
+/// A track's row as a batch has it: id, (class, level, first seen, last seen).
+type TrackRow<'a> = (u64, (i32, &'a str, i64, i64));
+
+/// What the writer last wrote to each recently seen track's row.
+#[derive(Debug, Default)]
+struct TrackRows {
+    /// id -> (class, first seen, last seen) as in the row.
+    rows: std::collections::HashMap<u64, (i32, i64, i64)>,
+}
+
+impl TrackRows {
+    /// Whether a row written as `(class, first, last)` must be written again.
+    fn stale(&self, id: u64, class: i32, first: i64, last: i64) -> bool {
+        self.rows.get(&id).is_none_or(|&(c, f, l)| {
+            c != class || first < f || last.saturating_sub(l) >= TRACK_ROW_STALE_NS
+        })
+    }
+
+    /// After a commit: remember what was written, forget tracks not seen for
+    /// a minute (the map stays as large as the live world).
+    fn committed(&mut self, written: &[TrackRow<'_>], newest_ns: i64) {
+        for &(id, (class, _, first, last)) in written {
+            self.rows.insert(id, (class, first, last));
+        }
+        let horizon = newest_ns.saturating_sub(60_000_000_000);
+        self.rows.retain(|_, &mut (_, _, l)| l >= horizon);
+    }
+}
+
 async fn write_batch(
     pool: &SqlitePool,
     batch: Vec<WriteMsg>,
     flushes: &mut Vec<oneshot::Sender<()>>,
+    track_rows: &mut TrackRows,
 ) -> Result<(), sqlx::Error> {
     // Coalesce the batch: every message's samples and occupancy rows go into
     // a few large statements.
@@ -744,7 +857,11 @@ async fn write_batch(
         e.2 = e.2.min(s.first_seen_unix_ns);
         e.3 = e.3.max(s.stamp_unix_ns);
     }
-    let tracks: Vec<_> = tracks.into_iter().collect();
+    let newest_ns = tracks.values().map(|t| t.3).max().unwrap_or(i64::MIN);
+    let tracks: Vec<_> = tracks
+        .into_iter()
+        .filter(|&(id, (class, _, first, last))| track_rows.stale(id, class, first, last))
+        .collect();
     for chunk in insert_chunks(&tracks) {
         let mut q = QueryBuilder::<Sqlite>::new(
             "INSERT INTO tracks (id, object_class, level_name, first_seen_unix_ns, last_seen_unix_ns) ",
@@ -763,24 +880,7 @@ async fn write_batch(
         );
         q.build().execute(&mut *tx).await?;
     }
-    for chunk in insert_chunks(&samples) {
-        let mut q = QueryBuilder::<Sqlite>::new(
-            "INSERT OR REPLACE INTO track_samples (track_id, stamp_unix_ns, object_class, x_m, y_m, \
-             yaw_rad, speed_mps, yaw_rate_radps, var_x_m2, var_y_m2, existence_probability) ",
-        );
-        q.push_values(chunk, |mut b, (_, s)| {
-            b.push_bind(s.track_id as i64)
-                .push_bind(s.stamp_unix_ns)
-                .push_bind(i64::from(s.object_class));
-            for v in s.state {
-                b.push_bind(v);
-            }
-            b.push_bind(s.var_x_m2)
-                .push_bind(s.var_y_m2)
-                .push_bind(s.existence_probability);
-        });
-        q.build().execute(&mut *tx).await?;
-    }
+    insert_sample_chunks(&mut tx, samples.iter().map(|(_, s)| *s)).await?;
     for chunk in insert_chunks(&occupancy) {
         let mut q = QueryBuilder::<Sqlite>::new(
             "INSERT OR IGNORE INTO occupancy (zone_id, stamp_unix_ns, unknown, person, bed, robot) ",
@@ -854,10 +954,111 @@ async fn write_batch(
         .execute(&mut *tx)
         .await?;
     }
-    tx.commit().await
+    tx.commit().await?;
+    // (A failed transaction changed no row: nothing to remember.)
+    track_rows.committed(&tracks, newest_ns);
+    Ok(())
 }
 
 const MINUTE_NS: i64 = 60_000_000_000;
+
+/// Stores samples as chunks: per track, sorted by stamp (a stamp given twice:
+/// the later one), in runs that fit [`crate::chunk::runs`].
+async fn insert_sample_chunks(
+    tx: &mut sqlx::SqliteConnection,
+    samples: impl Iterator<Item = Sample>,
+) -> Result<(), sqlx::Error> {
+    let mut per_track: std::collections::BTreeMap<u64, Vec<Sample>> =
+        std::collections::BTreeMap::new();
+    for s in samples {
+        per_track.entry(s.track_id).or_default().push(s);
+    }
+    let mut rows: Vec<(i64, i64, i64, i64, Vec<u8>)> = Vec::with_capacity(per_track.len());
+    for (id, mut v) in per_track {
+        v.reverse();
+        v.sort_by_key(|s| s.stamp_unix_ns);
+        v.dedup_by_key(|s| s.stamp_unix_ns);
+        for run in crate::chunk::runs(&v) {
+            rows.push((
+                id as i64,
+                run[0].stamp_unix_ns,
+                run[run.len() - 1].stamp_unix_ns,
+                run.len() as i64,
+                crate::chunk::encode(run),
+            ));
+        }
+    }
+    for chunk in insert_chunks(&rows) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT OR REPLACE INTO track_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) ",
+        );
+        q.push_values(chunk, |mut b, (id, first, last, n, data)| {
+            b.push_bind(*id)
+                .push_bind(*first)
+                .push_bind(*last)
+                .push_bind(*n)
+                .push_bind(data.as_slice());
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    Ok(())
+}
+
+/// Revision 1 stored a row per sample in `track_samples`; those rows become
+/// chunks, and the table goes (one transaction, once).
+async fn convert_revision_1_samples(pool: &SqlitePool) -> Result<(), sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    let (exists,): (i64,) = sqlx::query_as(
+        "SELECT COUNT(*) FROM sqlite_master WHERE type = 'table' AND name = 'track_samples'",
+    )
+    .fetch_one(&mut *tx)
+    .await?;
+    if exists == 0 {
+        return Ok(());
+    }
+    type Row = (i64, i64, i64, f64, f64, f64, f64, f64, f64, f64, f64);
+    let mut after = (i64::MIN, i64::MIN);
+    let mut converted = 0_u64;
+    loop {
+        // In primary-key order, a page at a time.
+        let rows: Vec<Row> = sqlx::query_as(
+            "SELECT track_id, stamp_unix_ns, object_class, x_m, y_m, yaw_rad, speed_mps, \
+             yaw_rate_radps, var_x_m2, var_y_m2, existence_probability FROM track_samples \
+             WHERE (track_id, stamp_unix_ns) > (?, ?) ORDER BY track_id, stamp_unix_ns LIMIT 50000",
+        )
+        .bind(after.0)
+        .bind(after.1)
+        .fetch_all(&mut *tx)
+        .await?;
+        let Some(last) = rows.last() else { break };
+        after = (last.0, last.1);
+        converted += rows.len() as u64;
+        // A track cut by the page limit continues in a chunk of its own.
+        insert_sample_chunks(
+            &mut tx,
+            rows.into_iter()
+                .map(|(id, t, c, x, y, yaw, v, w, vx, vy, e)| Sample {
+                    track_id: id as u64,
+                    stamp_unix_ns: t,
+                    first_seen_unix_ns: 0,
+                    object_class: c as i32,
+                    state: [x, y, yaw, v, w],
+                    var_x_m2: vx,
+                    var_y_m2: vy,
+                    existence_probability: e,
+                }),
+        )
+        .await?;
+    }
+    sqlx::query("DROP TABLE track_samples")
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    if converted > 0 {
+        tracing::info!("converted {converted} revision-1 track samples to chunks");
+    }
+    Ok(())
+}
 
 /// One minute's occupancy statistics: min / sum / max of each class and the
 /// total.
@@ -906,17 +1107,24 @@ impl Rollup {
 async fn prune_before(pool: &SqlitePool, before_ns: i64) -> Result<(), sqlx::Error> {
     // Through the primary keys: per old track, per known zone.
     let mut tx = pool.begin().await?;
+    // (Chunks are deleted whole, once their last sample is old.)
     sqlx::query(
-        "DELETE FROM track_samples WHERE track_id IN \
-         (SELECT id FROM tracks WHERE first_seen_unix_ns < ?1) AND stamp_unix_ns < ?1",
+        "DELETE FROM track_chunks WHERE track_id IN \
+         (SELECT id FROM tracks WHERE first_seen_unix_ns < ?1) AND first_unix_ns < ?1 \
+         AND last_unix_ns < ?1",
     )
     .bind(before_ns)
     .execute(&mut *tx)
     .await?;
-    sqlx::query("DELETE FROM tracks WHERE last_seen_unix_ns < ?")
-        .bind(before_ns)
-        .execute(&mut *tx)
-        .await?;
+    // A row's last stamp may lag (TRACK_ROW_STALE_NS): a track goes with its
+    // last chunk.
+    sqlx::query(
+        "DELETE FROM tracks WHERE last_seen_unix_ns < ? \
+         AND NOT EXISTS (SELECT 1 FROM track_chunks WHERE track_id = tracks.id)",
+    )
+    .bind(before_ns)
+    .execute(&mut *tx)
+    .await?;
     sqlx::query(
         "DELETE FROM occupancy WHERE zone_id IN (SELECT id FROM zones UNION SELECT DISTINCT zone_id FROM occupancy_1m) \
          AND stamp_unix_ns < ?",
@@ -1043,6 +1251,146 @@ mod tests {
             assert!(chunks.iter().all(|c| INSERT_SIZES.contains(&c.len())));
             assert_eq!(chunks.concat(), items, "{n}");
         }
+    }
+
+    async fn chunk_rows(path: &Path) -> i64 {
+        let pool = SqlitePool::connect_with(options(path).read_only(true))
+            .await
+            .unwrap();
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM track_chunks")
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+        pool.close().await;
+        n
+    }
+
+    #[tokio::test]
+    async fn a_commit_interval_packs_cycles_into_one_chunk_and_ranges_cut_through_chunks() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let store = Store::open_with(
+            &path,
+            &StoreOptions {
+                retention: century,
+                max_bytes: None,
+                commit_interval: Duration::from_millis(400),
+            },
+        )
+        .await
+        .unwrap();
+        let w = store.writer();
+        let ms = 1_000_000;
+        // Three fusion cycles 100 ms apart, well inside one interval (the
+        // writer's first commit waits a whole interval after the open).
+        for k in 0..3 {
+            w.samples("ground", vec![sample(7, 1_000 * ms + k * 100 * ms)]);
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        w.flush().await.unwrap();
+        assert_eq!(chunk_rows(&path).await, 1, "one commit, one chunk");
+        // 0.7 s later: the track's row is not rewritten (TRACK_ROW_STALE_NS),
+        // its last stamp comes from the newest chunk.
+        w.samples("ground", vec![sample(7, 1_900 * ms)]);
+        w.flush().await.unwrap();
+        assert_eq!(
+            store.track(7).await.unwrap().unwrap(),
+            (2, "ground".into(), 1_000, 1_900 * ms)
+        );
+        let (row_last,): (i64,) =
+            sqlx::query_as("SELECT last_seen_unix_ns FROM tracks WHERE id = 7")
+                .fetch_one(&store.read)
+                .await
+                .unwrap();
+        assert_eq!(row_last, 1_200 * ms, "the row was not rewritten");
+        // 70 s of 10 Hz in one go: more than one chunk's span.
+        w.samples(
+            "ground",
+            (0..700)
+                .map(|k| sample(7, 2_000 * ms + k * 100 * ms))
+                .collect(),
+        );
+        // A stamp written again (a later commit) is one sample, the newer.
+        let mut again = sample(7, 2_000 * ms + 650 * 100 * ms);
+        again.state[1] = 5.0;
+        w.flush().await.unwrap();
+        w.samples("ground", vec![again]);
+        w.flush().await.unwrap();
+        assert!(chunk_rows(&path).await >= 3);
+        assert_eq!(store.counts().await.unwrap().1, 3 + 1 + 700 + 1);
+        // A range that starts inside the second chunk and ends before the last.
+        let from = 2_000 * ms + 645 * 100 * ms;
+        let got = store.samples(7, from, from + 9 * 100 * ms).await.unwrap();
+        assert_eq!(
+            got.iter().map(|s| s.stamp_unix_ns).collect::<Vec<_>>(),
+            (645..655)
+                .map(|k| 2_000 * ms + k * 100 * ms)
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(got.iter().filter(|s| s.state[1] == 5.0).count(), 1);
+        // The whole history, across both writes.
+        let all = store.samples(7, 0, i64::MAX).await.unwrap();
+        assert_eq!(all.len(), 704);
+        assert!(
+            all.windows(2)
+                .all(|p| p[0].stamp_unix_ns < p[1].stamp_unix_ns)
+        );
+        assert!(store.samples(7, 0, 999 * ms).await.unwrap().is_empty());
+        store.close().await;
+    }
+
+    #[tokio::test]
+    async fn samples_of_a_revision_1_database_are_converted_to_chunks() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        Store::open(&path, century).await.unwrap().close().await;
+        // Put back revision 1's table with rows in it, as an old server left it.
+        {
+            let pool = SqlitePool::connect_with(options(&path)).await.unwrap();
+            let create = include_str!("../../migrations/0001_init.sql");
+            let start = create.find("CREATE TABLE track_samples").unwrap();
+            let end = start + create[start..].find(';').unwrap();
+            sqlx::query(&create[start..=end])
+                .execute(&pool)
+                .await
+                .unwrap();
+            for (id, t) in [(3_i64, 10_i64), (3, 20), (4, 15), (3, 30)] {
+                sqlx::query(
+                    "INSERT INTO track_samples VALUES (?, ?, 1, ?, 2.0, 0.5, 1.0, 0.1, 0.04, 0.05, 0.8)",
+                )
+                .bind(id)
+                .bind(t)
+                .bind(t as f64)
+                .execute(&pool)
+                .await
+                .unwrap();
+            }
+            pool.close().await;
+        }
+        let store = Store::open(&path, century).await.unwrap();
+        let s = store.samples(3, 0, 100).await.unwrap();
+        assert_eq!(
+            s.iter()
+                .map(|s| (s.stamp_unix_ns, s.state[0]))
+                .collect::<Vec<_>>(),
+            [(10, 10.0), (20, 20.0), (30, 30.0)]
+        );
+        assert_eq!((s[0].object_class, s[0].var_y_m2), (1, 0.05));
+        assert_eq!(store.samples(4, 0, 100).await.unwrap().len(), 1);
+        assert_eq!(chunk_rows(&path).await, 2);
+        store.close().await;
+        // The old table is gone; opening again converts nothing twice.
+        let store = Store::open(&path, century).await.unwrap();
+        assert_eq!(store.counts().await.unwrap().1, 4);
+        let (tables,): (i64,) =
+            sqlx::query_as("SELECT COUNT(*) FROM sqlite_master WHERE name = 'track_samples'")
+                .fetch_one(&store.read)
+                .await
+                .unwrap();
+        assert_eq!(tables, 0);
+        store.close().await;
     }
 
     #[tokio::test]

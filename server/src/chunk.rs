@@ -1,0 +1,176 @@
+//! Track samples packed into chunks: the storage format of a track's time
+//! series (`track_chunks.data`).
+//!
+//! The writer stores one row per track per commit instead of one per sample.
+//! Rows are clustered by track, so each row lands on a different B-tree page
+//! and costs a search and a page write whatever its size; packing a commit's
+//! samples of a track into one blob divides that cost by the samples per
+//! commit (ten at 10 Hz and the default 1 s commit interval).
+//!
+//! Format 1: one byte `1`, then per sample, little-endian and oldest first:
+//! `stamp_unix_ns: i64`, `object_class: i32`, then eight `f64`: x, y, yaw,
+//! speed, yaw rate, var x, var y, existence probability (76 bytes).
+
+use crate::store::Sample;
+
+/// The format byte this code writes.
+pub const FORMAT: u8 = 1;
+/// Bytes per sample in format 1.
+pub const SAMPLE_BYTES: usize = 8 + 4 + 8 * 8;
+/// A chunk holds at most this many samples ...
+pub const MAX_SAMPLES: usize = 600;
+/// ... and spans at most this long (first to last stamp), so that a range
+/// query knows how far before its start a chunk holding it can begin.
+pub const MAX_SPAN_NS: i64 = 60_000_000_000;
+
+/// Why a stored chunk could not be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ChunkError {
+    #[error("empty sample chunk")]
+    Empty,
+    #[error("sample chunk format {0} is unknown (this build reads {FORMAT})")]
+    Format(u8),
+    #[error("sample chunk of {0} bytes is not 1 + n x {SAMPLE_BYTES}")]
+    Length(usize),
+}
+
+/// Packs samples (one track's, oldest first) into a chunk.
+#[must_use]
+pub fn encode(samples: &[Sample]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(1 + samples.len() * SAMPLE_BYTES);
+    out.push(FORMAT);
+    for s in samples {
+        out.extend_from_slice(&s.stamp_unix_ns.to_le_bytes());
+        out.extend_from_slice(&s.object_class.to_le_bytes());
+        for v in s
+            .state
+            .iter()
+            .chain(&[s.var_x_m2, s.var_y_m2, s.existence_probability])
+        {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// Unpacks a chunk of track `track_id`, appending its samples to `out`
+/// (`first_seen_unix_ns` is not stored: 0).
+///
+/// # Errors
+/// When the bytes are not a chunk this build can read.
+pub fn decode_into(track_id: u64, data: &[u8], out: &mut Vec<Sample>) -> Result<(), ChunkError> {
+    let (&format, body) = data.split_first().ok_or(ChunkError::Empty)?;
+    if format != FORMAT {
+        return Err(ChunkError::Format(format));
+    }
+    if !body.len().is_multiple_of(SAMPLE_BYTES) {
+        return Err(ChunkError::Length(data.len()));
+    }
+    out.reserve(body.len() / SAMPLE_BYTES);
+    for rec in body.chunks_exact(SAMPLE_BYTES) {
+        let (stamp, rest) = rec.split_at(8);
+        let (class, rest) = rest.split_at(4);
+        let mut v = [0.0; 8];
+        for (x, b) in v.iter_mut().zip(rest.chunks_exact(8)) {
+            *x = f64::from_le_bytes(b.try_into().expect("8 bytes"));
+        }
+        out.push(Sample {
+            track_id,
+            stamp_unix_ns: i64::from_le_bytes(stamp.try_into().expect("8 bytes")),
+            first_seen_unix_ns: 0,
+            object_class: i32::from_le_bytes(class.try_into().expect("4 bytes")),
+            state: [v[0], v[1], v[2], v[3], v[4]],
+            var_x_m2: v[5],
+            var_y_m2: v[6],
+            existence_probability: v[7],
+        });
+    }
+    Ok(())
+}
+
+/// Splits one track's samples, sorted by stamp, into runs that each fit a
+/// chunk ([`MAX_SAMPLES`], [`MAX_SPAN_NS`]).
+pub fn runs(samples: &[Sample]) -> impl Iterator<Item = &[Sample]> {
+    let mut rest = samples;
+    std::iter::from_fn(move || {
+        let first = rest.first()?.stamp_unix_ns;
+        let n = rest
+            .iter()
+            .take(MAX_SAMPLES)
+            .take_while(|s| s.stamp_unix_ns.saturating_sub(first) <= MAX_SPAN_NS)
+            .count();
+        let (run, tail) = rest.split_at(n);
+        rest = tail;
+        Some(run)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(t: i64) -> Sample {
+        Sample {
+            track_id: 7,
+            stamp_unix_ns: t,
+            first_seen_unix_ns: 0,
+            object_class: 2,
+            state: [1.5, -2.25, 0.1, 1.2, -0.3],
+            var_x_m2: 0.01,
+            var_y_m2: 0.02,
+            existence_probability: 0.9,
+        }
+    }
+
+    #[test]
+    fn samples_survive_a_round_trip_bit_for_bit() {
+        let mut s: Vec<Sample> = (0..5).map(|i| sample(1_000 + i * 100_000_000)).collect();
+        s[3].state[0] = f64::MIN_POSITIVE;
+        s[4].object_class = -1;
+        let data = encode(&s);
+        assert_eq!(data.len(), 1 + 5 * SAMPLE_BYTES);
+        let mut back = Vec::new();
+        decode_into(7, &data, &mut back).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn bytes_that_are_not_a_chunk_are_errors() {
+        let mut out = Vec::new();
+        assert_eq!(decode_into(1, &[], &mut out), Err(ChunkError::Empty));
+        assert_eq!(
+            decode_into(1, &[9, 0], &mut out),
+            Err(ChunkError::Format(9))
+        );
+        let mut data = encode(&[sample(1)]);
+        data.pop();
+        assert_eq!(
+            decode_into(1, &data, &mut out),
+            Err(ChunkError::Length(SAMPLE_BYTES))
+        );
+        assert!(out.is_empty());
+        // no samples is a valid (empty) chunk
+        decode_into(1, &[FORMAT], &mut out).unwrap();
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn runs_respect_the_count_and_the_span() {
+        // 10 Hz for 200 s: chunks of 60 s spans (601 stamps would exceed the
+        // count, so the count of 600 binds first at 10 Hz)
+        let s: Vec<Sample> = (0..2000).map(|i| sample(i * 100_000_000)).collect();
+        let r: Vec<&[Sample]> = runs(&s).collect();
+        assert_eq!(r.iter().map(|r| r.len()).sum::<usize>(), 2000);
+        assert!(r.iter().all(|r| r.len() <= MAX_SAMPLES));
+        assert_eq!(r[0].len(), 600);
+        // 1 Hz: the span binds (61 stamps span exactly 60 s)
+        let s: Vec<Sample> = (0..200).map(|i| sample(i * 1_000_000_000)).collect();
+        let r: Vec<&[Sample]> = runs(&s).collect();
+        assert_eq!(r[0].len(), 61);
+        assert!(
+            r.iter()
+                .all(|r| { r.last().unwrap().stamp_unix_ns - r[0].stamp_unix_ns <= MAX_SPAN_NS })
+        );
+        assert_eq!(runs(&[]).count(), 0);
+    }
+}
