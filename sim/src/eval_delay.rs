@@ -478,6 +478,15 @@ mod diagnose_ids {
             .and_then(|v| v.parse().ok())
             .unwrap_or(1);
         let run = run_local(&site, &name, 300, seed).unwrap();
+        // DIAG_FRAMES=a-b: print truth, fused world and the newest list of
+        // each node at those frames.
+        let frames = std::env::var("DIAG_FRAMES")
+            .ok()
+            .and_then(|v| {
+                let (a, b) = v.split_once('-')?;
+                Some(a.parse::<usize>().ok()?..=b.parse::<usize>().ok()?)
+            })
+            .unwrap_or(1..=0);
         let nearest_other = |k: usize, id: u64| {
             let truth = run.truth[k].as_deref().unwrap_or_default();
             truth
@@ -508,13 +517,18 @@ mod diagnose_ids {
                 Default::default();
             let mut switches_near = [0usize; 5];
             let mut next = 0;
+            let mut last_list = vec![None; run.lists.len()];
             for (k, &t) in run.stamps_ns.iter().enumerate() {
                 while next < arrivals.len() && arrivals[next].0 <= t {
                     let (_, n, f) = arrivals[next];
                     fuser.offer(run.lists[n][f].clone());
+                    last_list[n] = Some(f);
                     next += 1;
                 }
                 fuser.fuse(t);
+                if frames.contains(&k) {
+                    print_frame(k, t, &run, &fuser, &last_list, compensation);
+                }
                 for g in run.truth[k].iter().flatten() {
                     let best = fuser
                         .world()
@@ -549,6 +563,51 @@ mod diagnose_ids {
                         .collect::<Vec<_>>()
                         .join(" ")
                 );
+            }
+        }
+    }
+
+    fn print_frame(
+        k: usize,
+        t_ns: i64,
+        run: &LocalRun,
+        fuser: &Fuser,
+        last_list: &[Option<usize>],
+        compensation: Compensation,
+    ) {
+        let truth = run.truth[k].as_deref().unwrap_or_default();
+        let near = |x: f64, y: f64| truth.iter().any(|g| (g.x_m - x).hypot(g.y_m - y) < 2.0);
+        println!("{compensation:?} frame {k}:");
+        for g in truth {
+            println!("  truth {} at ({:.2}, {:.2})", g.id, g.x_m, g.y_m);
+        }
+        for o in fuser.world() {
+            if near(o.state[0], o.state[1]) {
+                let d = truth
+                    .iter()
+                    .map(|g| (g.id, (g.x_m - o.state[0]).hypot(g.y_m - o.state[1])))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .unwrap_or((0, f64::NAN));
+                println!(
+                    "  fused {} at ({:.2}, {:.2}) v {:.2} from {:?}: {:.2} m from truth {}",
+                    o.id, o.state[0], o.state[1], o.state[3], o.sources, d.1, d.0
+                );
+            }
+        }
+        for (n, f) in last_list.iter().enumerate() {
+            let Some(f) = *f else { continue };
+            let l = &run.lists[n][f];
+            for o in &l.objects {
+                if near(o.state[0], o.state[1]) {
+                    println!(
+                        "  node {n} list {f} ({:.0} ms old) local {} at ({:.2}, {:.2}) v {:.2}",
+                        (t_ns - l.capture_ns) as f64 * 1e-6,
+                        o.local_id,
+                        o.state[0],
+                        o.state[1],
+                        o.state[3]
+                    );
+                }
             }
         }
     }
