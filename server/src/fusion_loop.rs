@@ -33,6 +33,8 @@ pub struct WorldView {
     /// Per object: the newest capture among its sources, and its level.
     pub last_observed_unix_ns: Vec<i64>,
     pub level_of: Vec<u32>,
+    /// The objects binned by position, for region queries.
+    pub grid: crate::grid::Grid,
     /// Per object id: recent positions, oldest first.
     pub trails: HashMap<u64, Vec<Vec2>>,
     pub contributing: Vec<u32>,
@@ -139,9 +141,11 @@ impl FusionLoop {
                             .collect();
                         self.store.occupancy(rows);
                     }
+                    let grid = crate::grid::Grid::build(objects.iter().map(|o| (o.state[0], o.state[1], o.state[3])));
                     let view = WorldView {
                         cycle,
                         fusion_unix_ns: now,
+                        grid,
                         objects,
                         last_observed_unix_ns: last_observed,
                         level_of,

@@ -17,6 +17,7 @@ pub mod clock;
 pub mod config;
 pub mod convert;
 pub mod fusion_loop;
+pub mod grid;
 pub mod http;
 pub mod ingest;
 pub mod load;

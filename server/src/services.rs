@@ -124,29 +124,35 @@ fn parse_filter(shared: &Shared, f: Option<&v1::WorldFilter>) -> Result<Filter, 
     })
 }
 
-/// The snapshot of `view` predicted to `target_ns`, filtered.
-fn snapshot(
-    shared: &Shared,
+/// How far beyond |speed| · |dt| an object may be found by a later instant
+/// (the turn of a CTRV prediction stays inside |speed| · |dt|; this is slack).
+const REACH_MARGIN_M: f64 = 0.5;
+
+/// The objects of `view` that `filter` keeps, predicted by `dt_s`: (index,
+/// predicted object), in index order. With `use_grid`, only the objects of
+/// the grid cells the area can reach are looked at (the same result).
+fn select(
     view: &WorldView,
     filter: &Filter,
-    target_ns: i64,
-) -> v1::WorldSnapshot {
-    let dt_s = (target_ns - view.fusion_unix_ns) as f64 * 1e-9;
-    let cfg = shared.config.fusion;
-    let mut objects = Vec::new();
-    for (i, o) in view.objects.iter().enumerate() {
+    dt_s: f64,
+    cfg: &corridor_perception::fusion::FusionConfig,
+    use_grid: bool,
+) -> Vec<(usize, corridor_perception::fusion::WorldObject)> {
+    let mut out = Vec::new();
+    let mut visit = |i: usize| {
+        let Some(o) = view.objects.get(i) else { return };
         if Some(view.level_of.get(i).copied().unwrap_or(0)) != filter.level {
-            continue;
+            return;
         }
         if !filter.classes.is_empty() && !filter.classes.contains(&o.class) {
-            continue;
+            return;
         }
         if o.existence_probability < filter.min_existence {
-            continue;
+            return;
         }
         // Cheap rejection before predicting: an object cannot move further
         // than |speed| · |dt| (plus a margin for the turn) by then.
-        let reach_m = o.state[3].abs() * dt_s.abs() + 0.5;
+        let reach_m = o.state[3].abs() * dt_s.abs() + REACH_MARGIN_M;
         let maybe = match &filter.area {
             Area::All => true,
             Area::Circle(c, r) => {
@@ -157,38 +163,82 @@ fn snapshot(
             Area::Polygon(_) => true,
         };
         if !maybe {
-            continue;
+            return;
         }
-        let p = o.predicted(dt_s, &cfg);
+        let p = o.predicted(dt_s, cfg);
         let inside = match &filter.area {
             Area::All => true,
             Area::Polygon(v) => crate::occupancy::contains(v, p.position()),
             Area::Circle(c, r) => c.distance(p.position()) <= *r,
         };
-        if !inside {
-            continue;
+        if inside {
+            out.push((i, p));
         }
-        let trail = if filter.trail_points > 0 {
-            view.trails
-                .get(&o.id)
-                .map(|t| {
-                    t[t.len().saturating_sub(filter.trail_points)..]
-                        .iter()
-                        .map(|q| v1::Point2 { x_m: q.x, y_m: q.y })
-                        .collect()
-                })
-                .unwrap_or_default()
-        } else {
-            Vec::new()
-        };
-        objects.push(world_object_to_proto(
-            &p,
-            target_ns,
-            view.last_observed_unix_ns.get(i).copied().unwrap_or(0),
-            &|n| shared.node_id(n),
-            trail,
-        ));
+    };
+    // Only the grid cells the area can reach by then: an object outside its
+    // box, grown by the fastest object's reach, cannot be inside it then.
+    let reach_all_m = view.grid.max_speed_mps * dt_s.abs() + REACH_MARGIN_M;
+    let bbox = match &filter.area {
+        Area::All => None,
+        Area::Circle(c, r) => Some((c.x - r, c.y - r, c.x + r, c.y + r)),
+        Area::Polygon(v) => Some(v.iter().fold(
+            (
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ),
+            |(x0, y0, x1, y1), p| (x0.min(p.x), y0.min(p.y), x1.max(p.x), y1.max(p.y)),
+        )),
     }
+    .filter(|_| use_grid);
+    match bbox.and_then(|(x0, y0, x1, y1)| {
+        view.grid.candidates(
+            x0 - reach_all_m,
+            y0 - reach_all_m,
+            x1 + reach_all_m,
+            y1 + reach_all_m,
+        )
+    }) {
+        Some(near) => near.into_iter().for_each(|i| visit(i as usize)),
+        None => (0..view.objects.len()).for_each(visit),
+    }
+    out
+}
+
+/// The snapshot of `view` predicted to `target_ns`, filtered.
+fn snapshot(
+    shared: &Shared,
+    view: &WorldView,
+    filter: &Filter,
+    target_ns: i64,
+) -> v1::WorldSnapshot {
+    let dt_s = (target_ns - view.fusion_unix_ns) as f64 * 1e-9;
+    let objects = select(view, filter, dt_s, &shared.config.fusion, true)
+        .into_iter()
+        .map(|(i, p)| {
+            let trail = if filter.trail_points > 0 {
+                view.trails
+                    .get(&p.id)
+                    .map(|t| {
+                        t[t.len().saturating_sub(filter.trail_points)..]
+                            .iter()
+                            .map(|q| v1::Point2 { x_m: q.x, y_m: q.y })
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            } else {
+                Vec::new()
+            };
+            world_object_to_proto(
+                &p,
+                target_ns,
+                view.last_observed_unix_ns.get(i).copied().unwrap_or(0),
+                &|n| shared.node_id(n),
+                trail,
+            )
+        })
+        .collect();
     v1::WorldSnapshot {
         stamp_unix_ns: target_ns,
         fusion_cycle: view.cycle,
@@ -646,5 +696,90 @@ impl v1::occupancy_server::Occupancy for OccupancyService {
                 })
                 .collect(),
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use corridor_perception::fusion::{FusionConfig, WorldObject};
+    use corridor_perception::tracking::TrackClass;
+    use proptest::prelude::*;
+
+    fn view(objects: &[(f64, f64, f64, f64, f64)]) -> WorldView {
+        let objects: Vec<WorldObject> = objects
+            .iter()
+            .enumerate()
+            .map(|(i, &(x, y, yaw, v, w))| WorldObject {
+                id: i as u64 + 1,
+                class: if i % 5 == 0 {
+                    TrackClass::Bed
+                } else {
+                    TrackClass::Person
+                },
+                state: [x, y, yaw, v, w],
+                covariance: std::array::from_fn(|r| {
+                    std::array::from_fn(|c| if r == c { 0.1 } else { 0.0 })
+                }),
+                existence_probability: 0.9,
+                length_m: 0.5,
+                width_m: 0.5,
+                height_m: 1.7,
+                sources: vec![(0, i as u64)],
+                first_seen_ns: 0,
+            })
+            .collect();
+        WorldView {
+            grid: crate::grid::Grid::build(
+                objects.iter().map(|o| (o.state[0], o.state[1], o.state[3])),
+            ),
+            level_of: vec![0; objects.len()],
+            last_observed_unix_ns: vec![0; objects.len()],
+            objects,
+            ..WorldView::default()
+        }
+    }
+
+    fn filter(area: Area) -> Filter {
+        Filter {
+            area,
+            classes: Vec::new(),
+            level: Some(0),
+            min_existence: 0.0,
+            trail_points: 0,
+        }
+    }
+
+    proptest! {
+        /// The grid changes which objects are looked at, never the answer.
+        #[test]
+        fn the_grid_selects_what_a_scan_selects(
+            objects in proptest::collection::vec(
+                (-80.0..80.0f64, -20.0..20.0f64, -3.2..3.2f64, -3.0..3.0f64, -1.0..1.0f64),
+                0..150,
+            ),
+            (cx, cy, r) in (-90.0..90.0f64, -25.0..25.0f64, 0.1..25.0f64),
+            dt_s in -2.0..2.0f64,
+            polygon in proptest::bool::ANY,
+        ) {
+            let view = view(&objects);
+            let area = if polygon {
+                Area::Polygon(vec![
+                    Vec2::new(cx - r, cy - r * 0.5),
+                    Vec2::new(cx + r, cy - r),
+                    Vec2::new(cx + 0.3 * r, cy + r),
+                ])
+            } else {
+                Area::Circle(Vec2::new(cx, cy), r)
+            };
+            let f = filter(area);
+            let cfg = FusionConfig::default();
+            let a = select(&view, &f, dt_s, &cfg, true);
+            let b = select(&view, &f, dt_s, &cfg, false);
+            prop_assert_eq!(
+                a.iter().map(|(i, _)| *i).collect::<Vec<_>>(),
+                b.iter().map(|(i, _)| *i).collect::<Vec<_>>()
+            );
+        }
     }
 }

@@ -480,13 +480,10 @@ mod diagnose_ids {
         let run = run_local(&site, &name, 300, seed).unwrap();
         // DIAG_FRAMES=a-b: print truth, fused world and the newest list of
         // each node at those frames.
-        let frames = std::env::var("DIAG_FRAMES")
-            .ok()
-            .and_then(|v| {
-                let (a, b) = v.split_once('-')?;
-                Some(a.parse::<usize>().ok()?..=b.parse::<usize>().ok()?)
-            })
-            .unwrap_or(1..=0);
+        let frames = std::env::var("DIAG_FRAMES").ok().and_then(|v| {
+            let (a, b) = v.split_once('-')?;
+            Some(a.parse::<usize>().ok()?..=b.parse::<usize>().ok()?)
+        });
         let nearest_other = |k: usize, id: u64| {
             let truth = run.truth[k].as_deref().unwrap_or_default();
             truth
@@ -526,7 +523,7 @@ mod diagnose_ids {
                     next += 1;
                 }
                 fuser.fuse(t);
-                if frames.contains(&k) {
+                if frames.as_ref().is_some_and(|f| f.contains(&k)) {
                     print_frame(k, t, &run, &fuser, &last_list, compensation);
                 }
                 for g in run.truth[k].iter().flatten() {
