@@ -906,9 +906,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     s.median_ms, s.p99_ms, s.max_ms
                 );
             }
+            let target_ms = corridor_edge_agent::bench::PIPELINE_P99_TARGET_MS;
             println!(
-                "target: whole pipeline < 5 ms p99 single-threaded: {}",
-                if b.total.p99_ms < 5.0 {
+                "target: whole pipeline < {target_ms} ms p99 single-threaded: {}",
+                if b.total.p99_ms < target_ms {
                     "met"
                 } else {
                     "NOT met"
@@ -970,9 +971,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 sample_every_cycles >= 1,
                 "--sample-every-cycles must be at least 1"
             );
+            let max_commit_s = corridor_server::store::MAX_COMMIT_INTERVAL_S;
             anyhow::ensure!(
-                commit_interval_s.is_finite() && (0.0..=60.0).contains(&commit_interval_s),
-                "--commit-interval-s must be in [0, 60]"
+                commit_interval_s.is_finite() && (0.0..=max_commit_s).contains(&commit_interval_s),
+                "--commit-interval-s must be in [0, {max_commit_s}]"
             );
             anyhow::ensure!((1..=1000).contains(&nodes), "--nodes must be in 1..=1000");
             anyhow::ensure!(

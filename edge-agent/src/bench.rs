@@ -10,6 +10,10 @@ use crate::config::{PerceptionSection, SimSource as SimSourceConfig};
 use crate::pipeline::{NodePipeline, PipelineError, StageTimes};
 use crate::source::{SimSource, SourceError};
 
+/// Issue #4's target for the whole pipeline's p99 on one thread, detection
+/// excluded, milliseconds.
+pub const PIPELINE_P99_TARGET_MS: f64 = 5.0;
+
 /// Median, p99 and worst of one stage over the frames, milliseconds.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Spread {

@@ -88,6 +88,14 @@ pub fn decode_into(track_id: u64, data: &[u8], out: &mut Vec<Sample>) -> Result<
     Ok(())
 }
 
+/// Sorts samples by stamp, keeping one per stamp: of several, the last in
+/// `samples` (the newer write).
+pub fn sort_newest_per_stamp(samples: &mut Vec<Sample>) {
+    samples.reverse();
+    samples.sort_by_key(|s| s.stamp_unix_ns); // stable: the newer stays first
+    samples.dedup_by_key(|s| s.stamp_unix_ns);
+}
+
 /// Splits one track's samples, sorted by stamp, into runs that each fit a
 /// chunk ([`MAX_SAMPLES`], [`MAX_SPAN_NS`]).
 pub fn runs(samples: &[Sample]) -> impl Iterator<Item = &[Sample]> {

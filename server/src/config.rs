@@ -196,7 +196,7 @@ pub struct StorageSection {
 impl Default for StorageSection {
     fn default() -> Self {
         Self {
-            retention_days: 7.0,
+            retention_days: crate::store::RETENTION_DAYS,
             sample_every_cycles: 1,
             occupancy_period_s: 1.0,
             commit_interval_s: crate::store::COMMIT_INTERVAL_S,
@@ -365,9 +365,12 @@ impl ServerConfig {
                 st.occupancy_period_s
             ));
         }
-        if !(st.commit_interval_s.is_finite() && (0.0..=60.0).contains(&st.commit_interval_s)) {
+        let max_commit_s = crate::store::MAX_COMMIT_INTERVAL_S;
+        if !(st.commit_interval_s.is_finite()
+            && (0.0..=max_commit_s).contains(&st.commit_interval_s))
+        {
             return bad(format!(
-                "storage.commit_interval_s must be in [0, 60], not {}",
+                "storage.commit_interval_s must be in [0, {max_commit_s}], not {}",
                 st.commit_interval_s
             ));
         }

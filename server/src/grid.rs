@@ -13,8 +13,8 @@ pub struct Grid {
     pub max_speed_mps: f64,
 }
 
-/// Cell edge, metres: about a subscriber's radius, so that a query covers a
-/// few cells.
+/// Cell edge, metres: a few people wide, so that a subscriber's circle (10 m
+/// in the load bench) covers a few dozen cells.
 pub const CELL_M: f64 = 4.0;
 
 fn cell(x_m: f64, y_m: f64) -> (i32, i32) {

@@ -170,7 +170,7 @@ pub struct StoreOptions {
 impl Default for StoreOptions {
     fn default() -> Self {
         Self {
-            retention: Duration::from_secs(7 * 86_400),
+            retention: Duration::from_secs_f64(RETENTION_DAYS * 86_400.0),
             max_bytes: None,
             commit_interval: Duration::from_secs_f64(COMMIT_INTERVAL_S),
         }
@@ -184,6 +184,10 @@ impl Default for StoreOptions {
 /// per live track whatever the number of rows; committing every fusion
 /// cycle made SQLite copy ~8 MB of WAL pages per cycle at 1920 tracks.
 pub const COMMIT_INTERVAL_S: f64 = 1.0;
+/// The longest commit interval accepted (config and `bench load`), seconds.
+pub const MAX_COMMIT_INTERVAL_S: f64 = 60.0;
+/// Default of [`StoreOptions::retention`] and of `storage.retention_days`.
+pub const RETENTION_DAYS: f64 = 7.0;
 
 impl StoreWriter {
     fn send(&self, msg: WriteMsg) {
@@ -473,9 +477,7 @@ impl Store {
         // Chunks do not overlap unless a stamp was written again in a later
         // commit: one sample per stamp, that of the chunk that starts later
         // (the newer write), as a replaced row was.
-        out.reverse();
-        out.sort_by_key(|s| s.stamp_unix_ns);
-        out.dedup_by_key(|s| s.stamp_unix_ns);
+        crate::chunk::sort_newest_per_stamp(&mut out);
         Ok(out)
     }
 
@@ -814,7 +816,7 @@ impl TrackRows {
         for &(id, (class, _, first, last)) in written {
             self.rows.insert(id, (class, first, last));
         }
-        let horizon = newest_ns.saturating_sub(60_000_000_000);
+        let horizon = newest_ns.saturating_sub(MINUTE_NS);
         self.rows.retain(|_, &mut (_, _, l)| l >= horizon);
     }
 }
@@ -975,9 +977,7 @@ async fn insert_sample_chunks(
     }
     let mut rows: Vec<(i64, i64, i64, i64, Vec<u8>)> = Vec::with_capacity(per_track.len());
     for (id, mut v) in per_track {
-        v.reverse();
-        v.sort_by_key(|s| s.stamp_unix_ns);
-        v.dedup_by_key(|s| s.stamp_unix_ns);
+        crate::chunk::sort_newest_per_stamp(&mut v);
         for run in crate::chunk::runs(&v) {
             rows.push((
                 id as i64,
