@@ -47,13 +47,20 @@ pub struct ClassModel {
 }
 
 impl ClassModel {
+    /// A walking person. The noises were chosen with the tracker sweep
+    /// (`sim/src/tracker_diag.rs`) over the simulated scenes, seeds 1-4, and
+    /// checked on seeds 5-8: a cluster centroid moves about 0.12 m as the
+    /// visible side of a body changes, and people stop, start and turn back
+    /// (3 m/s² and 3 rad/s² of 1σ acceleration let a track follow a U-turn
+    /// within a few frames). 0.08 m and 2 m/s² had 30% more identity
+    /// switches.
     #[must_use]
     pub fn person() -> Self {
         Self {
             turns: true,
-            accel_sd_mps2: 2.0,
+            accel_sd_mps2: 3.0,
             yaw_accel_sd_radps2: 3.0,
-            position_sd_m: 0.08,
+            position_sd_m: 0.12,
             gate_chi2: 13.8,
             gate_m: 1.0,
             max_misses: 15,

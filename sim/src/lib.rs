@@ -26,3 +26,4 @@ pub mod render;
 pub mod rng;
 pub mod scenario;
 pub mod site;
+mod tracker_diag;

@@ -1,0 +1,283 @@
+//! Tracker diagnostics (ignored tests): the scan-pattern pipeline's
+//! measurements of every scenario, node and seed are computed once, then
+//! the tracker alone runs over them, so tracker settings are compared on the
+//! same inputs (scored as Table II: visible truth, gate 0.5 m).
+//!
+//! `cargo test -p corridor-sim --release tracker_sweep -- --ignored --nocapture`
+//! - `DIAG_SEEDS=1,2,3,4` (the default): the seeds;
+//! - `DIAG_VARIANTS=name=accel:yaw_accel:position_sd:gate_chi2,...`: person
+//!   models to compare with the default;
+//! - `DIAG_EVENTS=1`: each change of the track nearest a truth, with the
+//!   last variant;
+//! - `DIAG_DUMP=scenario,node,seed,a-b`: truth, measurements and tracks at
+//!   frames a..=b, with the last variant.
+
+#[cfg(test)]
+mod tests {
+    use corridor_perception::metrics::{Labeled, MotAccumulator};
+    use corridor_perception::pipeline::{LocalConfig, LocalPipeline};
+    use corridor_perception::tracking::{Measurement, Tracker, TrackerConfig};
+
+    use crate::eval::{learn_roi, measurements, scan_point, track_labels, visible_ground_truth};
+    use crate::render::{RenderOptions, Renderer};
+    use crate::scenario::{ScenarioSpec, Scene};
+    use crate::site::Site;
+
+    struct Frame {
+        k: u64,
+        time_s: f64,
+        meas: Vec<Measurement>,
+        gt: Vec<Labeled>,
+    }
+
+    struct Case {
+        name: String,
+        node: usize,
+        seed: u64,
+        frames: Vec<Frame>,
+    }
+
+    fn cases(seeds: &[u64]) -> Vec<Case> {
+        let site = Site::hospital_hall();
+        let mut out = Vec::new();
+        for name in ["nine-people", "four-people", "three-people-bed"] {
+            for &seed in seeds {
+                let renderer = Renderer::new(
+                    Scene::build(site.clone(), ScenarioSpec::named(name, seed).unwrap()).unwrap(),
+                    RenderOptions::default(),
+                );
+                for n in 0..site.nodes.len() {
+                    let rig = renderer.rig(n);
+                    let roi = learn_roi(&site, rig, 10, seed).unwrap();
+                    let pipe = LocalPipeline {
+                        geometry: rig.geometry.clone(),
+                        lidar_to_map: rig.lidar_to_map,
+                        roi: roi.clone(),
+                        config: LocalConfig::default(),
+                    };
+                    let cameras = site.nodes[n].cameras();
+                    let frames = (0..300)
+                        .map(|k| {
+                            let nf = renderer.node_frame(n, k);
+                            let pts: Vec<_> = nf.points.iter().map(scan_point).collect();
+                            let o = pipe.process(&pts);
+                            Frame {
+                                k,
+                                time_s: renderer.time_s(k),
+                                meas: measurements(
+                                    &cameras,
+                                    &nf,
+                                    &o.candidates,
+                                    &pipe.config.large,
+                                ),
+                                gt: visible_ground_truth(&renderer, &roi, rig, &nf.points, k),
+                            }
+                        })
+                        .collect();
+                    out.push(Case {
+                        name: name.to_owned(),
+                        node: n,
+                        seed,
+                        frames,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    fn run(case: &Case, config: TrackerConfig) -> corridor_perception::metrics::Summary {
+        let mut tracker = Tracker::new(config);
+        let mut acc = MotAccumulator::new(0.5).unwrap();
+        for f in &case.frames {
+            tracker.step(f.time_s, &f.meas);
+            acc.update(f.k, &f.gt, &track_labels(&tracker)).unwrap();
+        }
+        acc.summary()
+    }
+
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn tracker_sweep() {
+        let seeds: Vec<u64> = std::env::var("DIAG_SEEDS")
+            .ok()
+            .map(|v| v.split(',').filter_map(|s| s.parse().ok()).collect())
+            .unwrap_or_else(|| vec![1, 2, 3, 4]);
+        let cases = cases(&seeds);
+        let mut variants: Vec<(String, TrackerConfig)> =
+            vec![("default".into(), TrackerConfig::default())];
+        if let Ok(v) = std::env::var("DIAG_VARIANTS") {
+            // name=accel:yawaccel:possd:gatechi2,...
+            for spec in v.split(',') {
+                let (name, vals) = spec.split_once('=').unwrap();
+                let x: Vec<f64> = vals.split(':').map(|s| s.parse().unwrap()).collect();
+                let mut c = TrackerConfig::default();
+                c.person.accel_sd_mps2 = x[0];
+                c.person.yaw_accel_sd_radps2 = x[1];
+                c.person.position_sd_m = x[2];
+                c.person.gate_chi2 = x[3];
+                variants.push((name.into(), c));
+            }
+        }
+        for (label, config) in &variants {
+            let config = *config;
+            println!("== {label}");
+            let mut by_cell: std::collections::BTreeMap<(String, usize), Vec<_>> =
+                Default::default();
+            for c in &cases {
+                by_cell
+                    .entry((c.name.clone(), c.node))
+                    .or_default()
+                    .push(run(c, config));
+            }
+            let (mut sw, mut idf1, mut p, mut r, mut n) = (0, 0.0, 0.0, 0.0, 0.0);
+            for ((name, node), s) in &by_cell {
+                let m = |f: fn(&corridor_perception::metrics::Summary) -> f64| {
+                    s.iter().map(f).sum::<f64>() / s.len() as f64
+                };
+                let isw: u64 = s.iter().map(|s| s.id_switches).sum();
+                println!(
+                    "{name:18} {node}  P {:.4} R {:.4} MOTA {:.4} IDF1 {:.4} idsw {isw:3}  per seed IDF1 {}",
+                    m(|s| s.precision),
+                    m(|s| s.recall),
+                    m(|s| s.mota),
+                    m(|s| s.idf1),
+                    s.iter()
+                        .map(|s| format!("{:.3}", s.idf1))
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                );
+                sw += isw;
+                idf1 += m(|s| s.idf1);
+                p += m(|s| s.precision);
+                r += m(|s| s.recall);
+                n += 1.0;
+            }
+            println!(
+                "ALL  P {:.4} R {:.4} IDF1 {:.4} idsw {sw}",
+                p / n,
+                r / n,
+                idf1 / n
+            );
+        }
+        if let Ok(spec) = std::env::var("DIAG_DUMP") {
+            // scenario,node,seed,a-b
+            let v: Vec<&str> = spec.split(',').collect();
+            let (a, b) = v[3].split_once('-').unwrap();
+            let range = a.parse::<u64>().unwrap()..=b.parse::<u64>().unwrap();
+            for c in cases.iter().filter(|c| {
+                c.name == v[0] && c.node.to_string() == v[1] && c.seed.to_string() == v[2]
+            }) {
+                let mut tracker = Tracker::new(variants.last().unwrap().1);
+                for f in &c.frames {
+                    tracker.step(f.time_s, &f.meas);
+                    if !range.contains(&f.k) {
+                        continue;
+                    }
+                    println!("-- k {}", f.k);
+                    for g in &f.gt {
+                        println!("   truth {:3} ({:6.2}, {:6.2})", g.id, g.x_m, g.y_m);
+                    }
+                    for m in &f.meas {
+                        println!(
+                            "   meas ({:6.2}, {:6.2}) {:?} {:.2}x{:.2}x{:.2}",
+                            m.position.x, m.position.y, m.class, m.length_m, m.width_m, m.height_m
+                        );
+                    }
+                    for t in tracker.tracks() {
+                        println!(
+                            "   track {:3} ({:6.2}, {:6.2}) v {:5.2} yaw {:5.2} w {:5.2} miss {} {:?} sd {:.2}",
+                            t.id,
+                            t.state[0],
+                            t.state[1],
+                            t.state[3],
+                            t.state[2],
+                            t.state[4],
+                            t.misses,
+                            t.stage,
+                            (t.covariance[0][0] + t.covariance[1][1]).sqrt()
+                        );
+                    }
+                }
+            }
+        }
+        if std::env::var("DIAG_EVENTS").is_ok() {
+            for c in &cases {
+                events(c, variants.last().unwrap().1);
+            }
+        }
+    }
+
+    /// Prints each change of the track nearest a truth (within 0.5 m), with
+    /// what the tracker had then: how old the new track is, what it followed
+    /// before, and how many measurements lay near the truth in the frames
+    /// before.
+    fn events(case: &Case, config: TrackerConfig) {
+        let mut tracker = Tracker::new(config);
+        let mut last: std::collections::HashMap<u64, u64> = Default::default();
+        let mut followed: std::collections::HashMap<u64, u64> = Default::default(); // track -> truth
+        let mut born: std::collections::HashMap<u64, u64> = Default::default();
+        let mut history: Vec<(Vec<Labeled>, Vec<Measurement>)> = Vec::new();
+        for f in &case.frames {
+            tracker.step(f.time_s, &f.meas);
+            for t in tracker.tracks() {
+                born.entry(t.id).or_insert(f.k);
+            }
+            history.push((f.gt.clone(), f.meas.clone()));
+            let hyp = track_labels(&tracker);
+            for g in &f.gt {
+                let best = hyp
+                    .iter()
+                    .map(|h| (h.id, (h.x_m - g.x_m).hypot(h.y_m - g.y_m)))
+                    .filter(|(_, d)| *d < 0.5)
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                let Some((id, _)) = best else { continue };
+                if let Some(&prev) = last.get(&g.id)
+                    && prev != id
+                {
+                    let before = followed.get(&id).copied();
+                    let other =
+                        f.gt.iter()
+                            .filter(|o| o.id != g.id)
+                            .map(|o| (o.x_m - g.x_m).hypot(o.y_m - g.y_m))
+                            .fold(f64::INFINITY, f64::min);
+                    // measurements near the truth over the last 6 frames
+                    let near: Vec<String> = history
+                        .iter()
+                        .rev()
+                        .take(6)
+                        .map(|(gt, ms)| {
+                            let Some(me) = gt.iter().find(|o| o.id == g.id) else {
+                                return "-".into();
+                            };
+                            let m = ms
+                                .iter()
+                                .filter(|m| {
+                                    (m.position.x - me.x_m).hypot(m.position.y - me.y_m) < 0.4
+                                })
+                                .count();
+                            let t = gt
+                                .iter()
+                                .filter(|o| (o.x_m - me.x_m).hypot(o.y_m - me.y_m) < 0.8)
+                                .count();
+                            format!("{m}/{t}")
+                        })
+                        .collect();
+                    println!(
+                        "{} n{} s{} k{:3} truth {:3}: {prev} -> {id} (born {}, followed {:?}) nearest other {other:.2} m; meas/truth near, newest first {}",
+                        case.name,
+                        case.node,
+                        case.seed,
+                        f.k,
+                        g.id,
+                        born.get(&id).copied().unwrap_or(0),
+                        before,
+                        near.join(" ")
+                    );
+                }
+                last.insert(g.id, id);
+                followed.insert(id, g.id);
+            }
+        }
+    }
+}
