@@ -364,7 +364,14 @@ fn join_low_pieces(
     out
 }
 
-/// Merges low candidates lying within a bed's box into the bed.
+/// Merges low pieces into a bed when the bed and the pieces together still
+/// fit in one bed's footprint ([`LargeObjectModel::length_m`] ×
+/// [`LargeObjectModel::width_m`], each grown by
+/// [`LargeObjectModel::absorb_margin_m`], either way round), measured along
+/// the bed piece's principal axis. A bed's side is often seen in two or three
+/// stretches (head- and footboard, castors, a railing's gaps); which stretch
+/// has more returns says nothing about which is the bed, so any low piece
+/// may join, the largest bed-like candidates first.
 fn absorb_bed_pieces(
     mut cands: Vec<Candidate>,
     map: &[Vec3],
@@ -375,26 +382,73 @@ fn absorb_bed_pieces(
     let mut order: Vec<usize> = (0..cands.len()).collect();
     order.sort_by_key(|&i| std::cmp::Reverse(cands[i].points));
     let mut absorbed = vec![false; cands.len()];
+    let (long, short) = (
+        large.length_m + large.absorb_margin_m,
+        large.width_m + large.absorb_margin_m,
+    );
+    let fits = |e: &[f64; 4]| {
+        let (a, b) = (e[1] - e[0], e[3] - e[2]);
+        (a <= long && b <= short) || (a <= short && b <= long)
+    };
+    let mut done = vec![false; cands.len()];
     for &big in &order {
         if absorbed[big] || !is_bed_like(&cands[big], large) {
             continue;
         }
-        let b = cands[big].clone();
-        let axis = Vec2::from_angle(b.yaw_rad);
-        let across = axis.perp();
-        let half = large.length_m / 2.0 + large.absorb_margin_m;
-        let mut merged = b.point_indices.clone();
-        for (i, c) in cands.iter().enumerate() {
-            if i == big || absorbed[i] || c.points > b.points || c.z_max_m > large.max_height_m {
-                continue;
+        done[big] = true;
+        let b = &cands[big];
+        // the bed's own axes (a bed seen at a corner is L-shaped, and the
+        // principal axis of an L runs diagonally)
+        let pts: Vec<Vec2> = b
+            .point_indices
+            .iter()
+            .map(|&i| map[i as usize].xy() - b.centroid)
+            .collect();
+        let theta = l_shape_axis(&pts);
+        let (axis, across) = (Vec2::from_angle(theta), Vec2::from_angle(theta).perp());
+        let extents = |pts: &[u32], mut e: [f64; 4]| {
+            for &i in pts {
+                let q = map[i as usize].xy();
+                let (a, c) = (q.dot(axis), q.dot(across));
+                e = [e[0].min(a), e[1].max(a), e[2].min(c), e[3].max(c)];
             }
-            let d = c.centroid - b.position;
-            if d.dot(axis).abs() <= half && d.dot(across).abs() <= half {
+            e
+        };
+        let mut e = extents(
+            &b.point_indices,
+            [
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            ],
+        );
+        let centroid = b.centroid;
+        // nearest pieces first, so a far piece cannot block a near one
+        let mut near: Vec<usize> = (0..cands.len())
+            .filter(|&i| {
+                !done[i]
+                    && !absorbed[i]
+                    && cands[i].z_max_m <= large.max_height_m
+                    && cands[i].centroid.distance(centroid) <= long
+            })
+            .collect();
+        near.sort_by(|&i, &j| {
+            cands[i]
+                .centroid
+                .distance(centroid)
+                .total_cmp(&cands[j].centroid.distance(centroid))
+        });
+        let mut merged = b.point_indices.clone();
+        for i in near {
+            let grown = extents(&cands[i].point_indices, e);
+            if fits(&grown) {
+                e = grown;
                 absorbed[i] = true;
-                merged.extend_from_slice(&c.point_indices);
+                merged.extend_from_slice(&cands[i].point_indices);
             }
         }
-        if merged.len() != b.points
+        if merged.len() != cands[big].points
             && let Some(m) = summarise(map, merged, sensor, cfg)
         {
             cands[big] = m;
@@ -407,31 +461,11 @@ fn absorb_bed_pieces(
         .collect()
 }
 
-/// Centre of a bed of known size from its visible returns (relative to their
-/// mean), seen from `sensor` (relative too).
-///
-/// The orientation comes from L-shape fitting (the closeness criterion of
-/// Zhang et al., 2017: the rectangle whose edges the returns hug); a visible
-/// extent of more than the bed's width plus 0.2 m is its length, otherwise an
-/// end is seen. Along each axis the full size is laid out from the edge that
-/// faces the sensor.
-fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
-    let extents = |theta: f64| {
-        let (u, v) = (Vec2::from_angle(theta), Vec2::from_angle(theta).perp());
-        let mut e = [
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ];
-        for p in points {
-            let (a, b) = (p.dot(u), p.dot(v));
-            e = [e[0].min(a), e[1].max(a), e[2].min(b), e[3].max(b)];
-        }
-        (u, v, e)
-    };
+/// The axes of a rectangle's footprint `points` hug, by the closeness
+/// criterion of Zhang et al. (2017): the angle in [0, π/2) of one axis.
+fn l_shape_axis(points: &[Vec2]) -> f64 {
     let closeness = |theta: f64| {
-        let (u, v, e) = extents(theta);
+        let (u, v, e) = footprint_extents(points, theta);
         points
             .iter()
             .map(|p| {
@@ -441,11 +475,40 @@ fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
             })
             .sum::<f64>()
     };
-    let best = (0..45)
+    (0..45)
         .map(|k| f64::from(k) * std::f64::consts::FRAC_PI_2 / 45.0)
         .max_by(|x, y| closeness(*x).total_cmp(&closeness(*y)))
-        .unwrap_or(0.0);
-    let (u, v, e) = extents(best);
+        .unwrap_or(0.0)
+}
+
+/// The axes at `theta` and the extents of `points` along them (min, max
+/// along the first, min, max along the second).
+fn footprint_extents(points: &[Vec2], theta: f64) -> (Vec2, Vec2, [f64; 4]) {
+    let (u, v) = (Vec2::from_angle(theta), Vec2::from_angle(theta).perp());
+    let mut e = [
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for p in points {
+        let (a, b) = (p.dot(u), p.dot(v));
+        e = [e[0].min(a), e[1].max(a), e[2].min(b), e[3].max(b)];
+    }
+    (u, v, e)
+}
+
+/// Centre of a bed of known size from its visible returns (relative to their
+/// mean), seen from `sensor` (relative too).
+///
+/// The orientation comes from L-shape fitting (the closeness criterion of
+/// Zhang et al., 2017: the rectangle whose edges the returns hug); a visible
+/// extent of more than the bed's width plus 0.2 m is its length, otherwise an
+/// end is seen. Along each axis the full size is laid out from the edge that
+/// faces the sensor.
+fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
+    let best = l_shape_axis(points);
+    let (u, v, e) = footprint_extents(points, best);
     let (ext_u, ext_v) = (e[1] - e[0], e[3] - e[2]);
     let long_is_length = ext_u.max(ext_v) > large.width_m + 0.2;
     let (dim_u, dim_v) = if (ext_u >= ext_v) == long_is_length {
@@ -582,6 +645,42 @@ mod tests {
             got.distance(c) < 0.1,
             "bed at {c:?} yaw {yaw} seen from {s:?}: estimated {got:?}"
         );
+    }
+
+    #[test]
+    fn a_beds_side_seen_in_two_stretches_is_one_bed_whichever_has_more_returns() {
+        // A bed centred at (10, 2) along x, its near side at y = 1.5 seen
+        // from below: a long stretch with few returns (bed-like) and, past a
+        // gap, a short block near the foot with more (not bed-like alone).
+        let cfg = LocalConfig::default();
+        let mut map = Vec::new();
+        let mut stretch = |x0: f64, x1: f64, dy: f64, z1: f64, n: u32| -> Vec<u32> {
+            let start = map.len() as u32;
+            for k in 0..n {
+                let t = f64::from(k) / f64::from(n - 1);
+                let y = 1.5 + dy * f64::from(k % 3) / 2.0;
+                map.push(Vec3::new(
+                    x0 + (x1 - x0) * t,
+                    y,
+                    0.3 + (z1 - 0.3) * f64::from(k % 5) / 4.0,
+                ));
+            }
+            (start..map.len() as u32).collect()
+        };
+        let long = stretch(8.95, 10.05, 0.0, 0.75, 20);
+        let block = stretch(10.75, 11.05, 0.1, 1.0, 42);
+        let sensor = Vec2::new(10.0, -6.0);
+        let cands: Vec<Candidate> = [long, block]
+            .into_iter()
+            .filter_map(|m| summarise(&map, m, sensor, &cfg))
+            .collect();
+        assert!(is_bed_like(&cands[0], &cfg.large) && !is_bed_like(&cands[1], &cfg.large));
+        assert!(cands[1].points > cands[0].points);
+        let beds = absorb_bed_pieces(cands, &map, sensor, &cfg);
+        assert_eq!(beds.len(), 1, "{beds:?}");
+        assert_eq!(beds[0].points, 62);
+        let c = beds[0].position;
+        assert!(c.distance(Vec2::new(10.0, 2.0)) < 0.15, "centre {c:?}");
     }
 
     #[test]

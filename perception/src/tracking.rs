@@ -166,6 +166,10 @@ fn model_of(cfg: &TrackerConfig, class: TrackClass) -> &ClassModel {
     }
 }
 
+/// The speed below which a non-turning model's lateral acceleration turns
+/// its heading no faster than at this speed.
+pub const LATERAL_MIN_SPEED_MPS: f64 = 0.5;
+
 /// Predicts a state and covariance by `dt_s` with a class model (the
 /// paper's CTRV for people; yaw rate held at 0 otherwise).
 #[must_use]
@@ -218,6 +222,22 @@ pub fn predict(state: &State, cov: &Cov, dt_s: f64, model: &ClassModel) -> (Stat
         }
     }
     if !model.turns {
+        // Constant velocity in the plane: the same acceleration noise
+        // across the heading too, which turns the heading by a_lat·dt/v (at
+        // walking pace or below the turn is bounded by LATERAL_MIN_SPEED_MPS).
+        // Without it a bed's heading, once wrong, could never be corrected.
+        let lat = [
+            -h * s,
+            h * c,
+            dt_s / v.abs().max(LATERAL_MIN_SPEED_MPS),
+            0.0,
+            0.0,
+        ];
+        for i in 0..N {
+            for j in 0..N {
+                p[i][j] += lat[i] * qa * lat[j];
+            }
+        }
         for i in 0..N {
             p[4][i] = 0.0;
             p[i][4] = 0.0;
@@ -544,6 +564,76 @@ mod tests {
         assert!((s[0] - (1.0 + 1.2 * 2.9)).abs() < 0.05);
         assert_eq!(out[0].id, 1);
         assert!(out[0].existence_probability > 0.95);
+    }
+
+    fn bed_at(x: f64, y: f64) -> Measurement {
+        Measurement {
+            class: TrackClass::Bed,
+            length_m: 2.1,
+            width_m: 1.0,
+            height_m: 0.9,
+            ..person_at(x, y)
+        }
+    }
+
+    #[test]
+    fn a_bed_turning_a_corner_keeps_its_track_and_takes_the_new_heading() {
+        // 0.9 m/s along +x for 4 s, then along +y: a constant-velocity model
+        // must still be able to turn its heading (lateral acceleration noise)
+        let mut t = Tracker::new(TrackerConfig::default());
+        let mut ids = std::collections::BTreeSet::new();
+        for k in 0..100 {
+            let time = f64::from(k) * 0.1;
+            let (x, y) = if time <= 4.0 {
+                (0.9 * time, 0.0)
+            } else {
+                (3.6, 0.9 * (time - 4.0))
+            };
+            t.step(time, &[bed_at(x, y)]);
+            for tr in t.reported() {
+                ids.insert(tr.id);
+                if k > 5 {
+                    let d = (tr.state[0] - x).hypot(tr.state[1] - y);
+                    assert!(d < 0.3, "frame {k}: {d:.2} m behind");
+                }
+            }
+        }
+        assert_eq!(ids.len(), 1, "{ids:?}");
+        let b = t.reported().next().unwrap();
+        assert!(
+            (b.state[2] - std::f64::consts::FRAC_PI_2).abs() < 0.1,
+            "heading {}",
+            b.state[2]
+        );
+        assert!((b.state[3] - 0.9).abs() < 0.1, "speed {}", b.state[3]);
+    }
+
+    #[test]
+    fn a_walker_who_turns_back_keeps_the_track() {
+        // 1 m/s along +x for 2 s, then back along -x (the simulated routes'
+        // turn in place)
+        let mut t = Tracker::new(TrackerConfig::default());
+        let mut ids = std::collections::BTreeSet::new();
+        for k in 0..50 {
+            let time = f64::from(k) * 0.1;
+            let x = if time <= 2.0 { time } else { 4.0 - time };
+            t.step(time, &[person_at(x, 0.0)]);
+            for tr in t.reported() {
+                ids.insert(tr.id);
+                assert!(
+                    (tr.state[0] - x).abs() < 0.25,
+                    "frame {k}: {:.2} vs {x:.2}",
+                    tr.state[0]
+                );
+            }
+        }
+        assert_eq!(ids.len(), 1, "{ids:?}");
+        let w = t.reported().next().unwrap();
+        assert!(
+            (w.state[2].abs() - std::f64::consts::PI).abs() < 0.2,
+            "heading {}",
+            w.state[2]
+        );
     }
 
     #[test]

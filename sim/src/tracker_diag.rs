@@ -28,6 +28,8 @@ mod tests {
         time_s: f64,
         meas: Vec<Measurement>,
         gt: Vec<Labeled>,
+        /// Ids of the beds in the truth.
+        beds: Vec<u64>,
     }
 
     struct Case {
@@ -71,6 +73,12 @@ mod tests {
                                     &pipe.config.large,
                                 ),
                                 gt: visible_ground_truth(&renderer, &roi, rig, &nf.points, k),
+                                beds: renderer
+                                    .ground_truth(k)
+                                    .iter()
+                                    .filter(|a| a.class == crate::actors::ActorClass::Bed)
+                                    .map(|a| u64::from(a.id))
+                                    .collect(),
                             }
                         })
                         .collect();
@@ -201,11 +209,73 @@ mod tests {
                 }
             }
         }
+        if std::env::var("DIAG_BEDS").is_ok() {
+            for (label, config) in &variants {
+                for c in cases.iter().filter(|c| c.name == "three-people-bed") {
+                    beds(c, *config, label);
+                }
+            }
+        }
         if std::env::var("DIAG_EVENTS").is_ok() {
             for c in &cases {
                 events(c, variants.last().unwrap().1);
             }
         }
+    }
+
+    /// The beds alone: frames one is visible, matched (nearest reported
+    /// track within 0.5 m), mean error of the matches, changes of the
+    /// matched id.
+    fn beds(case: &Case, config: TrackerConfig, label: &str) {
+        let mut tracker = Tracker::new(config);
+        let (mut vis, mut hit, mut err, mut changes) = (0_u32, 0_u32, 0.0, 0);
+        let mut last = None;
+        let mut bad: Vec<u64> = Vec::new();
+        for f in &case.frames {
+            tracker.step(f.time_s, &f.meas);
+            let hyp = track_labels(&tracker);
+            for g in f.gt.iter().filter(|g| f.beds.contains(&g.id)) {
+                vis += 1;
+                let nearest = hyp
+                    .iter()
+                    .map(|h| (h.x_m - g.x_m).hypot(h.y_m - g.y_m))
+                    .fold(f64::INFINITY, f64::min);
+                if nearest > 0.3 {
+                    bad.push(f.k);
+                }
+                if let Some((id, d)) = hyp
+                    .iter()
+                    .map(|h| (h.id, (h.x_m - g.x_m).hypot(h.y_m - g.y_m)))
+                    .filter(|(_, d)| *d < 0.5)
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                {
+                    hit += 1;
+                    err += d;
+                    if last.is_some_and(|l| l != id) {
+                        changes += 1;
+                    }
+                    last = Some(id);
+                }
+            }
+        }
+        let mut ranges: Vec<String> = Vec::new();
+        let mut i = 0;
+        while i < bad.len() {
+            let mut j = i;
+            while j + 1 < bad.len() && bad[j + 1] == bad[j] + 1 {
+                j += 1;
+            }
+            ranges.push(format!("{}-{}", bad[i], bad[j]));
+            i = j + 1;
+        }
+        println!(
+            "bed {label:10} n{} s{}: visible {vis:3} matched {hit:3} ({:.3}) error {:.3} m id changes {changes}; off by > 0.3 m at {}",
+            case.node,
+            case.seed,
+            f64::from(hit) / f64::from(vis.max(1)),
+            err / f64::from(hit.max(1)),
+            ranges.join(" ")
+        );
     }
 
     /// Prints each change of the track nearest a truth (within 0.5 m), with
@@ -277,6 +347,112 @@ mod tests {
                 }
                 last.insert(g.id, id);
                 followed.insert(id, g.id);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod bed_geometry {
+    use corridor_perception::geometry::Vec2;
+    use corridor_perception::pipeline::{LocalConfig, LocalPipeline};
+
+    use crate::actors::ActorClass;
+    use crate::eval::{learn_roi, scan_point};
+    use crate::render::{RenderOptions, Renderer};
+    use crate::scenario::{ScenarioSpec, Scene};
+    use crate::site::Site;
+
+    /// `DIAG_BED=node,seed,a-b`: per frame, the bed's candidates in the
+    /// true bed's frame (along its length, across it; the bed spans ±1.05 m
+    /// and ±0.5 m): the returns' extent, the placed centre's error, and where
+    /// the sensor and the other people are in that frame.
+    /// `cargo test -p corridor-sim --release bed_pieces -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn bed_pieces() {
+        let spec = std::env::var("DIAG_BED").unwrap_or_else(|_| "1,2,8-20".into());
+        let v: Vec<&str> = spec.split(',').collect();
+        let (n, seed): (usize, u64) = (v[0].parse().unwrap(), v[1].parse().unwrap());
+        let (a, b) = v[2].split_once('-').unwrap();
+        let site = Site::hospital_hall();
+        let renderer = Renderer::new(
+            Scene::build(
+                site.clone(),
+                ScenarioSpec::named("three-people-bed", seed).unwrap(),
+            )
+            .unwrap(),
+            RenderOptions::default(),
+        );
+        let rig = renderer.rig(n);
+        let roi = learn_roi(&site, rig, 10, seed).unwrap();
+        let pipe = LocalPipeline {
+            geometry: rig.geometry.clone(),
+            lidar_to_map: rig.lidar_to_map,
+            roi,
+            config: LocalConfig::default(),
+        };
+        let sensor = rig.lidar_to_map.translation.xy();
+        for k in a.parse::<u64>().unwrap()..=b.parse::<u64>().unwrap() {
+            let nf = renderer.node_frame(n, k);
+            let pts: Vec<_> = nf.points.iter().map(scan_point).collect();
+            let out = pipe.process(&pts);
+            let truth = renderer.ground_truth(k);
+            let Some(bed) = truth.iter().find(|a| a.class == ActorClass::Bed) else {
+                continue;
+            };
+            let (u, w) = (
+                Vec2::from_angle(bed.yaw_rad),
+                Vec2::from_angle(bed.yaw_rad).perp(),
+            );
+            let local = |p: Vec2| ((p - bed.position).dot(u), (p - bed.position).dot(w));
+            let s = local(sensor);
+            println!(
+                "-- k {k} bed v {:.2} m/s, sensor at ({:.1}, {:.1})",
+                bed.velocity_mps.norm(),
+                s.0,
+                s.1
+            );
+            for o in truth.iter().filter(|o| o.class != ActorClass::Bed) {
+                let p = local(o.position);
+                if p.0.abs() < 3.0 && p.1.abs() < 3.0 {
+                    println!("   person {} at ({:5.2}, {:5.2})", o.id, p.0, p.1);
+                }
+            }
+            for c in &out.candidates {
+                let pl = local(c.position);
+                if pl.0.abs() > 3.0 || pl.1.abs() > 3.0 {
+                    continue;
+                }
+                let (mut e0, mut e1, mut f0, mut f1) = (
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                );
+                for &i in &c.point_indices {
+                    let q = rig.lidar_to_map.apply(pts[i as usize].position).xy();
+                    let (x, y) = local(q);
+                    e0 = e0.min(x);
+                    e1 = e1.max(x);
+                    f0 = f0.min(y);
+                    f1 = f1.max(y);
+                }
+                println!(
+                    "   cand {:4} pts z<={:.2} {}x{:.2}: along [{e0:5.2}, {e1:5.2}] across [{f0:5.2}, {f1:5.2}] placed at ({:5.2}, {:5.2})",
+                    c.points,
+                    c.z_max_m,
+                    if c.measurement(&pipe.config.large).class
+                        == corridor_perception::tracking::TrackClass::Bed
+                    {
+                        "BED "
+                    } else {
+                        "    "
+                    },
+                    c.length_m,
+                    pl.0,
+                    pl.1
+                );
             }
         }
     }
