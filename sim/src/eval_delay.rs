@@ -617,3 +617,90 @@ mod diagnose_ids {
             .fold(f64::INFINITY, f64::min)
     }
 }
+
+#[cfg(test)]
+mod diagnose_delayed_fp {
+    use super::*;
+
+    /// The false positives of both methods at 150 ± 8 ms, as Table III
+    /// scores them: for each unmatched fused object, whether a matched one
+    /// lies within 1 m (a duplicate), or the nearest truth is farther (a lag
+    /// or a ghost), and how many nodes formed it. `DIAG_SCENARIO`,
+    /// `DIAG_SEED`.
+    /// `cargo test -p corridor-sim --release delayed_fp -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn delayed_fp() {
+        let site = Site::hospital_hall();
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
+        let seed = crate::eval::diag_seed();
+        let run = run_local(&site, &name, 300, seed).unwrap();
+        let mut rng = Rng::derive(seed, &[11, 0, 0]);
+        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
+        for compensation in [Compensation::Baseline, Compensation::DelayAware] {
+            let mut fuser = Fuser::new(FusionConfig {
+                compensation,
+                ..FusionConfig::default()
+            });
+            let mut tally: std::collections::BTreeMap<String, usize> = Default::default();
+            let mut next = 0;
+            let mut frames: Vec<u64> = Vec::new();
+            for (k, &t) in run.stamps_ns.iter().enumerate() {
+                while next < arrivals.len() && arrivals[next].0 <= t {
+                    let (_, n, f) = arrivals[next];
+                    fuser.offer(run.lists[n][f].clone());
+                    next += 1;
+                }
+                fuser.fuse(t);
+                let Some(truth) = run.truth[k].as_deref() else {
+                    continue;
+                };
+                let world = fuser.world();
+                // the metric's matching: Hungarian within 0.5 m
+                let costs = corridor_perception::assignment::CostMatrix::from_fn(
+                    truth.len(),
+                    world.len(),
+                    |i, j| {
+                        let d = (truth[i].x_m - world[j].state[0])
+                            .hypot(truth[i].y_m - world[j].state[1]);
+                        if d <= 0.5 { d } else { f64::INFINITY }
+                    },
+                );
+                let mut matched = vec![false; world.len()];
+                for p in corridor_perception::assignment::solve(&costs) {
+                    matched[p.col] = true;
+                }
+                for (j, o) in world.iter().enumerate().filter(|(j, _)| !matched[*j]) {
+                    let near_truth = truth
+                        .iter()
+                        .map(|g| (g.x_m - o.state[0]).hypot(g.y_m - o.state[1]))
+                        .fold(f64::INFINITY, f64::min);
+                    let near_matched = world
+                        .iter()
+                        .enumerate()
+                        .filter(|(i, _)| matched[*i] && *i != j)
+                        .map(|(_, w)| (w.state[0] - o.state[0]).hypot(w.state[1] - o.state[1]))
+                        .fold(f64::INFINITY, f64::min);
+                    let kind = if near_truth <= 0.5 {
+                        "duplicate (within 0.5 m of a truth another object took)"
+                    } else if near_matched < 1.0 {
+                        "beside a matched object (0.5-1 m)"
+                    } else if near_truth < 1.0 {
+                        "0.5-1 m from a truth (lag or overshoot)"
+                    } else {
+                        "no truth within 1 m (ghost or unseen person)"
+                    };
+                    *tally
+                        .entry(format!(
+                            "{kind}, {} source(s), {:?}",
+                            o.sources.len(),
+                            o.class
+                        ))
+                        .or_default() += 1;
+                    frames.push(k as u64);
+                }
+            }
+            println!("{compensation:?}: {tally:#?}\nframes {frames:?}");
+        }
+    }
+}
