@@ -45,6 +45,10 @@ pub struct LocalConfig {
     /// Returns at least this high place an upright body (torso and head);
     /// lower ones (legs, a bed in front) only when there are too few.
     pub upper_body_min_z_m: f64,
+    /// A cluster whose upper-body returns form two groups with means at
+    /// least this far apart is two people abreast and is split (see
+    /// `split_abreast`). 0 disables.
+    pub abreast_min_separation_m: f64,
 }
 
 /// Beds: low, long objects of known size, recognised by their returns and
@@ -95,6 +99,7 @@ impl Default for LocalConfig {
             stack_merge_m: 0.3,
             large: LargeObjectModel::default(),
             upper_body_min_z_m: 1.0,
+            abreast_min_separation_m: 0.4,
         }
     }
 }
@@ -163,6 +168,10 @@ impl LocalPipeline {
         let sensor = self.lidar_to_map.translation.xy();
         let f = &self.config.filter;
         let members = merge_stacked(&map, members, self.config.stack_merge_m);
+        // two bodies in one cluster, then once more the pieces of a body
+        // that the clustering cut off and that now lie on one of them
+        let members = split_abreast(&map, members, &self.config);
+        let members = merge_stacked(&map, members, self.config.stack_merge_m);
         let members = split_pushers(&map, members, &self.config.large);
         let raw: Vec<Candidate> = members
             .into_iter()
@@ -226,6 +235,86 @@ fn split_pushers(map: &[Vec3], members: Vec<Vec<u32>>, large: &LargeObjectModel)
         }
     }
     out
+}
+
+/// Two people walking abreast often share one cluster: too wide for one
+/// body. A cluster whose upper-body returns (at least
+/// [`LocalConfig::upper_body_min_z_m`], and above any bed) fall, along their
+/// principal axis,
+/// into two groups whose means lie at least
+/// [`LocalConfig::abreast_min_separation_m`] apart, each with a quarter of those returns or more, is split at the
+/// middle between the means (all its returns, by their position along that
+/// axis). One body's upper returns span about its shoulders (≤ 0.5 m), so
+/// the best split of one body leaves its halves' means about 0.25 m apart.
+fn split_abreast(map: &[Vec3], members: Vec<Vec<u32>>, cfg: &LocalConfig) -> Vec<Vec<u32>> {
+    let mut out = Vec::with_capacity(members.len());
+    for m in members {
+        let upper: Vec<Vec2> = m
+            .iter()
+            .map(|&i| map[i as usize])
+            .filter(|p| p.z >= cfg.upper_body_min_z_m && p.z > cfg.large.max_height_m)
+            .map(|p| p.xy())
+            .collect();
+        match abreast_split(&upper, cfg.abreast_min_separation_m) {
+            Some((c, axis, at)) => {
+                let (a, b): (Vec<u32>, Vec<u32>) = m
+                    .into_iter()
+                    .partition(|&i| (map[i as usize].xy() - c).dot(axis) < at);
+                out.push(a);
+                out.push(b);
+            }
+            None => out.push(m),
+        }
+    }
+    out
+}
+
+/// Where to split `upper` (a cluster's upper-body returns) into two bodies:
+/// (their mean, the principal axis, the cut along it from the mean), or
+/// `None` when they are one body. The optimal two-means cut of the sorted
+/// projections (prefix sums: O(n log n)).
+fn abreast_split(upper: &[Vec2], min_separation_m: f64) -> Option<(Vec2, Vec2, f64)> {
+    let n = upper.len();
+    if n < 8 || min_separation_m <= 0.0 {
+        return None;
+    }
+    let c = upper.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / n as f64);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in upper {
+        let d = *p - c;
+        sxx += d.x * d.x;
+        sxy += d.x * d.y;
+        syy += d.y * d.y;
+    }
+    let axis = Vec2::from_angle(0.5 * (2.0 * sxy).atan2(sxx - syy));
+    let mut t: Vec<f64> = upper.iter().map(|p| (*p - c).dot(axis)).collect();
+    t.sort_by(f64::total_cmp);
+    if t[n - 1] - t[0] < min_separation_m {
+        return None;
+    }
+    let (total, total2) = t.iter().fold((0.0, 0.0), |(a, b), x| (a + x, b + x * x));
+    let (mut sum, mut sum2) = (0.0, 0.0);
+    let mut best: Option<(f64, usize)> = None;
+    for k in 1..n {
+        sum += t[k - 1];
+        sum2 += t[k - 1] * t[k - 1];
+        let (l, r) = (k as f64, (n - k) as f64);
+        let sse = (sum2 - sum * sum / l) + ((total2 - sum2) - (total - sum).powi(2) / r);
+        if best.is_none_or(|(b, _)| sse < b) {
+            best = Some((sse, k));
+        }
+    }
+    let (_, k) = best?;
+    let (ml, mr) = (
+        t[..k].iter().sum::<f64>() / k as f64,
+        t[k..].iter().sum::<f64>() / (n - k) as f64,
+    );
+    let quarter = n.div_ceil(4);
+    (mr - ml >= min_separation_m && k >= quarter && n - k >= quarter).then_some((
+        c,
+        axis,
+        (ml + mr) / 2.0,
+    ))
 }
 
 /// A standing person's returns lie within this of their upper body's centre.
@@ -681,6 +770,52 @@ mod tests {
         assert_eq!(beds[0].points, 62);
         let c = beds[0].position;
         assert!(c.distance(Vec2::new(10.0, 2.0)) < 0.15, "centre {c:?}");
+    }
+
+    /// Returns of an upright body at `(x, y)`: a column of rings over a
+    /// shoulder-wide arc facing -y, up to `top` m.
+    fn body(map: &mut Vec<Vec3>, x: f64, y: f64, top: f64) -> Vec<u32> {
+        let start = map.len() as u32;
+        for ring in 0..12 {
+            let z = 0.2 + (top - 0.2) * f64::from(ring) / 11.0;
+            for k in 0..5 {
+                let a = std::f64::consts::PI * (1.25 + 0.5 * f64::from(k) / 4.0);
+                map.push(Vec3::new(x + 0.22 * a.cos(), y + 0.15 * a.sin(), z));
+            }
+        }
+        (start..map.len() as u32).collect()
+    }
+
+    #[test]
+    fn two_people_abreast_in_one_cluster_are_split_and_one_person_is_not() {
+        let cfg = LocalConfig::default();
+        let mut map = Vec::new();
+        // side by side, 0.65 m centre to centre, seen from below: one cluster
+        let mut pair = body(&mut map, 5.0, 1.0, 1.75);
+        pair.extend(body(&mut map, 5.65, 1.0, 1.6));
+        let one = body(&mut map, 9.0, 1.0, 1.8);
+        let out = split_abreast(&map, vec![pair, one], &cfg);
+        assert_eq!(out.len(), 3, "the pair is split, the single body is not");
+        let centre = |m: &[u32]| {
+            m.iter()
+                .fold(Vec2::default(), |a, &i| a + map[i as usize].xy())
+                * (1.0 / m.len() as f64)
+        };
+        let mut xs: Vec<f64> = out[..2].iter().map(|m| centre(m).x).collect();
+        xs.sort_by(f64::total_cmp);
+        assert!(
+            (xs[0] - 5.0).abs() < 0.05 && (xs[1] - 5.65).abs() < 0.05,
+            "{xs:?}"
+        );
+        assert_eq!(out[0].len() + out[1].len(), 120);
+        // disabled
+        let off = LocalConfig {
+            abreast_min_separation_m: 0.0,
+            ..cfg
+        };
+        let mut pair = body(&mut map, 5.0, 1.0, 1.75);
+        pair.extend(body(&mut map, 5.65, 1.0, 1.6));
+        assert_eq!(split_abreast(&map, vec![pair], &off).len(), 1);
     }
 
     #[test]

@@ -55,7 +55,13 @@ mod tests {
                         geometry: rig.geometry.clone(),
                         lidar_to_map: rig.lidar_to_map,
                         roi: roi.clone(),
-                        config: LocalConfig::default(),
+                        config: LocalConfig {
+                            abreast_min_separation_m: std::env::var("DIAG_ABREAST_M")
+                                .ok()
+                                .and_then(|v| v.parse().ok())
+                                .unwrap_or(LocalConfig::default().abreast_min_separation_m),
+                            ..LocalConfig::default()
+                        },
                     };
                     let cameras = site.nodes[n].cameras();
                     let frames = (0..300)
@@ -145,13 +151,13 @@ mod tests {
                 };
                 let isw: u64 = s.iter().map(|s| s.id_switches).sum();
                 println!(
-                    "{name:18} {node}  P {:.4} R {:.4} MOTA {:.4} IDF1 {:.4} idsw {isw:3}  per seed IDF1 {}",
+                    "{name:18} {node}  P {:.4} R {:.4} MOTA {:.4} IDF1 {:.4} idsw {isw:3}  per seed IDF1/P {}",
                     m(|s| s.precision),
                     m(|s| s.recall),
                     m(|s| s.mota),
                     m(|s| s.idf1),
                     s.iter()
-                        .map(|s| format!("{:.3}", s.idf1))
+                        .map(|s| format!("{:.3}/{:.3}", s.idf1, s.precision))
                         .collect::<Vec<_>>()
                         .join(" ")
                 );
