@@ -247,6 +247,9 @@ fn split_pushers(map: &[Vec3], members: Vec<Vec<u32>>, large: &LargeObjectModel)
 /// axis). One body's upper returns span about its shoulders (≤ 0.5 m), so
 /// the best split of one body leaves its halves' means about 0.25 m apart.
 fn split_abreast(map: &[Vec3], members: Vec<Vec<u32>>, cfg: &LocalConfig) -> Vec<Vec<u32>> {
+    if cfg.abreast_min_separation_m <= 0.0 {
+        return members;
+    }
     let mut out = Vec::with_capacity(members.len());
     for m in members {
         let upper: Vec<Vec2> = m
@@ -279,14 +282,7 @@ fn abreast_split(upper: &[Vec2], min_separation_m: f64) -> Option<(Vec2, Vec2, f
         return None;
     }
     let c = upper.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / n as f64);
-    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for p in upper {
-        let d = *p - c;
-        sxx += d.x * d.x;
-        sxy += d.x * d.y;
-        syy += d.y * d.y;
-    }
-    let axis = Vec2::from_angle(0.5 * (2.0 * sxy).atan2(sxx - syy));
+    let axis = Vec2::from_angle(principal_yaw(upper.iter().copied(), c));
     let mut t: Vec<f64> = upper.iter().map(|p| (*p - c).dot(axis)).collect();
     t.sort_by(f64::total_cmp);
     if t[n - 1] - t[0] < min_separation_m {
@@ -495,23 +491,10 @@ fn absorb_bed_pieces(
             .collect();
         let theta = l_shape_axis(&pts);
         let (axis, across) = (Vec2::from_angle(theta), Vec2::from_angle(theta).perp());
-        let extents = |pts: &[u32], mut e: [f64; 4]| {
-            for &i in pts {
-                let q = map[i as usize].xy();
-                let (a, c) = (q.dot(axis), q.dot(across));
-                e = [e[0].min(a), e[1].max(a), e[2].min(c), e[3].max(c)];
-            }
-            e
+        let extents = |pts: &[u32], e: [f64; 4]| {
+            grow_extents(e, pts.iter().map(|&i| map[i as usize].xy()), axis, across)
         };
-        let mut e = extents(
-            &b.point_indices,
-            [
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-            ],
-        );
+        let mut e = extents(&b.point_indices, NO_EXTENTS);
         let centroid = b.centroid;
         // nearest pieces first, so a far piece cannot block a near one
         let mut near: Vec<usize> = (0..cands.len())
@@ -554,7 +537,7 @@ fn absorb_bed_pieces(
 /// criterion of Zhang et al. (2017): the angle in [0, π/2) of one axis.
 fn l_shape_axis(points: &[Vec2]) -> f64 {
     let closeness = |theta: f64| {
-        let (u, v, e) = footprint_extents(points, theta);
+        let (u, v, e) = footprint_extents(points.iter().copied(), theta);
         points
             .iter()
             .map(|p| {
@@ -572,19 +555,43 @@ fn l_shape_axis(points: &[Vec2]) -> f64 {
 
 /// The axes at `theta` and the extents of `points` along them (min, max
 /// along the first, min, max along the second).
-fn footprint_extents(points: &[Vec2], theta: f64) -> (Vec2, Vec2, [f64; 4]) {
+fn footprint_extents(points: impl IntoIterator<Item = Vec2>, theta: f64) -> (Vec2, Vec2, [f64; 4]) {
     let (u, v) = (Vec2::from_angle(theta), Vec2::from_angle(theta).perp());
-    let mut e = [
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    ];
+    (u, v, grow_extents(NO_EXTENTS, points, u, v))
+}
+
+/// Extents (min, max along `u`, min, max along `v`) of nothing.
+const NO_EXTENTS: [f64; 4] = [
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+];
+
+/// `e` grown to cover `points` along the axes `u` and `v`.
+fn grow_extents(
+    mut e: [f64; 4],
+    points: impl IntoIterator<Item = Vec2>,
+    u: Vec2,
+    v: Vec2,
+) -> [f64; 4] {
     for p in points {
         let (a, b) = (p.dot(u), p.dot(v));
         e = [e[0].min(a), e[1].max(a), e[2].min(b), e[3].max(b)];
     }
-    (u, v, e)
+    e
+}
+
+/// The principal axis of `points` about their `mean`, as a yaw.
+fn principal_yaw(points: impl IntoIterator<Item = Vec2>, mean: Vec2) -> f64 {
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let d = p - mean;
+        sxx += d.x * d.x;
+        sxy += d.x * d.y;
+        syy += d.y * d.y;
+    }
+    0.5 * (2.0 * sxy).atan2(sxx - syy)
 }
 
 /// Centre of a bed of known size from its visible returns (relative to their
@@ -597,7 +604,7 @@ fn footprint_extents(points: &[Vec2], theta: f64) -> (Vec2, Vec2, [f64; 4]) {
 /// faces the sensor.
 fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
     let best = l_shape_axis(points);
-    let (u, v, e) = footprint_extents(points, best);
+    let (u, v, e) = footprint_extents(points.iter().copied(), best);
     let (ext_u, ext_v) = (e[1] - e[0], e[3] - e[2]);
     let long_is_length = ext_u.max(ext_v) > large.width_m + 0.2;
     let (dim_u, dim_v) = if (ext_u >= ext_v) == long_is_length {
@@ -637,28 +644,9 @@ fn summarise(
     }
     let c = c * (1.0 / n);
     // principal axes of the footprint
-    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for &i in &members {
-        let d = map[i as usize].xy() - c;
-        sxx += d.x * d.x;
-        sxy += d.x * d.y;
-        syy += d.y * d.y;
-    }
-    let yaw = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-    let (axis, across) = (Vec2::from_angle(yaw), Vec2::from_angle(yaw).perp());
-    let (mut a0, mut a1, mut b0, mut b1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for &i in &members {
-        let d = map[i as usize].xy() - c;
-        a0 = a0.min(d.dot(axis));
-        a1 = a1.max(d.dot(axis));
-        b0 = b0.min(d.dot(across));
-        b1 = b1.max(d.dot(across));
-    }
+    let xy = || members.iter().map(|&i| map[i as usize].xy());
+    let yaw = principal_yaw(xy(), c);
+    let (_, _, [a0, a1, b0, b1]) = footprint_extents(xy().map(|p| p - c), yaw);
     if !c.is_finite() {
         return None;
     }

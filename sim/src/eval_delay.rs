@@ -187,19 +187,12 @@ fn fuse_run(
 ) -> [(Compensation, MotAccumulator); 2] {
     let arrivals = arrivals(run, latency, rng);
     [Compensation::Baseline, Compensation::DelayAware].map(|compensation| {
-        let mut fuser = Fuser::new(FusionConfig {
+        let config = FusionConfig {
             compensation,
             ..config
-        });
+        };
         let mut acc = MotAccumulator::new(gate_m).expect("valid gate");
-        let mut next = 0;
-        for (k, &t) in run.stamps_ns.iter().enumerate() {
-            while next < arrivals.len() && arrivals[next].0 <= t {
-                let (_, n, f) = arrivals[next];
-                fuser.offer(run.lists[n][f].clone());
-                next += 1;
-            }
-            fuser.fuse(t);
+        replay(run, &arrivals, config, |k, _, fuser, _| {
             let hyp: Vec<Labeled> = fuser
                 .world()
                 .iter()
@@ -213,9 +206,33 @@ fn fuse_run(
                 acc.update(k as u64, truth, &hyp)
                     .expect("ids unique and finite");
             }
-        }
+        });
         (compensation, acc)
     })
+}
+
+/// The center on the simulated clock: at every frame instant `t` it takes
+/// the lists that have arrived by then (`arrivals`, sorted) and fuses;
+/// `each(k, t, fuser, newest list index per node)` after each fusion.
+fn replay(
+    run: &LocalRun,
+    arrivals: &[(i64, usize, usize)],
+    config: FusionConfig,
+    mut each: impl FnMut(usize, i64, &Fuser, &[Option<usize>]),
+) {
+    let mut fuser = Fuser::new(config);
+    let mut next = 0;
+    let mut last_list = vec![None; run.lists.len()];
+    for (k, &t) in run.stamps_ns.iter().enumerate() {
+        while next < arrivals.len() && arrivals[next].0 <= t {
+            let (_, n, f) = arrivals[next];
+            fuser.offer(run.lists[n][f].clone());
+            last_list[n] = Some(f);
+            next += 1;
+        }
+        fuser.fuse(t);
+        each(k, t, &fuser, &last_list);
+    }
 }
 
 /// Runs the evaluation. `progress(done, total)` after each scenario.
@@ -506,25 +523,16 @@ mod diagnose_ids {
         let mut rng = Rng::derive(seed, &[11, 0, 0]);
         let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
-            let mut fuser = Fuser::new(FusionConfig {
+            let config = FusionConfig {
                 compensation,
                 ..FusionConfig::default()
-            });
+            };
             let mut runs: std::collections::BTreeMap<u64, Vec<(u64, usize, usize)>> =
                 Default::default();
             let mut switches_near = [0usize; 5];
-            let mut next = 0;
-            let mut last_list = vec![None; run.lists.len()];
-            for (k, &t) in run.stamps_ns.iter().enumerate() {
-                while next < arrivals.len() && arrivals[next].0 <= t {
-                    let (_, n, f) = arrivals[next];
-                    fuser.offer(run.lists[n][f].clone());
-                    last_list[n] = Some(f);
-                    next += 1;
-                }
-                fuser.fuse(t);
+            replay(&run, &arrivals, config, |k, t, fuser, last_list| {
                 if frames.as_ref().is_some_and(|f| f.contains(&k)) {
-                    print_frame(k, t, &run, &fuser, &last_list, compensation);
+                    print_frame(k, t, &run, fuser, last_list, compensation);
                 }
                 for g in run.truth[k].iter().flatten() {
                     let best = fuser
@@ -547,7 +555,7 @@ mod diagnose_ids {
                         _ => r.push((best, k, k)),
                     }
                 }
-            }
+            });
             println!(
                 "{compensation:?}: id changes by nearest other truth in the second before \
                  (bands {BANDS_M:?} m, then farther): {switches_near:?}"
@@ -638,22 +646,15 @@ mod diagnose_delayed_fp {
         let mut rng = Rng::derive(seed, &[11, 0, 0]);
         let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
-            let mut fuser = Fuser::new(FusionConfig {
+            let config = FusionConfig {
                 compensation,
                 ..FusionConfig::default()
-            });
+            };
             let mut tally: std::collections::BTreeMap<String, usize> = Default::default();
-            let mut next = 0;
             let mut frames: Vec<u64> = Vec::new();
-            for (k, &t) in run.stamps_ns.iter().enumerate() {
-                while next < arrivals.len() && arrivals[next].0 <= t {
-                    let (_, n, f) = arrivals[next];
-                    fuser.offer(run.lists[n][f].clone());
-                    next += 1;
-                }
-                fuser.fuse(t);
+            replay(&run, &arrivals, config, |k, _, fuser, _| {
                 let Some(truth) = run.truth[k].as_deref() else {
-                    continue;
+                    return;
                 };
                 let world = fuser.world();
                 // the metric's matching: Hungarian within 0.5 m
@@ -699,7 +700,7 @@ mod diagnose_delayed_fp {
                         .or_default() += 1;
                     frames.push(k as u64);
                 }
-            }
+            });
             println!("{compensation:?}: {tally:#?}\nframes {frames:?}");
         }
     }
