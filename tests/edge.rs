@@ -130,10 +130,14 @@ async fn stored_after_kill(path: &std::path::Path, kill_unix_ns: i64) -> f64 {
         .await
         .unwrap();
     assert_eq!(check, "ok");
-    let (newest,): (Option<i64>,) = sqlx::query_as("SELECT MAX(last_unix_ns) FROM track_chunks")
-        .fetch_one(&mut db)
-        .await
-        .unwrap();
+    // (the newest samples are in the recent tier until the next compaction)
+    let (newest,): (Option<i64>,) = sqlx::query_as(
+        "SELECT MAX(m) FROM (SELECT MAX(last_unix_ns) AS m FROM track_chunks \
+         UNION ALL SELECT MAX(last_unix_ns) FROM recent_chunks)",
+    )
+    .fetch_one(&mut db)
+    .await
+    .unwrap();
     db.close().await.unwrap();
     let newest = newest.expect("samples were stored before the kill");
     (kill_unix_ns - newest) as f64 * 1e-6

@@ -192,7 +192,9 @@ impl Default for FusionConfig {
 }
 
 impl FusionConfig {
-    fn model(&self, class: TrackClass) -> &ClassModel {
+    /// The motion model the center predicts `class` with.
+    #[must_use]
+    pub fn model(&self, class: TrackClass) -> &ClassModel {
         match class {
             TrackClass::Bed | TrackClass::Robot => &self.bed,
             TrackClass::Person | TrackClass::Unknown => &self.person,

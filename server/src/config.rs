@@ -21,6 +21,7 @@
 //! sample_every_cycles = 1          # store the world every n-th fusion cycle
 //! occupancy_period_s = 1.0
 //! commit_interval_s = 1.0          # the writer commits at most this often (a kill -9 loses up to this)
+//! compact_interval_s = 30.0        # ... and this often packs the newest samples into per-track chunks
 //! # max_size_mb = 2048.0           # cap on the database; past it writes fail as on a full disk
 //!
 //! [[node]]
@@ -187,6 +188,9 @@ pub struct StorageSection {
     /// commit); 0 = as soon as it is free. A `kill -9` loses at most this
     /// much history.
     pub commit_interval_s: f64,
+    /// Every this long the writer moves the newest samples (appended per
+    /// commit) into longer per-track chunks; 0 = after every commit.
+    pub compact_interval_s: f64,
     /// Cap on the database size (SQLite `max_page_count`): when reached,
     /// writes fail as on a full disk (history is lost, the world is not)
     /// until retention frees pages. None: the disk is the limit.
@@ -200,6 +204,7 @@ impl Default for StorageSection {
             sample_every_cycles: 1,
             occupancy_period_s: 1.0,
             commit_interval_s: crate::store::COMMIT_INTERVAL_S,
+            compact_interval_s: crate::store::COMPACT_INTERVAL_S,
             max_size_mb: None,
         }
     }
@@ -372,6 +377,15 @@ impl ServerConfig {
             return bad(format!(
                 "storage.commit_interval_s must be in [0, {max_commit_s}], not {}",
                 st.commit_interval_s
+            ));
+        }
+        let max_compact_s = crate::store::MAX_COMPACT_INTERVAL_S;
+        if !(st.compact_interval_s.is_finite()
+            && (0.0..=max_compact_s).contains(&st.compact_interval_s))
+        {
+            return bad(format!(
+                "storage.compact_interval_s must be in [0, {max_compact_s}], not {}",
+                st.compact_interval_s
             ));
         }
         if let Some(mb) = st.max_size_mb

@@ -2,7 +2,7 @@
 //! validation every incoming list goes through.
 
 use corridor_perception::fusion::{NodeObject, WorldObject};
-use corridor_perception::tracking::{Cov, N};
+use corridor_perception::tracking::{Cov, N, State};
 use corridor_proto::v1;
 
 /// The largest |x| or |y| accepted, metres (any building fits).
@@ -217,6 +217,7 @@ pub fn default_covariance() -> Cov {
 #[must_use]
 pub fn world_object_to_proto(
     o: &WorldObject,
+    (state, covariance): (&State, &Cov),
     stamp_unix_ns: i64,
     last_observed_unix_ns: i64,
     node_ids: &dyn Fn(u32) -> String,
@@ -229,8 +230,8 @@ pub fn world_object_to_proto(
         object_class: class_to_proto(o.class) as i32,
         class_probability: 1.0,
         existence_probability: o.existence_probability,
-        state: Some(state_to_proto(&o.state)),
-        covariance: Some(covariance_to_proto(&o.covariance)),
+        state: Some(state_to_proto(state)),
+        covariance: Some(covariance_to_proto(covariance)),
         shape: Some(box_shape(o.length_m, o.width_m, o.height_m)),
         stamp_unix_ns,
         source_node_ids: sources,

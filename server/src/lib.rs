@@ -171,6 +171,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
             retention,
             max_bytes,
             commit_interval: Duration::from_secs_f64(config.storage.commit_interval_s),
+            compact_interval: Duration::from_secs_f64(config.storage.compact_interval_s),
         },
     )
     .await?;

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use corridor_perception::geometry::Vec2;
+use corridor_perception::tracking::{Cov, State, predict};
 use corridor_proto::v1;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
@@ -128,18 +129,26 @@ fn parse_filter(shared: &Shared, f: Option<&v1::WorldFilter>) -> Result<Filter, 
 /// (the turn of a CTRV prediction stays inside |speed| · |dt|; this is slack).
 const REACH_MARGIN_M: f64 = 0.5;
 
-/// The objects of `view` that `filter` keeps, predicted by `dt_s`: (index,
-/// predicted object), in index order. With `use_grid`, only the objects of
-/// the grid cells the area can reach are looked at (the same result).
+/// One object a filter kept: its index in the view and its predicted state.
+#[derive(Debug, Clone, Copy)]
+struct Selected {
+    index: usize,
+    state: State,
+    covariance: Cov,
+}
+
+/// The objects of `view` that `filter` keeps, predicted by `dt_s`, in index
+/// order. With `use_grid`, only the objects of the grid cells the area can
+/// reach are looked at (the same result).
 fn select(
     view: &WorldView,
     filter: &Filter,
     dt_s: f64,
     cfg: &corridor_perception::fusion::FusionConfig,
     use_grid: bool,
-) -> Vec<(usize, corridor_perception::fusion::WorldObject)> {
+) -> Vec<Selected> {
     let mut out = Vec::new();
-    let mut visit = |i: usize| {
+    let visit = |i: usize, out: &mut Vec<Selected>| {
         let Some(o) = view.objects.get(i) else { return };
         if Some(view.level_of.get(i).copied().unwrap_or(0)) != filter.level {
             return;
@@ -165,14 +174,22 @@ fn select(
         if !maybe {
             return;
         }
-        let p = o.predicted(dt_s, cfg);
+        let (state, covariance) = predict(&o.state, &o.covariance, dt_s, cfg.model(o.class));
+        let at = Vec2::new(state[0], state[1]);
         let inside = match &filter.area {
             Area::All => true,
-            Area::Polygon(v) => crate::occupancy::contains(v, p.position()),
-            Area::Circle(c, r) => c.distance(p.position()) <= *r,
+            Area::Polygon(v) => crate::occupancy::contains(v, at),
+            Area::Circle(c, r) => {
+                let (dx, dy) = (at.x - c.x, at.y - c.y);
+                dx * dx + dy * dy <= r * r
+            }
         };
         if inside {
-            out.push((i, p));
+            out.push(Selected {
+                index: i,
+                state,
+                covariance,
+            });
         }
     };
     // Only the grid cells the area can reach by then: an object outside its
@@ -200,8 +217,14 @@ fn select(
             y1 + reach_all_m,
         )
     }) {
-        Some(near) => near.into_iter().for_each(|i| visit(i as usize)),
-        None => (0..view.objects.len()).for_each(visit),
+        Some(near) => {
+            out.reserve(near.len());
+            near.into_iter().for_each(|i| visit(i as usize, &mut out));
+        }
+        None => {
+            out.reserve(view.objects.len());
+            (0..view.objects.len()).for_each(|i| visit(i, &mut out));
+        }
     }
     out
 }
@@ -216,10 +239,11 @@ fn snapshot(
     let dt_s = (target_ns - view.fusion_unix_ns) as f64 * 1e-9;
     let objects = select(view, filter, dt_s, &shared.config.fusion, true)
         .into_iter()
-        .map(|(i, p)| {
+        .map(|sel| {
+            let o = &view.objects[sel.index];
             let trail = if filter.trail_points > 0 {
                 view.trails
-                    .get(&p.id)
+                    .get(&o.id)
                     .map(|t| {
                         t[t.len().saturating_sub(filter.trail_points)..]
                             .iter()
@@ -231,9 +255,13 @@ fn snapshot(
                 Vec::new()
             };
             world_object_to_proto(
-                &p,
+                o,
+                (&sel.state, &sel.covariance),
                 target_ns,
-                view.last_observed_unix_ns.get(i).copied().unwrap_or(0),
+                view.last_observed_unix_ns
+                    .get(sel.index)
+                    .copied()
+                    .unwrap_or(0),
                 &|n| shared.node_id(n),
                 trail,
             )
@@ -776,10 +804,8 @@ mod tests {
             let cfg = FusionConfig::default();
             let a = select(&view, &f, dt_s, &cfg, true);
             let b = select(&view, &f, dt_s, &cfg, false);
-            prop_assert_eq!(
-                a.iter().map(|(i, _)| *i).collect::<Vec<_>>(),
-                b.iter().map(|(i, _)| *i).collect::<Vec<_>>()
-            );
+            let ids = |v: &[Selected]| v.iter().map(|s| s.index).collect::<Vec<_>>();
+            prop_assert_eq!(ids(&a), ids(&b));
         }
     }
 }

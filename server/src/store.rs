@@ -22,6 +22,11 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         "track chunks",
         include_str!("../../migrations/0002_track_chunks.sql"),
     ),
+    (
+        3,
+        "recent chunks",
+        include_str!("../../migrations/0003_recent_chunks.sql"),
+    ),
 ];
 
 #[derive(Debug)]
@@ -165,6 +170,11 @@ pub struct StoreOptions {
     /// with everything that arrived meanwhile; a flush or close commits at
     /// once. Zero: commit as soon as the writer is free.
     pub commit_interval: Duration,
+    /// Every this long, the writer moves the newest samples
+    /// (`recent_chunks`, appended per commit) into `track_chunks`, one
+    /// longer chunk per track; also at open and close. Zero: after every
+    /// commit.
+    pub compact_interval: Duration,
 }
 
 impl Default for StoreOptions {
@@ -173,6 +183,7 @@ impl Default for StoreOptions {
             retention: Duration::from_secs_f64(RETENTION_DAYS * 86_400.0),
             max_bytes: None,
             commit_interval: Duration::from_secs_f64(COMMIT_INTERVAL_S),
+            compact_interval: Duration::from_secs_f64(COMPACT_INTERVAL_S),
         }
     }
 }
@@ -180,12 +191,19 @@ impl Default for StoreOptions {
 /// Default of [`StoreOptions::commit_interval`] and of
 /// `storage.commit_interval_s`, in seconds.
 ///
-/// Samples are stored clustered by track, so each commit rewrites one page
-/// per live track whatever the number of rows; committing every fusion
-/// cycle made SQLite copy ~8 MB of WAL pages per cycle at 1920 tracks.
+/// Each commit stores one chunk row per live track, so the cost goes with
+/// commits, not samples; committing every fusion cycle cost about twice as
+/// much CPU as once a second at 1920 tracks.
 pub const COMMIT_INTERVAL_S: f64 = 1.0;
 /// The longest commit interval accepted (config and `bench load`), seconds.
 pub const MAX_COMMIT_INTERVAL_S: f64 = 60.0;
+/// Default of [`StoreOptions::compact_interval`] and of
+/// `storage.compact_interval_s`, in seconds: `track_chunks` rows then hold
+/// 300 samples at 10 Hz, and the move rewrites one page per live track
+/// (plus the samples) twice a minute instead of every commit.
+pub const COMPACT_INTERVAL_S: f64 = 30.0;
+/// The longest compaction interval accepted, seconds.
+pub const MAX_COMPACT_INTERVAL_S: f64 = 3600.0;
 /// Default of [`StoreOptions::retention`] and of `storage.retention_days`.
 pub const RETENTION_DAYS: f64 = 7.0;
 
@@ -357,6 +375,11 @@ impl Store {
                 source,
             })?;
         convert_revision_1_samples(&write).await?;
+        // What a killed server left in the recent tier goes where it belongs
+        // (not fatal: on a full disk the server still serves the world).
+        if let Err(e) = compact(&write).await {
+            tracing::error!("storage compaction at open failed, retried later: {e}");
+        }
         let read = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(options(path).read_only(true))
@@ -368,8 +391,11 @@ impl Store {
         tokio::spawn(writer_task(
             write,
             rx,
-            retention,
-            o.commit_interval,
+            WriterTiming {
+                retention,
+                commit_interval: o.commit_interval,
+                compact_interval: o.compact_interval,
+            },
             health.clone(),
         ));
         Ok(Self {
@@ -433,11 +459,13 @@ impl Store {
     /// On a database error.
     pub async fn track(&self, id: u64) -> Result<Option<(i32, String, i64, i64)>, StoreError> {
         // The row's last stamp is written lazily (TRACK_ROW_STALE_NS); the
-        // newest chunk has the exact one.
+        // newest chunk has the exact one, recent or compacted.
         let row: Option<(i64, String, i64, i64)> = sqlx::query_as(
             "SELECT object_class, level_name, first_seen_unix_ns, MAX(last_seen_unix_ns, \
              COALESCE((SELECT last_unix_ns FROM track_chunks WHERE track_id = tracks.id \
-             ORDER BY first_unix_ns DESC LIMIT 1), last_seen_unix_ns)) FROM tracks WHERE id = ?",
+             ORDER BY first_unix_ns DESC LIMIT 1), last_seen_unix_ns), \
+             COALESCE((SELECT MAX(last_unix_ns) FROM recent_chunks WHERE track_id = tracks.id), \
+             last_seen_unix_ns)) FROM tracks WHERE id = ?",
         )
         .bind(id as i64)
         .fetch_optional(&self.read)
@@ -456,9 +484,14 @@ impl Store {
         to_ns: i64,
     ) -> Result<Vec<Sample>, StoreError> {
         // A chunk holding a stamp >= from starts at most MAX_SPAN before it.
+        // Compacted chunks first, then the recent ones in write order: every
+        // recent row was written after every compacted one.
         let chunks: Vec<(Vec<u8>,)> = sqlx::query_as(
-            "SELECT data FROM track_chunks WHERE track_id = ? AND first_unix_ns BETWEEN ? AND ? \
-             AND last_unix_ns >= ? ORDER BY first_unix_ns",
+            "SELECT data FROM (\
+             SELECT 0 AS tier, first_unix_ns AS k, data FROM track_chunks WHERE track_id = ?1 \
+             AND first_unix_ns BETWEEN ?2 AND ?3 AND last_unix_ns >= ?4 \
+             UNION ALL SELECT 1, rowid, data FROM recent_chunks WHERE track_id = ?1 \
+             AND first_unix_ns BETWEEN ?2 AND ?3 AND last_unix_ns >= ?4) ORDER BY tier, k",
         )
         .bind(id as i64)
         .bind(from_ns.saturating_sub(crate::chunk::MAX_SPAN_NS))
@@ -659,7 +692,8 @@ impl Store {
     /// On a database error.
     pub async fn counts(&self) -> Result<(u64, u64, u64), StoreError> {
         let (a, b, c): (i64, i64, i64) = sqlx::query_as(
-            "SELECT (SELECT COUNT(*) FROM tracks), (SELECT COALESCE(SUM(samples), 0) FROM track_chunks), \
+            "SELECT (SELECT COUNT(*) FROM tracks), (SELECT COALESCE(SUM(samples), 0) FROM track_chunks) \
+             + (SELECT COALESCE(SUM(samples), 0) FROM recent_chunks), \
              (SELECT COUNT(*) FROM occupancy)",
         )
         .fetch_one(&self.read)
@@ -697,13 +731,31 @@ fn insert_chunks<T>(items: &[T]) -> impl Iterator<Item = &[T]> {
     })
 }
 
+/// When the writer commits, compacts and prunes.
+#[derive(Debug, Clone, Copy)]
+struct WriterTiming {
+    retention: Duration,
+    commit_interval: Duration,
+    compact_interval: Duration,
+}
+
 async fn writer_task(
     pool: SqlitePool,
     mut rx: mpsc::Receiver<WriteMsg>,
-    retention: Duration,
-    commit_interval: Duration,
+    timing: WriterTiming,
     health: std::sync::Arc<WriteHealth>,
 ) {
+    let WriterTiming {
+        retention,
+        commit_interval,
+        compact_interval,
+    } = timing;
+    let compact_now = |pool: SqlitePool| async move {
+        if let Err(e) = compact(&pool).await {
+            tracing::error!("storage compaction failed, retried later: {e}");
+        }
+    };
+    let mut last_compact = tokio::time::Instant::now();
     let sweep = |pool: SqlitePool| async move {
         let before = crate::now_unix_ns() - retention.as_nanos().min(i64::MAX as u128) as i64;
         if let Err(e) = prune_before(&pool, before).await {
@@ -774,6 +826,10 @@ async fn writer_task(
         }
         for f in flushes {
             let _ = f.send(());
+        }
+        if closer.is_some() || last_compact.elapsed() >= compact_interval {
+            compact_now(pool.clone()).await;
+            last_compact = tokio::time::Instant::now();
         }
         if let Some(mut rest) = closer {
             pool.close().await;
@@ -882,7 +938,8 @@ async fn write_batch(
         );
         q.build().execute(&mut *tx).await?;
     }
-    insert_sample_chunks(&mut tx, samples.iter().map(|(_, s)| *s)).await?;
+    let rows = sample_chunk_rows(samples.iter().map(|(_, s)| *s));
+    insert_chunk_rows(&mut tx, Tier::Recent, &rows).await?;
     for chunk in insert_chunks(&occupancy) {
         let mut q = QueryBuilder::<Sqlite>::new(
             "INSERT OR IGNORE INTO occupancy (zone_id, stamp_unix_ns, unknown, person, bed, robot) ",
@@ -964,18 +1021,27 @@ async fn write_batch(
 
 const MINUTE_NS: i64 = 60_000_000_000;
 
-/// Stores samples as chunks: per track, sorted by stamp (a stamp given twice:
+/// A chunk row: track id, first and last stamp, sample count, packed data.
+type ChunkRow = (i64, i64, i64, i64, Vec<u8>);
+
+/// The two tables that hold chunks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Tier {
+    /// `recent_chunks`: appended by every commit.
+    Recent,
+    /// `track_chunks`: clustered by track, written by compaction.
+    Compacted,
+}
+
+/// Samples as chunk rows: per track, sorted by stamp (a stamp given twice:
 /// the later one), in runs that fit [`crate::chunk::runs`].
-async fn insert_sample_chunks(
-    tx: &mut sqlx::SqliteConnection,
-    samples: impl Iterator<Item = Sample>,
-) -> Result<(), sqlx::Error> {
+fn sample_chunk_rows(samples: impl Iterator<Item = Sample>) -> Vec<ChunkRow> {
     let mut per_track: std::collections::BTreeMap<u64, Vec<Sample>> =
         std::collections::BTreeMap::new();
     for s in samples {
         per_track.entry(s.track_id).or_default().push(s);
     }
-    let mut rows: Vec<(i64, i64, i64, i64, Vec<u8>)> = Vec::with_capacity(per_track.len());
+    let mut rows: Vec<ChunkRow> = Vec::with_capacity(per_track.len());
     for (id, mut v) in per_track {
         crate::chunk::sort_newest_per_stamp(&mut v);
         for run in crate::chunk::runs(&v) {
@@ -988,10 +1054,23 @@ async fn insert_sample_chunks(
             ));
         }
     }
-    for chunk in insert_chunks(&rows) {
-        let mut q = QueryBuilder::<Sqlite>::new(
-            "INSERT OR REPLACE INTO track_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) ",
-        );
+    rows
+}
+
+async fn insert_chunk_rows(
+    tx: &mut sqlx::SqliteConnection,
+    tier: Tier,
+    rows: &[ChunkRow],
+) -> Result<(), sqlx::Error> {
+    for chunk in insert_chunks(rows) {
+        let mut q = QueryBuilder::<Sqlite>::new(match tier {
+            Tier::Recent => {
+                "INSERT INTO recent_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) "
+            }
+            Tier::Compacted => {
+                "INSERT OR REPLACE INTO track_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) "
+            }
+        });
         q.push_values(chunk, |mut b, (id, first, last, n, data)| {
             b.push_bind(*id)
                 .push_bind(*first)
@@ -1002,6 +1081,109 @@ async fn insert_sample_chunks(
         q.build().execute(&mut *tx).await?;
     }
     Ok(())
+}
+
+/// Tracks whose recent rows one compaction step reads at once (bounds the
+/// samples held in memory: 256 tracks x 30 s x 10 Hz).
+const COMPACT_TRACKS_PER_STEP: usize = 256;
+
+/// Moves every `recent_chunks` row into `track_chunks` in one transaction.
+/// Per track, its recent samples in write order become chunks of up to
+/// [`crate::chunk::MAX_SAMPLES`]; compacted chunks they overlap in time (a
+/// stamp written again, e.g. after the wall clock stepped back) are merged
+/// in as the older writes, so a track's compacted chunks never overlap and a
+/// replaced key never loses a sample. A recent row this build cannot decode
+/// is moved as it is. Returns the recent rows moved.
+async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
+    let mut tx = pool.begin().await?;
+    let (newest,): (Option<i64>,) = sqlx::query_as("SELECT MAX(rowid) FROM recent_chunks")
+        .fetch_one(&mut *tx)
+        .await?;
+    let Some(newest) = newest else {
+        return Ok(0);
+    };
+    let ids: Vec<(i64,)> =
+        sqlx::query_as("SELECT DISTINCT track_id FROM recent_chunks ORDER BY track_id")
+            .fetch_all(&mut *tx)
+            .await?;
+    let mut moved = 0;
+    for step in ids.chunks(COMPACT_TRACKS_PER_STEP) {
+        let recent: Vec<ChunkRow> = sqlx::query_as(
+            "SELECT track_id, first_unix_ns, last_unix_ns, samples, data FROM recent_chunks \
+             WHERE track_id BETWEEN ? AND ? AND rowid <= ? ORDER BY track_id, rowid",
+        )
+        .bind(step[0].0)
+        .bind(step[step.len() - 1].0)
+        .bind(newest)
+        .fetch_all(&mut *tx)
+        .await?;
+        moved += recent.len() as u64;
+        let mut rows: Vec<ChunkRow> = Vec::new();
+        // per track: (compacted samples it overlaps, recent samples)
+        let mut per_track: std::collections::BTreeMap<i64, (Vec<Sample>, Vec<Sample>)> =
+            std::collections::BTreeMap::new();
+        for row in recent {
+            let new = &mut per_track.entry(row.0).or_default().1;
+            if crate::chunk::decode_into(row.0 as u64, &row.4, new).is_err() {
+                tracing::warn!(
+                    "track {}: a recent chunk this build cannot read is kept as it is",
+                    row.0
+                );
+                rows.push(row);
+            }
+        }
+        let windows: Vec<(i64, i64, i64)> = per_track
+            .iter()
+            .filter_map(|(&id, (_, new))| {
+                let a = new.iter().map(|s| s.stamp_unix_ns).min()?;
+                let b = new.iter().map(|s| s.stamp_unix_ns).max()?;
+                Some((id, a, b))
+            })
+            .collect();
+        let mut overlapped: Vec<(i64, i64)> = Vec::new();
+        for part in insert_chunks(&windows) {
+            let mut q = QueryBuilder::<Sqlite>::new("WITH w(id, a, b) AS (");
+            q.push_values(part, |mut b, &(id, lo, hi)| {
+                b.push_bind(id).push_bind(lo).push_bind(hi);
+            });
+            q.push(format!(
+                ") SELECT c.track_id, c.first_unix_ns, c.data FROM w JOIN track_chunks c \
+                 ON c.track_id = w.id AND c.first_unix_ns BETWEEN w.a - {} AND w.b \
+                 AND c.last_unix_ns >= w.a ORDER BY c.track_id, c.first_unix_ns",
+                crate::chunk::MAX_SPAN_NS
+            ));
+            let old: Vec<(i64, i64, Vec<u8>)> = q.build_query_as().fetch_all(&mut *tx).await?;
+            for (id, first, data) in old {
+                let entry = per_track.entry(id).or_default();
+                // unreadable: left alone (its key is not reused unless a
+                // stamp equals its first)
+                if crate::chunk::decode_into(id as u64, &data, &mut entry.0).is_ok() {
+                    overlapped.push((id, first));
+                }
+            }
+        }
+        for &(id, first) in &overlapped {
+            sqlx::query("DELETE FROM track_chunks WHERE track_id = ? AND first_unix_ns = ?")
+                .bind(id)
+                .bind(first)
+                .execute(&mut *tx)
+                .await?;
+        }
+        // sample_chunk_rows keeps the later of two writes of a stamp: the
+        // compacted samples go first, then the recent ones in write order.
+        rows.extend(sample_chunk_rows(
+            per_track
+                .into_values()
+                .flat_map(|(old, new)| old.into_iter().chain(new)),
+        ));
+        insert_chunk_rows(&mut tx, Tier::Compacted, &rows).await?;
+    }
+    sqlx::query("DELETE FROM recent_chunks WHERE rowid <= ?")
+        .bind(newest)
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(moved)
 }
 
 /// Revision 1 stored a row per sample in `track_samples`; those rows become
@@ -1034,21 +1216,19 @@ async fn convert_revision_1_samples(pool: &SqlitePool) -> Result<(), sqlx::Error
         after = (last.0, last.1);
         converted += rows.len() as u64;
         // A track cut by the page limit continues in a chunk of its own.
-        insert_sample_chunks(
-            &mut tx,
-            rows.into_iter()
-                .map(|(id, t, c, x, y, yaw, v, w, vx, vy, e)| Sample {
-                    track_id: id as u64,
-                    stamp_unix_ns: t,
-                    first_seen_unix_ns: 0,
-                    object_class: c as i32,
-                    state: [x, y, yaw, v, w],
-                    var_x_m2: vx,
-                    var_y_m2: vy,
-                    existence_probability: e,
-                }),
-        )
-        .await?;
+        let chunks = sample_chunk_rows(rows.into_iter().map(
+            |(id, t, c, x, y, yaw, v, w, vx, vy, e)| Sample {
+                track_id: id as u64,
+                stamp_unix_ns: t,
+                first_seen_unix_ns: 0,
+                object_class: c as i32,
+                state: [x, y, yaw, v, w],
+                var_x_m2: vx,
+                var_y_m2: vy,
+                existence_probability: e,
+            },
+        ));
+        insert_chunk_rows(&mut tx, Tier::Compacted, &chunks).await?;
     }
     sqlx::query("DROP TABLE track_samples")
         .execute(&mut *tx)
@@ -1108,19 +1288,22 @@ async fn prune_before(pool: &SqlitePool, before_ns: i64) -> Result<(), sqlx::Err
     // Through the primary keys: per old track, per known zone.
     let mut tx = pool.begin().await?;
     // (Chunks are deleted whole, once their last sample is old.)
-    sqlx::query(
-        "DELETE FROM track_chunks WHERE track_id IN \
-         (SELECT id FROM tracks WHERE first_seen_unix_ns < ?1) AND first_unix_ns < ?1 \
-         AND last_unix_ns < ?1",
-    )
-    .bind(before_ns)
-    .execute(&mut *tx)
-    .await?;
+    for table in ["track_chunks", "recent_chunks"] {
+        sqlx::query(&format!(
+            "DELETE FROM {table} WHERE track_id IN \
+             (SELECT id FROM tracks WHERE first_seen_unix_ns < ?1) AND first_unix_ns < ?1 \
+             AND last_unix_ns < ?1"
+        ))
+        .bind(before_ns)
+        .execute(&mut *tx)
+        .await?;
+    }
     // A row's last stamp may lag (TRACK_ROW_STALE_NS): a track goes with its
     // last chunk.
     sqlx::query(
         "DELETE FROM tracks WHERE last_seen_unix_ns < ? \
-         AND NOT EXISTS (SELECT 1 FROM track_chunks WHERE track_id = tracks.id)",
+         AND NOT EXISTS (SELECT 1 FROM track_chunks WHERE track_id = tracks.id) \
+         AND NOT EXISTS (SELECT 1 FROM recent_chunks WHERE track_id = tracks.id)",
     )
     .bind(before_ns)
     .execute(&mut *tx)
@@ -1257,12 +1440,111 @@ mod tests {
         let pool = SqlitePool::connect_with(options(path).read_only(true))
             .await
             .unwrap();
-        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM track_chunks")
-            .fetch_one(&pool)
-            .await
-            .unwrap();
+        let (n,): (i64,) = sqlx::query_as(
+            "SELECT (SELECT COUNT(*) FROM track_chunks) + (SELECT COUNT(*) FROM recent_chunks)",
+        )
+        .fetch_one(&pool)
+        .await
+        .unwrap();
         pool.close().await;
         n
+    }
+
+    /// Rows of (recent, compacted) chunks.
+    async fn tier_rows(pool: &SqlitePool) -> (i64, i64) {
+        sqlx::query_as(
+            "SELECT (SELECT COUNT(*) FROM recent_chunks), (SELECT COUNT(*) FROM track_chunks)",
+        )
+        .fetch_one(pool)
+        .await
+        .unwrap()
+    }
+
+    #[tokio::test]
+    async fn compaction_moves_recent_chunks_into_one_per_track_and_merges_rewritten_stamps() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let opts = StoreOptions {
+            retention: century,
+            max_bytes: None,
+            commit_interval: Duration::ZERO,
+            compact_interval: Duration::from_secs(3600),
+        };
+        let store = Store::open_with(&path, &opts).await.unwrap();
+        let w = store.writer();
+        let ms = 1_000_000;
+        // 20 commits of 10 cycles, two tracks.
+        for c in 0..20 {
+            let cycle = |k: i64| 1_000 * ms + (c * 10 + k) * 100 * ms;
+            w.samples(
+                "ground",
+                (0..10)
+                    .flat_map(|k| [sample(7, cycle(k)), sample(8, cycle(k))])
+                    .collect(),
+            );
+            w.flush().await.unwrap();
+        }
+        assert_eq!(tier_rows(&store.read).await, (40, 0), "appended per commit");
+        let before = store.samples(7, 0, i64::MAX).await.unwrap();
+        assert_eq!(before.len(), 200);
+        store.close().await;
+        // Closing compacts: 200 samples of a track in one chunk each.
+        let store = Store::open_with(&path, &opts).await.unwrap();
+        assert_eq!(tier_rows(&store.read).await, (0, 2));
+        assert_eq!(store.samples(7, 0, i64::MAX).await.unwrap(), before);
+        assert_eq!(store.counts().await.unwrap().1, 400);
+        // The wall clock steps back: stamps inside the compacted chunk are
+        // written again (newer values), with new ones around them.
+        let w = store.writer();
+        let mut again: Vec<Sample> = (195..205)
+            .map(|k| sample(7, 1_000 * ms + k * 100 * ms))
+            .collect();
+        for s in &mut again {
+            s.state[1] = 9.0;
+        }
+        w.samples("ground", again);
+        w.flush().await.unwrap();
+        // Read before compaction: the recent write wins.
+        let mid = store.samples(7, 0, i64::MAX).await.unwrap();
+        assert_eq!(mid.len(), 205);
+        assert_eq!(mid.iter().filter(|s| s.state[1] == 9.0).count(), 10);
+        store.close().await;
+        // A killed server's recent rows: written here by hand after close.
+        let raw = SqlitePool::connect_with(options(&path)).await.unwrap();
+        let late: Vec<Sample> = (300..310)
+            .map(|k| sample(8, 1_000 * ms + k * 100 * ms))
+            .collect();
+        sqlx::query(
+            "INSERT INTO recent_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) \
+             VALUES (8, ?, ?, 10, ?)",
+        )
+        .bind(late[0].stamp_unix_ns)
+        .bind(late[9].stamp_unix_ns)
+        .bind(crate::chunk::encode(&late))
+        .execute(&raw)
+        .await
+        .unwrap();
+        raw.close().await;
+        // Opening compacts them.
+        let store = Store::open_with(&path, &opts).await.unwrap();
+        assert_eq!(tier_rows(&store.read).await.0, 0);
+        let after = store.samples(7, 0, i64::MAX).await.unwrap();
+        assert_eq!(after, mid, "compaction changed no sample");
+        assert_eq!(store.samples(8, 0, i64::MAX).await.unwrap().len(), 210);
+        // A track's compacted chunks do not overlap in time.
+        let spans: Vec<(i64, i64, i64)> = sqlx::query_as(
+            "SELECT track_id, first_unix_ns, last_unix_ns FROM track_chunks \
+             ORDER BY track_id, first_unix_ns",
+        )
+        .fetch_all(&store.read)
+        .await
+        .unwrap();
+        for p in spans.windows(2) {
+            assert!(p[0].0 != p[1].0 || p[0].2 < p[1].1, "{spans:?}");
+        }
+        assert_eq!(store.counts().await.unwrap().1, 205 + 210);
+        store.close().await;
     }
 
     #[tokio::test]
@@ -1276,6 +1558,7 @@ mod tests {
                 retention: century,
                 max_bytes: None,
                 commit_interval: Duration::from_millis(400),
+                compact_interval: Duration::from_secs(3600),
             },
         )
         .await
