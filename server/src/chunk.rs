@@ -1,15 +1,17 @@
-//! Track samples packed into chunks: the storage format of a track's time
-//! series (`track_chunks.data`).
+//! Track samples packed into chunks: the storage format of the track time
+//! series (`track_chunks.data`, `recent_chunks.data`).
 //!
-//! The writer stores one row per track per commit instead of one per sample.
-//! Rows are clustered by track, so each row lands on a different B-tree page
-//! and costs a search and a page write whatever its size; packing a commit's
-//! samples of a track into one blob divides that cost by the samples per
-//! commit (ten at 10 Hz and the default 1 s commit interval).
+//! Rows are one blob of many samples, not a row per sample: SQLite's cost
+//! goes with rows and the pages they touch, not with bytes.
 //!
-//! Format 1: one byte `1`, then per sample, little-endian and oldest first:
-//! `stamp_unix_ns: i64`, `object_class: i32`, then eight `f64`: x, y, yaw,
-//! speed, yaw rate, var x, var y, existence probability (76 bytes).
+//! Format 1 (`track_chunks`: one track's samples): one byte `1`, then per
+//! sample, little-endian and oldest first: `stamp_unix_ns: i64`,
+//! `object_class: i32`, then eight `f64`: x, y, yaw, speed, yaw rate, var x,
+//! var y, existence probability (76 bytes).
+//!
+//! Format 2 (`recent_chunks`: the samples of many tracks, one commit's):
+//! one byte `2`, then per sample `track_id: u64` followed by the 76 bytes of
+//! format 1.
 
 use crate::store::Sample;
 
@@ -30,7 +32,7 @@ pub enum ChunkError {
     Empty,
     #[error("sample chunk format {0} is unknown (this build reads {FORMAT})")]
     Format(u8),
-    #[error("sample chunk of {0} bytes is not 1 + n x {SAMPLE_BYTES}")]
+    #[error("sample chunk of {0} bytes does not hold whole samples of its format")]
     Length(usize),
 }
 
@@ -40,15 +42,7 @@ pub fn encode(samples: &[Sample]) -> Vec<u8> {
     let mut out = Vec::with_capacity(1 + samples.len() * SAMPLE_BYTES);
     out.push(FORMAT);
     for s in samples {
-        out.extend_from_slice(&s.stamp_unix_ns.to_le_bytes());
-        out.extend_from_slice(&s.object_class.to_le_bytes());
-        for v in s
-            .state
-            .iter()
-            .chain(&[s.var_x_m2, s.var_y_m2, s.existence_probability])
-        {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
+        put(&mut out, s);
     }
     out
 }
@@ -67,25 +61,99 @@ pub fn decode_into(track_id: u64, data: &[u8], out: &mut Vec<Sample>) -> Result<
         return Err(ChunkError::Length(data.len()));
     }
     out.reserve(body.len() / SAMPLE_BYTES);
-    for rec in body.chunks_exact(SAMPLE_BYTES) {
-        let (stamp, rest) = rec.split_at(8);
-        let (class, rest) = rest.split_at(4);
-        let mut v = [0.0; 8];
-        for (x, b) in v.iter_mut().zip(rest.chunks_exact(8)) {
-            *x = f64::from_le_bytes(b.try_into().expect("8 bytes"));
+    out.extend(body.chunks_exact(SAMPLE_BYTES).map(|rec| get(track_id, rec)));
+    Ok(())
+}
+
+/// The format byte of tagged chunks (samples of several tracks).
+pub const TAGGED_FORMAT: u8 = 2;
+/// Bytes per sample in format 2.
+pub const TAGGED_SAMPLE_BYTES: usize = 8 + SAMPLE_BYTES;
+
+fn put(out: &mut Vec<u8>, s: &Sample) {
+    out.extend_from_slice(&s.stamp_unix_ns.to_le_bytes());
+    out.extend_from_slice(&s.object_class.to_le_bytes());
+    for v in s
+        .state
+        .iter()
+        .chain(&[s.var_x_m2, s.var_y_m2, s.existence_probability])
+    {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+fn get(track_id: u64, rec: &[u8]) -> Sample {
+    let (stamp, rest) = rec.split_at(8);
+    let (class, rest) = rest.split_at(4);
+    let mut v = [0.0; 8];
+    for (x, b) in v.iter_mut().zip(rest.chunks_exact(8)) {
+        *x = f64::from_le_bytes(b.try_into().expect("8 bytes"));
+    }
+    Sample {
+        track_id,
+        stamp_unix_ns: i64::from_le_bytes(stamp.try_into().expect("8 bytes")),
+        first_seen_unix_ns: 0,
+        object_class: i32::from_le_bytes(class.try_into().expect("4 bytes")),
+        state: [v[0], v[1], v[2], v[3], v[4]],
+        var_x_m2: v[5],
+        var_y_m2: v[6],
+        existence_probability: v[7],
+    }
+}
+
+/// Packs samples of any tracks, each with its track id, into a tagged chunk.
+#[must_use]
+pub fn encode_tagged(samples: &[Sample]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(1 + samples.len() * TAGGED_SAMPLE_BYTES);
+    out.push(TAGGED_FORMAT);
+    for s in samples {
+        out.extend_from_slice(&s.track_id.to_le_bytes());
+        put(&mut out, s);
+    }
+    out
+}
+
+/// Unpacks a tagged chunk, appending its samples (of track `only`, or all
+/// with `None`) to `out` in stored order.
+///
+/// # Errors
+/// When the bytes are not a tagged chunk this build can read.
+pub fn decode_tagged_into(
+    data: &[u8],
+    only: Option<u64>,
+    out: &mut Vec<Sample>,
+) -> Result<(), ChunkError> {
+    let (&format, body) = data.split_first().ok_or(ChunkError::Empty)?;
+    if format != TAGGED_FORMAT {
+        return Err(ChunkError::Format(format));
+    }
+    if !body.len().is_multiple_of(TAGGED_SAMPLE_BYTES) {
+        return Err(ChunkError::Length(data.len()));
+    }
+    for rec in body.chunks_exact(TAGGED_SAMPLE_BYTES) {
+        let (id, rec) = rec.split_at(8);
+        let id = u64::from_le_bytes(id.try_into().expect("8 bytes"));
+        if only.is_none_or(|o| o == id) {
+            out.push(get(id, rec));
         }
-        out.push(Sample {
-            track_id,
-            stamp_unix_ns: i64::from_le_bytes(stamp.try_into().expect("8 bytes")),
-            first_seen_unix_ns: 0,
-            object_class: i32::from_le_bytes(class.try_into().expect("4 bytes")),
-            state: [v[0], v[1], v[2], v[3], v[4]],
-            var_x_m2: v[5],
-            var_y_m2: v[6],
-            existence_probability: v[7],
-        });
     }
     Ok(())
+}
+
+/// Splits samples sorted by stamp into runs spanning at most
+/// [`MAX_SPAN_NS`] (any number of samples: tagged chunks).
+pub fn span_runs(samples: &[Sample]) -> impl Iterator<Item = &[Sample]> {
+    let mut rest = samples;
+    std::iter::from_fn(move || {
+        let first = rest.first()?.stamp_unix_ns;
+        let n = rest
+            .iter()
+            .take_while(|s| s.stamp_unix_ns.saturating_sub(first) <= MAX_SPAN_NS)
+            .count();
+        let (run, tail) = rest.split_at(n);
+        rest = tail;
+        Some(run)
+    })
 }
 
 /// Sorts samples by stamp, keeping one per stamp: of several, the last in
@@ -140,6 +208,40 @@ mod tests {
         let mut back = Vec::new();
         decode_into(7, &data, &mut back).unwrap();
         assert_eq!(back, s);
+    }
+
+    #[test]
+    fn tagged_chunks_keep_each_samples_track_and_filter_by_it() {
+        let mut s: Vec<Sample> = (0..6).map(|i| sample(1_000 + i * 100_000_000)).collect();
+        for (i, x) in s.iter_mut().enumerate() {
+            x.track_id = [7, 9, 7, u64::MAX, 9, 7][i];
+        }
+        let data = encode_tagged(&s);
+        assert_eq!(data.len(), 1 + 6 * TAGGED_SAMPLE_BYTES);
+        let mut all = Vec::new();
+        decode_tagged_into(&data, None, &mut all).unwrap();
+        assert_eq!(all, s);
+        let mut seven = Vec::new();
+        decode_tagged_into(&data, Some(7), &mut seven).unwrap();
+        assert_eq!(seven, vec![s[0], s[2], s[5]]);
+        assert_eq!(
+            decode_tagged_into(&encode(&s), None, &mut seven),
+            Err(ChunkError::Format(FORMAT))
+        );
+        assert_eq!(
+            decode_into(7, &data, &mut seven),
+            Err(ChunkError::Format(TAGGED_FORMAT))
+        );
+        let mut cut = data.clone();
+        cut.pop();
+        assert!(matches!(
+            decode_tagged_into(&cut, None, &mut seven),
+            Err(ChunkError::Length(_))
+        ));
+        // runs of at most a span, any count
+        let wide: Vec<Sample> = (0..700).map(|i| sample(i * 100_000_000)).collect();
+        let runs: Vec<usize> = span_runs(&wide).map(<[Sample]>::len).collect();
+        assert_eq!(runs, vec![601, 99]);
     }
 
     #[test]

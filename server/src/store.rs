@@ -459,18 +459,23 @@ impl Store {
     /// On a database error.
     pub async fn track(&self, id: u64) -> Result<Option<(i32, String, i64, i64)>, StoreError> {
         // The row's last stamp is written lazily (TRACK_ROW_STALE_NS); the
-        // newest chunk has the exact one, recent or compacted.
+        // newest chunk has the exact one: compacted, or a recent one after it.
         let row: Option<(i64, String, i64, i64)> = sqlx::query_as(
             "SELECT object_class, level_name, first_seen_unix_ns, MAX(last_seen_unix_ns, \
              COALESCE((SELECT last_unix_ns FROM track_chunks WHERE track_id = tracks.id \
-             ORDER BY first_unix_ns DESC LIMIT 1), last_seen_unix_ns), \
-             COALESCE((SELECT MAX(last_unix_ns) FROM recent_chunks WHERE track_id = tracks.id), \
-             last_seen_unix_ns)) FROM tracks WHERE id = ?",
+             ORDER BY first_unix_ns DESC LIMIT 1), last_seen_unix_ns)) FROM tracks WHERE id = ?",
         )
         .bind(id as i64)
         .fetch_optional(&self.read)
         .await?;
-        Ok(row.map(|(c, l, f, s)| (c as i32, l, f, s)))
+        let Some((class, level, first, last)) = row else {
+            return Ok(None);
+        };
+        let mut recent = Vec::new();
+        self.recent_samples(id, last.saturating_add(1), i64::MAX, &mut recent)
+            .await?;
+        let last = recent.iter().map(|s| s.stamp_unix_ns).fold(last, i64::max);
+        Ok(Some((class as i32, level, first, last)))
     }
 
     /// A track's samples in `[from, to]` (inclusive), oldest first.
@@ -484,14 +489,9 @@ impl Store {
         to_ns: i64,
     ) -> Result<Vec<Sample>, StoreError> {
         // A chunk holding a stamp >= from starts at most MAX_SPAN before it.
-        // Compacted chunks first, then the recent ones in write order: every
-        // recent row was written after every compacted one.
         let chunks: Vec<(Vec<u8>,)> = sqlx::query_as(
-            "SELECT data FROM (\
-             SELECT 0 AS tier, first_unix_ns AS k, data FROM track_chunks WHERE track_id = ?1 \
-             AND first_unix_ns BETWEEN ?2 AND ?3 AND last_unix_ns >= ?4 \
-             UNION ALL SELECT 1, rowid, data FROM recent_chunks WHERE track_id = ?1 \
-             AND first_unix_ns BETWEEN ?2 AND ?3 AND last_unix_ns >= ?4) ORDER BY tier, k",
+            "SELECT data FROM track_chunks WHERE track_id = ? AND first_unix_ns BETWEEN ? AND ? \
+             AND last_unix_ns >= ? ORDER BY first_unix_ns",
         )
         .bind(id as i64)
         .bind(from_ns.saturating_sub(crate::chunk::MAX_SPAN_NS))
@@ -506,12 +506,46 @@ impl Store {
                 source,
             })?;
         }
+        // Then the recent ones: every one was written after every compacted
+        // chunk, so they come last (the newer writes).
+        self.recent_samples(id, from_ns, to_ns, &mut out).await?;
         out.retain(|s| (from_ns..=to_ns).contains(&s.stamp_unix_ns));
         // Chunks do not overlap unless a stamp was written again in a later
         // commit: one sample per stamp, that of the chunk that starts later
         // (the newer write), as a replaced row was.
         crate::chunk::sort_newest_per_stamp(&mut out);
         Ok(out)
+    }
+
+    /// Appends track `id`'s samples of the recent tier that chunks starting
+    /// in `[from - MAX_SPAN, to]` and ending at or after `from` hold, in
+    /// write order (unfiltered by stamp).
+    async fn recent_samples(
+        &self,
+        id: u64,
+        from_ns: i64,
+        to_ns: i64,
+        out: &mut Vec<Sample>,
+    ) -> Result<(), StoreError> {
+        let rows: Vec<(Vec<u8>,)> = sqlx::query_as(
+            "SELECT data FROM recent_chunks WHERE bucket = ? AND first_unix_ns BETWEEN ? AND ? \
+             AND last_unix_ns >= ? ORDER BY rowid",
+        )
+        .bind(recent_bucket(id))
+        .bind(from_ns.saturating_sub(crate::chunk::MAX_SPAN_NS))
+        .bind(to_ns)
+        .bind(from_ns)
+        .fetch_all(&self.read)
+        .await?;
+        for (data,) in &rows {
+            crate::chunk::decode_tagged_into(data, Some(id), out).map_err(|source| {
+                StoreError::Chunk {
+                    track_id: id,
+                    source,
+                }
+            })?;
+        }
+        Ok(())
     }
 
     /// Occupancy buckets of one zone: for each `bucket_ns` slice of
@@ -938,7 +972,7 @@ async fn write_batch(
         );
         q.build().execute(&mut *tx).await?;
     }
-    let rows = sample_chunk_rows(samples.iter().map(|(_, s)| *s));
+    let rows = recent_chunk_rows(samples.iter().map(|(_, s)| *s));
     insert_chunk_rows(&mut tx, Tier::Recent, &rows).await?;
     for chunk in insert_chunks(&occupancy) {
         let mut q = QueryBuilder::<Sqlite>::new(
@@ -1021,8 +1055,49 @@ async fn write_batch(
 
 const MINUTE_NS: i64 = 60_000_000_000;
 
-/// A chunk row: track id, first and last stamp, sample count, packed data.
+/// A chunk row: track id (or recent bucket), first and last stamp, sample
+/// count, packed data.
 type ChunkRow = (i64, i64, i64, i64, Vec<u8>);
+
+/// Tracks share `recent_chunks` rows by `track_id % RECENT_BUCKETS`: a commit
+/// writes this many rows at most, not one per track, and reading one track's
+/// recent samples decodes 1/64 of a commit's.
+pub const RECENT_BUCKETS: u64 = 64;
+
+fn recent_bucket(track_id: u64) -> i64 {
+    (track_id % RECENT_BUCKETS) as i64
+}
+
+/// A commit's samples as `recent_chunks` rows: per bucket, its tracks'
+/// samples (a stamp given twice: the later one) sorted by stamp and cut into
+/// runs of at most [`crate::chunk::MAX_SPAN_NS`], packed with their ids.
+fn recent_chunk_rows(samples: impl Iterator<Item = Sample>) -> Vec<ChunkRow> {
+    let mut per_track: std::collections::BTreeMap<u64, Vec<Sample>> =
+        std::collections::BTreeMap::new();
+    for s in samples {
+        per_track.entry(s.track_id).or_default().push(s);
+    }
+    let mut per_bucket: std::collections::BTreeMap<i64, Vec<Sample>> =
+        std::collections::BTreeMap::new();
+    for (id, mut v) in per_track {
+        crate::chunk::sort_newest_per_stamp(&mut v);
+        per_bucket.entry(recent_bucket(id)).or_default().extend(v);
+    }
+    let mut rows = Vec::with_capacity(per_bucket.len());
+    for (bucket, mut v) in per_bucket {
+        v.sort_by_key(|s| s.stamp_unix_ns); // stable: one track's order stays
+        for run in crate::chunk::span_runs(&v) {
+            rows.push((
+                bucket,
+                run[0].stamp_unix_ns,
+                run[run.len() - 1].stamp_unix_ns,
+                run.len() as i64,
+                crate::chunk::encode_tagged(run),
+            ));
+        }
+    }
+    rows
+}
 
 /// The two tables that hold chunks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1065,7 +1140,7 @@ async fn insert_chunk_rows(
     for chunk in insert_chunks(rows) {
         let mut q = QueryBuilder::<Sqlite>::new(match tier {
             Tier::Recent => {
-                "INSERT INTO recent_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) "
+                "INSERT INTO recent_chunks (bucket, first_unix_ns, last_unix_ns, samples, data) "
             }
             Tier::Compacted => {
                 "INSERT OR REPLACE INTO track_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) "
@@ -1083,9 +1158,9 @@ async fn insert_chunk_rows(
     Ok(())
 }
 
-/// Tracks whose recent rows one compaction step reads at once (bounds the
-/// samples held in memory: 256 tracks x 30 s x 10 Hz).
-const COMPACT_TRACKS_PER_STEP: usize = 256;
+/// Recent buckets one compaction step reads at once (bounds the samples
+/// held in memory: 1/8 of the recent tier).
+const COMPACT_BUCKETS_PER_STEP: i64 = 8;
 
 /// Moves every `recent_chunks` row into `track_chunks` in one transaction.
 /// Per track, its recent samples in write order become chunks of up to
@@ -1093,7 +1168,7 @@ const COMPACT_TRACKS_PER_STEP: usize = 256;
 /// stamp written again, e.g. after the wall clock stepped back) are merged
 /// in as the older writes, so a track's compacted chunks never overlap and a
 /// replaced key never loses a sample. A recent row this build cannot decode
-/// is moved as it is. Returns the recent rows moved.
+/// stays where it is. Returns the recent rows moved.
 async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
     let mut tx = pool.begin().await?;
     let (newest,): (Option<i64>,) = sqlx::query_as("SELECT MAX(rowid) FROM recent_chunks")
@@ -1102,34 +1177,32 @@ async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
     let Some(newest) = newest else {
         return Ok(0);
     };
-    let ids: Vec<(i64,)> =
-        sqlx::query_as("SELECT DISTINCT track_id FROM recent_chunks ORDER BY track_id")
-            .fetch_all(&mut *tx)
-            .await?;
     let mut moved = 0;
-    for step in ids.chunks(COMPACT_TRACKS_PER_STEP) {
-        let recent: Vec<ChunkRow> = sqlx::query_as(
-            "SELECT track_id, first_unix_ns, last_unix_ns, samples, data FROM recent_chunks \
-             WHERE track_id BETWEEN ? AND ? AND rowid <= ? ORDER BY track_id, rowid",
+    let mut kept: Vec<i64> = Vec::new();
+    for step in (0..RECENT_BUCKETS as i64).step_by(COMPACT_BUCKETS_PER_STEP as usize) {
+        let recent: Vec<(i64, Vec<u8>)> = sqlx::query_as(
+            "SELECT rowid, data FROM recent_chunks \
+             WHERE bucket BETWEEN ? AND ? AND rowid <= ? ORDER BY rowid",
         )
-        .bind(step[0].0)
-        .bind(step[step.len() - 1].0)
+        .bind(step)
+        .bind(step + COMPACT_BUCKETS_PER_STEP - 1)
         .bind(newest)
         .fetch_all(&mut *tx)
         .await?;
-        moved += recent.len() as u64;
-        let mut rows: Vec<ChunkRow> = Vec::new();
         // per track: (compacted samples it overlaps, recent samples)
-        let mut per_track: std::collections::BTreeMap<i64, (Vec<Sample>, Vec<Sample>)> =
+        let mut per_track: std::collections::BTreeMap<u64, (Vec<Sample>, Vec<Sample>)> =
             std::collections::BTreeMap::new();
-        for row in recent {
-            let new = &mut per_track.entry(row.0).or_default().1;
-            if crate::chunk::decode_into(row.0 as u64, &row.4, new).is_err() {
-                tracing::warn!(
-                    "track {}: a recent chunk this build cannot read is kept as it is",
-                    row.0
-                );
-                rows.push(row);
+        let mut samples = Vec::new();
+        for (rowid, data) in recent {
+            samples.clear();
+            if let Err(e) = crate::chunk::decode_tagged_into(&data, None, &mut samples) {
+                tracing::warn!("recent chunk {rowid} is kept where it is: {e}");
+                kept.push(rowid);
+                continue;
+            }
+            moved += 1;
+            for s in &samples {
+                per_track.entry(s.track_id).or_default().1.push(*s);
             }
         }
         let windows: Vec<(i64, i64, i64)> = per_track
@@ -1137,7 +1210,7 @@ async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
             .filter_map(|(&id, (_, new))| {
                 let a = new.iter().map(|s| s.stamp_unix_ns).min()?;
                 let b = new.iter().map(|s| s.stamp_unix_ns).max()?;
-                Some((id, a, b))
+                Some((id as i64, a, b))
             })
             .collect();
         let mut overlapped: Vec<(i64, i64)> = Vec::new();
@@ -1154,7 +1227,7 @@ async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
             ));
             let old: Vec<(i64, i64, Vec<u8>)> = q.build_query_as().fetch_all(&mut *tx).await?;
             for (id, first, data) in old {
-                let entry = per_track.entry(id).or_default();
+                let entry = per_track.entry(id as u64).or_default();
                 // unreadable: left alone (its key is not reused unless a
                 // stamp equals its first)
                 if crate::chunk::decode_into(id as u64, &data, &mut entry.0).is_ok() {
@@ -1171,17 +1244,33 @@ async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
         }
         // sample_chunk_rows keeps the later of two writes of a stamp: the
         // compacted samples go first, then the recent ones in write order.
-        rows.extend(sample_chunk_rows(
+        let rows = sample_chunk_rows(
             per_track
                 .into_values()
                 .flat_map(|(old, new)| old.into_iter().chain(new)),
-        ));
+        );
         insert_chunk_rows(&mut tx, Tier::Compacted, &rows).await?;
     }
-    sqlx::query("DELETE FROM recent_chunks WHERE rowid <= ?")
+    if kept.is_empty() {
+        sqlx::query("DELETE FROM recent_chunks WHERE rowid <= ?")
+            .bind(newest)
+            .execute(&mut *tx)
+            .await?;
+    } else {
+        let (kept_lo, kept_hi) = (kept[0], kept[kept.len() - 1]);
+        sqlx::query(
+            "DELETE FROM recent_chunks WHERE rowid <= ? \
+             AND rowid NOT IN (SELECT value FROM json_each(?))",
+        )
         .bind(newest)
+        .bind(serde_json::to_string(&kept).unwrap_or_default())
         .execute(&mut *tx)
         .await?;
+        tracing::warn!(
+            "{} unreadable recent chunks kept (rowids {kept_lo}..={kept_hi})",
+            kept.len()
+        );
+    }
     tx.commit().await?;
     Ok(moved)
 }
@@ -1288,22 +1377,24 @@ async fn prune_before(pool: &SqlitePool, before_ns: i64) -> Result<(), sqlx::Err
     // Through the primary keys: per old track, per known zone.
     let mut tx = pool.begin().await?;
     // (Chunks are deleted whole, once their last sample is old.)
-    for table in ["track_chunks", "recent_chunks"] {
-        sqlx::query(&format!(
-            "DELETE FROM {table} WHERE track_id IN \
-             (SELECT id FROM tracks WHERE first_seen_unix_ns < ?1) AND first_unix_ns < ?1 \
-             AND last_unix_ns < ?1"
-        ))
+    sqlx::query(
+        "DELETE FROM track_chunks WHERE track_id IN \
+         (SELECT id FROM tracks WHERE first_seen_unix_ns < ?1) AND first_unix_ns < ?1 \
+         AND last_unix_ns < ?1",
+    )
+    .bind(before_ns)
+    .execute(&mut *tx)
+    .await?;
+    // (recent rows are normally younger than the last compaction)
+    sqlx::query("DELETE FROM recent_chunks WHERE last_unix_ns < ?")
         .bind(before_ns)
         .execute(&mut *tx)
         .await?;
-    }
     // A row's last stamp may lag (TRACK_ROW_STALE_NS): a track goes with its
     // last chunk.
     sqlx::query(
         "DELETE FROM tracks WHERE last_seen_unix_ns < ? \
-         AND NOT EXISTS (SELECT 1 FROM track_chunks WHERE track_id = tracks.id) \
-         AND NOT EXISTS (SELECT 1 FROM recent_chunks WHERE track_id = tracks.id)",
+         AND NOT EXISTS (SELECT 1 FROM track_chunks WHERE track_id = tracks.id)",
     )
     .bind(before_ns)
     .execute(&mut *tx)
@@ -1516,19 +1607,31 @@ mod tests {
             .map(|k| sample(8, 1_000 * ms + k * 100 * ms))
             .collect();
         sqlx::query(
-            "INSERT INTO recent_chunks (track_id, first_unix_ns, last_unix_ns, samples, data) \
+            "INSERT INTO recent_chunks (bucket, first_unix_ns, last_unix_ns, samples, data) \
              VALUES (8, ?, ?, 10, ?)",
         )
         .bind(late[0].stamp_unix_ns)
         .bind(late[9].stamp_unix_ns)
-        .bind(crate::chunk::encode(&late))
+        .bind(crate::chunk::encode_tagged(&late))
+        .execute(&raw)
+        .await
+        .unwrap();
+        // ... and one this build cannot read (another format)
+        sqlx::query(
+            "INSERT INTO recent_chunks (bucket, first_unix_ns, last_unix_ns, samples, data) \
+             VALUES (3, 0, 0, 1, x'0900')",
+        )
         .execute(&raw)
         .await
         .unwrap();
         raw.close().await;
-        // Opening compacts them.
+        // Opening compacts them; the unreadable row stays as it is.
         let store = Store::open_with(&path, &opts).await.unwrap();
-        assert_eq!(tier_rows(&store.read).await.0, 0);
+        let (data,): (Vec<u8>,) = sqlx::query_as("SELECT data FROM recent_chunks")
+            .fetch_one(&store.read)
+            .await
+            .unwrap();
+        assert_eq!(data, vec![9, 0]);
         let after = store.samples(7, 0, i64::MAX).await.unwrap();
         assert_eq!(after, mid, "compaction changed no sample");
         assert_eq!(store.samples(8, 0, i64::MAX).await.unwrap().len(), 210);
@@ -1543,7 +1646,7 @@ mod tests {
         for p in spans.windows(2) {
             assert!(p[0].0 != p[1].0 || p[0].2 < p[1].1, "{spans:?}");
         }
-        assert_eq!(store.counts().await.unwrap().1, 205 + 210);
+        assert_eq!(store.counts().await.unwrap().1, 205 + 210 + 1);
         store.close().await;
     }
 
