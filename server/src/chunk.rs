@@ -61,7 +61,10 @@ pub fn decode_into(track_id: u64, data: &[u8], out: &mut Vec<Sample>) -> Result<
         return Err(ChunkError::Length(data.len()));
     }
     out.reserve(body.len() / SAMPLE_BYTES);
-    out.extend(body.chunks_exact(SAMPLE_BYTES).map(|rec| get(track_id, rec)));
+    out.extend(
+        body.chunks_exact(SAMPLE_BYTES)
+            .map(|rec| get(track_id, rec)),
+    );
     Ok(())
 }
 

@@ -191,9 +191,8 @@ impl Default for StoreOptions {
 /// Default of [`StoreOptions::commit_interval`] and of
 /// `storage.commit_interval_s`, in seconds.
 ///
-/// Each commit stores one chunk row per live track, so the cost goes with
-/// commits, not samples; committing every fusion cycle cost about twice as
-/// much CPU as once a second at 1920 tracks.
+/// A commit costs by its rows and pages more than by its samples, so the
+/// writer groups fusion cycles; a `kill -9` loses at most this much history.
 pub const COMMIT_INTERVAL_S: f64 = 1.0;
 /// The longest commit interval accepted (config and `bench load`), seconds.
 pub const MAX_COMMIT_INTERVAL_S: f64 = 60.0;
