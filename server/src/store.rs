@@ -1157,9 +1157,11 @@ async fn insert_chunk_rows(
     Ok(())
 }
 
-/// Recent buckets one compaction step reads at once (bounds the samples
-/// held in memory: 1/8 of the recent tier).
-const COMPACT_BUCKETS_PER_STEP: i64 = 8;
+/// Recent buckets one compaction step reads at once: it bounds the buffers
+/// a compaction holds to 1/64 of the recent tier (about 1 MB of chunks at
+/// 1920 tracks and 30 s, with their decoded and re-encoded copies about
+/// three times that).
+const COMPACT_BUCKETS_PER_STEP: i64 = 1;
 
 /// Moves every `recent_chunks` row into `track_chunks` in one transaction.
 /// Per track, its recent samples in write order become chunks of up to
