@@ -269,23 +269,6 @@ pub struct WorldObject {
 }
 
 impl WorldObject {
-    /// The object predicted by `dt_s` with its class model (used to answer a
-    /// snapshot for a time other than the fusion instant).
-    #[must_use]
-    pub fn predicted(&self, dt_s: f64, config: &FusionConfig) -> Self {
-        let (state, covariance) = tracking::predict(
-            &self.state,
-            &self.covariance,
-            dt_s,
-            config.model(self.class),
-        );
-        Self {
-            state,
-            covariance,
-            ..self.clone()
-        }
-    }
-
     #[must_use]
     pub fn position(&self) -> Vec2 {
         Vec2::new(self.state[0], self.state[1])

@@ -146,17 +146,7 @@ pub fn decode_tagged_into(
 /// Splits samples sorted by stamp into runs spanning at most
 /// [`MAX_SPAN_NS`] (any number of samples: tagged chunks).
 pub fn span_runs(samples: &[Sample]) -> impl Iterator<Item = &[Sample]> {
-    let mut rest = samples;
-    std::iter::from_fn(move || {
-        let first = rest.first()?.stamp_unix_ns;
-        let n = rest
-            .iter()
-            .take_while(|s| s.stamp_unix_ns.saturating_sub(first) <= MAX_SPAN_NS)
-            .count();
-        let (run, tail) = rest.split_at(n);
-        rest = tail;
-        Some(run)
-    })
+    runs_of(samples, usize::MAX)
 }
 
 /// Sorts samples by stamp, keeping one per stamp: of several, the last in
@@ -170,12 +160,17 @@ pub fn sort_newest_per_stamp(samples: &mut Vec<Sample>) {
 /// Splits one track's samples, sorted by stamp, into runs that each fit a
 /// chunk ([`MAX_SAMPLES`], [`MAX_SPAN_NS`]).
 pub fn runs(samples: &[Sample]) -> impl Iterator<Item = &[Sample]> {
+    runs_of(samples, MAX_SAMPLES)
+}
+
+/// Runs of at most `max_samples` samples spanning at most [`MAX_SPAN_NS`].
+fn runs_of(samples: &[Sample], max_samples: usize) -> impl Iterator<Item = &[Sample]> {
     let mut rest = samples;
     std::iter::from_fn(move || {
         let first = rest.first()?.stamp_unix_ns;
         let n = rest
             .iter()
-            .take(MAX_SAMPLES)
+            .take(max_samples)
             .take_while(|s| s.stamp_unix_ns.saturating_sub(first) <= MAX_SPAN_NS)
             .count();
         let (run, tail) = rest.split_at(n);

@@ -370,23 +370,21 @@ impl ServerConfig {
                 st.occupancy_period_s
             ));
         }
-        let max_commit_s = crate::store::MAX_COMMIT_INTERVAL_S;
-        if !(st.commit_interval_s.is_finite()
-            && (0.0..=max_commit_s).contains(&st.commit_interval_s))
-        {
-            return bad(format!(
-                "storage.commit_interval_s must be in [0, {max_commit_s}], not {}",
-                st.commit_interval_s
-            ));
-        }
-        let max_compact_s = crate::store::MAX_COMPACT_INTERVAL_S;
-        if !(st.compact_interval_s.is_finite()
-            && (0.0..=max_compact_s).contains(&st.compact_interval_s))
-        {
-            return bad(format!(
-                "storage.compact_interval_s must be in [0, {max_compact_s}], not {}",
-                st.compact_interval_s
-            ));
+        for (name, v, max_s) in [
+            (
+                "commit_interval_s",
+                st.commit_interval_s,
+                crate::store::MAX_COMMIT_INTERVAL_S,
+            ),
+            (
+                "compact_interval_s",
+                st.compact_interval_s,
+                crate::store::MAX_COMPACT_INTERVAL_S,
+            ),
+        ] {
+            if !(v.is_finite() && (0.0..=max_s).contains(&v)) {
+                return bad(format!("storage.{name} must be in [0, {max_s}], not {v}"));
+            }
         }
         if let Some(mb) = st.max_size_mb
             && !(mb.is_finite() && mb >= 0.05)
@@ -552,6 +550,14 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
         assert!(e("[server]\nfusion_hz = 0.0").contains("server.fusion_hz"));
         assert!(e("[server]\ngrpc = 1").contains("unknown field `grpc`"));
         assert!(e("[storage]\nmax_size_mb = 0.0").contains("storage.max_size_mb must be >= 0.05"));
+        assert!(
+            e("[storage]\ncommit_interval_s = -1.0")
+                .contains("storage.commit_interval_s must be in [0, 60], not -1")
+        );
+        assert!(
+            e("[storage]\ncompact_interval_s = 7200.0")
+                .contains("storage.compact_interval_s must be in [0, 3600], not 7200")
+        );
         assert!(e("[[node]]\nid = \"a\"\ntoken = \"short\"").contains("at least 8"));
         assert!(e("[[node]]\nid = \"a\"").contains("give `token` or `token_sha256`"));
         assert!(e("[[node]]\nid = \"a\"\ntoken_sha256 = \"abc\"").contains("64 hex digits"));

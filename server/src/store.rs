@@ -1157,36 +1157,30 @@ async fn insert_chunk_rows(
     Ok(())
 }
 
-/// Recent buckets one compaction step reads at once: it bounds the buffers
-/// a compaction holds to 1/64 of the recent tier (about 1 MB of chunks at
-/// 1920 tracks and 30 s, with their decoded and re-encoded copies about
-/// three times that).
-const COMPACT_BUCKETS_PER_STEP: i64 = 1;
-
 /// Moves every `recent_chunks` row into `track_chunks` in one transaction.
 /// Per track, its recent samples in write order become chunks of up to
 /// [`crate::chunk::MAX_SAMPLES`]; compacted chunks they overlap in time (a
 /// stamp written again, e.g. after the wall clock stepped back) are merged
 /// in as the older writes, so a track's compacted chunks never overlap and a
 /// replaced key never loses a sample. A recent row this build cannot decode
-/// stays where it is. Returns the recent rows moved.
-async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
+/// stays where it is. One bucket at a time: the buffers held are 1/64 of the
+/// recent tier (about 1 MB of chunks at 1920 tracks and 30 s, three times
+/// that with their decoded and re-encoded copies).
+async fn compact(pool: &SqlitePool) -> Result<(), sqlx::Error> {
     let mut tx = pool.begin().await?;
     let (newest,): (Option<i64>,) = sqlx::query_as("SELECT MAX(rowid) FROM recent_chunks")
         .fetch_one(&mut *tx)
         .await?;
     let Some(newest) = newest else {
-        return Ok(0);
+        return Ok(());
     };
-    let mut moved = 0;
     let mut kept: Vec<i64> = Vec::new();
-    for step in (0..RECENT_BUCKETS as i64).step_by(COMPACT_BUCKETS_PER_STEP as usize) {
+    for bucket in 0..RECENT_BUCKETS as i64 {
         let recent: Vec<(i64, Vec<u8>)> = sqlx::query_as(
             "SELECT rowid, data FROM recent_chunks \
-             WHERE bucket BETWEEN ? AND ? AND rowid <= ? ORDER BY rowid",
+             WHERE bucket = ? AND rowid <= ? ORDER BY rowid",
         )
-        .bind(step)
-        .bind(step + COMPACT_BUCKETS_PER_STEP - 1)
+        .bind(bucket)
         .bind(newest)
         .fetch_all(&mut *tx)
         .await?;
@@ -1201,7 +1195,6 @@ async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
                 kept.push(rowid);
                 continue;
             }
-            moved += 1;
             for s in &samples {
                 per_track.entry(s.track_id).or_default().1.push(*s);
             }
@@ -1258,7 +1251,6 @@ async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
             .execute(&mut *tx)
             .await?;
     } else {
-        let (kept_lo, kept_hi) = (kept[0], kept[kept.len() - 1]);
         sqlx::query(
             "DELETE FROM recent_chunks WHERE rowid <= ? \
              AND rowid NOT IN (SELECT value FROM json_each(?))",
@@ -1267,13 +1259,8 @@ async fn compact(pool: &SqlitePool) -> Result<u64, sqlx::Error> {
         .bind(serde_json::to_string(&kept).unwrap_or_default())
         .execute(&mut *tx)
         .await?;
-        tracing::warn!(
-            "{} unreadable recent chunks kept (rowids {kept_lo}..={kept_hi})",
-            kept.len()
-        );
     }
-    tx.commit().await?;
-    Ok(moved)
+    tx.commit().await
 }
 
 /// Revision 1 stored a row per sample in `track_samples`; those rows become
@@ -1532,14 +1519,9 @@ mod tests {
         let pool = SqlitePool::connect_with(options(path).read_only(true))
             .await
             .unwrap();
-        let (n,): (i64,) = sqlx::query_as(
-            "SELECT (SELECT COUNT(*) FROM track_chunks) + (SELECT COUNT(*) FROM recent_chunks)",
-        )
-        .fetch_one(&pool)
-        .await
-        .unwrap();
+        let (recent, compacted) = tier_rows(&pool).await;
         pool.close().await;
-        n
+        recent + compacted
     }
 
     /// Rows of (recent, compacted) chunks.
