@@ -97,7 +97,11 @@ pub struct TrackerConfig {
     pub detection_probability: f64,
     pub false_alarm_ratio: f64,
     /// Confirmed tracks unseen for at most this many frames are still
-    /// reported (coasting through short occlusions).
+    /// reported. 0 (the default) reports only tracks a measurement updated
+    /// this frame, as SORT does: a coasting track keeps its id inside the
+    /// tracker and the center keeps its own global tracks through occlusions,
+    /// while a reported coasting track was mostly a person hidden from this
+    /// node, i.e. a false positive of its view (ARCHITECTURE, "Tracking").
     pub report_max_misses: u32,
 }
 
@@ -110,7 +114,7 @@ impl Default for TrackerConfig {
             tentative_max_misses: 1,
             detection_probability: 0.9,
             false_alarm_ratio: 0.2,
-            report_max_misses: 2,
+            report_max_misses: 0,
         }
     }
 }
@@ -374,7 +378,8 @@ impl Tracker {
         &self.tracks
     }
 
-    /// Confirmed tracks worth reporting now (updated or briefly coasting).
+    /// Confirmed tracks worth reporting now: updated this frame, or coasting
+    /// for at most `report_max_misses` frames.
     pub fn reported(&self) -> impl Iterator<Item = &Track> {
         self.tracks
             .iter()
@@ -678,6 +683,43 @@ mod tests {
             t.step(time, &m);
         }
         assert_eq!(t.reported().map(|tr| tr.id).collect::<Vec<_>>().len(), 1);
+    }
+
+    #[test]
+    fn a_hidden_track_is_not_reported_but_keeps_its_id() {
+        for report_max_misses in [0, 2] {
+            let mut t = Tracker::new(TrackerConfig {
+                report_max_misses,
+                ..TrackerConfig::default()
+            });
+            let mut reported = Vec::new();
+            for k in 0..20 {
+                let time = f64::from(k) * 0.1;
+                // hidden for frames 10..13
+                let m = if (10..13).contains(&k) {
+                    vec![]
+                } else {
+                    vec![person_at(time, 0.0)]
+                };
+                t.step(time, &m);
+                reported.push(t.reported().map(|tr| tr.id).collect::<Vec<_>>());
+            }
+            let id = reported[9][0];
+            // coasting for misses 1, 2, 3 in frames 10, 11, 12
+            for (k, ids) in reported.iter().enumerate().skip(10).take(3) {
+                let misses = (k - 9) as u32;
+                let expected = if misses <= report_max_misses {
+                    vec![id]
+                } else {
+                    vec![]
+                };
+                assert_eq!(
+                    *ids, expected,
+                    "frame {k}, report_max_misses {report_max_misses}"
+                );
+            }
+            assert_eq!(reported[13], vec![id], "seen again: the same id");
+        }
     }
 
     #[test]

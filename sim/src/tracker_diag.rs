@@ -7,6 +7,8 @@
 //! - `DIAG_SEEDS=1,2,3,4` (the default): the seeds;
 //! - `DIAG_VARIANTS=name=accel:yaw_accel:position_sd:gate_chi2,...`: person
 //!   models to compare with the default;
+//! - `DIAG_REPORT=0,1,2`: the default with these `report_max_misses` (the
+//!   output rule: how long a coasting track is still reported);
 //! - `DIAG_EVENTS=1`: each change of the track nearest a truth, with the
 //!   last variant;
 //! - `DIAG_DUMP=scenario,node,seed,a-b`: truth, measurements and tracks at
@@ -131,6 +133,15 @@ mod tests {
                 c.person.position_sd_m = x[2];
                 c.person.gate_chi2 = x[3];
                 variants.push((name.into(), c));
+            }
+        }
+        if let Ok(v) = std::env::var("DIAG_REPORT") {
+            for m in v.split(',') {
+                let c = TrackerConfig {
+                    report_max_misses: m.parse().unwrap(),
+                    ..TrackerConfig::default()
+                };
+                variants.push((format!("report{m}"), c));
             }
         }
         for (label, config) in &variants {
