@@ -704,4 +704,89 @@ mod diagnose_delayed_fp {
             println!("{compensation:?}: {tally:#?}\nframes {frames:?}");
         }
     }
+
+    /// The truths one method matches and the other misses at 150 ± 8 ms (the
+    /// recall difference of Table III), frame by frame, with the nearest
+    /// fused object of each method. `DIAG_SCENARIO`, `DIAG_SEED`.
+    /// `cargo test -p corridor-sim --release delayed_misses -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn delayed_misses() {
+        let site = Site::hospital_hall();
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
+        let seed = crate::eval::diag_seed();
+        let run = run_local(&site, &name, 300, seed).unwrap();
+        let mut rng = Rng::derive(seed, &[11, 0, 0]);
+        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
+        // per method and frame, per truth: id, matched, nearest object's
+        // distance and its number of sources
+        type Seen = (u64, bool, f64, usize);
+        let mut seen: Vec<Vec<Vec<Seen>>> = Vec::new();
+        for compensation in [Compensation::Baseline, Compensation::DelayAware] {
+            let config = FusionConfig {
+                compensation,
+                ..FusionConfig::default()
+            };
+            let mut per_frame = vec![Vec::new(); run.truth.len()];
+            replay(&run, &arrivals, config, |k, _, fuser, _| {
+                let Some(truth) = run.truth[k].as_deref() else {
+                    return;
+                };
+                let world = fuser.world();
+                let costs = corridor_perception::assignment::CostMatrix::from_fn(
+                    truth.len(),
+                    world.len(),
+                    |i, j| {
+                        let d = (truth[i].x_m - world[j].state[0])
+                            .hypot(truth[i].y_m - world[j].state[1]);
+                        if d <= 0.5 { d } else { f64::INFINITY }
+                    },
+                );
+                let mut matched = vec![false; truth.len()];
+                for p in corridor_perception::assignment::solve(&costs) {
+                    matched[p.row] = true;
+                }
+                for (i, g) in truth.iter().enumerate() {
+                    let (near, sources) = world
+                        .iter()
+                        .map(|o| {
+                            (
+                                (g.x_m - o.state[0]).hypot(g.y_m - o.state[1]),
+                                o.sources.len(),
+                            )
+                        })
+                        .min_by(|a, b| a.0.total_cmp(&b.0))
+                        .unwrap_or((f64::INFINITY, 0));
+                    per_frame[k].push((g.id, matched[i], near, sources));
+                }
+            });
+            seen.push(per_frame);
+        }
+        let (mut only_baseline, mut only_aware) = (0, 0);
+        for (k, (base, aware)) in seen[0].iter().zip(&seen[1]).enumerate() {
+            for (b, a) in base.iter().zip(aware) {
+                if b.1 != a.1 {
+                    if b.1 {
+                        only_baseline += 1;
+                    } else {
+                        only_aware += 1;
+                    }
+                    println!(
+                        "frame {k} truth {}: baseline {} (nearest {:.2} m, {} source(s)), \
+                         delay-aware {} (nearest {:.2} m, {} source(s))",
+                        b.0,
+                        if b.1 { "matched" } else { "missed" },
+                        b.2,
+                        b.3,
+                        if a.1 { "matched" } else { "missed" },
+                        a.2,
+                        a.3
+                    );
+                }
+            }
+        }
+        println!(
+            "matched by the baseline only: {only_baseline}, by delay-aware only: {only_aware}"
+        );
+    }
 }
