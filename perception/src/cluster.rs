@@ -196,9 +196,10 @@ impl Default for ScanPatternParams {
 #[derive(Debug, Clone)]
 struct Segment {
     rank: usize,
-    /// The run's returns are `run_points[first..first + len]`.
-    first: usize,
+    /// Number of returns.
     len: usize,
+    /// Lowest input index among them.
+    first_point: u32,
     mean: Vec3,
     /// First and last return (azimuth order).
     ends: [Vec3; 2],
@@ -211,6 +212,19 @@ struct Segment {
 }
 
 impl Segment {
+    /// A segment not yet written (it joins nothing).
+    const PLACEHOLDER: Self = Self {
+        rank: 0,
+        len: 0,
+        first_point: u32::MAX,
+        mean: Vec3::new(0.0, 0.0, 0.0),
+        ends: [Vec3::new(0.0, 0.0, 0.0); 2],
+        extent_m: f64::INFINITY,
+        range_m: 0.0,
+        phi_start_rad: 0.0,
+        phi_width_rad: 0.0,
+    };
+
     /// The representative points: first, mean and last return.
     fn representatives(&self) -> [Vec3; 3] {
         [self.ends[0], self.mean, self.ends[1]]
@@ -475,7 +489,6 @@ fn scan_pattern_with(
     if n == 0 || rings == 0 {
         return labels;
     }
-    let dphi = geometry.horizontal_resolution_rad;
     // elevation rank of each ring
     let mut order: Vec<usize> = (0..rings).collect();
     order.sort_by(|&a, &b| {
@@ -486,93 +499,56 @@ fn scan_pattern_with(
         rank[ring] = r;
     }
 
-    // Step 1: segments per ring. Returns grouped by ring (counting sort),
-    // each ring in azimuth order.
-    let mut ring_start = vec![0_usize; rings + 1];
-    for p in points {
-        if let Some(c) = ring_start.get_mut(p.ring as usize + 1) {
-            *c += 1;
-        }
-    }
-    for r in 0..rings {
-        ring_start[r + 1] += ring_start[r];
-    }
-    let mut by_ring = vec![0_u32; ring_start[rings]];
-    let mut fill = ring_start.clone();
-    for (i, p) in points.iter().enumerate() {
-        if let Some(at) = fill.get_mut(p.ring as usize) {
-            by_ring[*at] = i as u32;
-            *at += 1;
-        }
-    }
-    let joins = |a: u32, b: u32| {
-        let (pa, pb) = (&points[a as usize], &points[b as usize]);
-        let s = pa.range_m.min(pb.range_m);
-        let eps = (params.n_min * dphi * s).max(params.min_segment_gap_m);
-        let d = pa.position - pb.position;
-        d.dot(d) < eps * eps
+    // Step 1: segments per ring, all rings in one pass over the returns in
+    // the order they come (a rotating sensor fires a column at a time, so
+    // each ring is in azimuth order and the pass is sequential); a scan whose
+    // rings are not in azimuth order is grouped and sorted first.
+    let segmenter = Segmenter {
+        points,
+        geometry,
+        params,
+        rank: &rank,
     };
-    let azimuth = |i: u32| points[i as usize].azimuth_rad;
-    let mut segments: Vec<Segment> = Vec::new();
-    let mut seg_elevation: Vec<f64> = Vec::new();
-    // the runs' returns, run after run
-    let mut run_points: Vec<u32> = Vec::with_capacity(by_ring.len());
-    for ring in 0..rings {
-        let idx = &mut by_ring[ring_start[ring]..ring_start[ring + 1]];
-        if idx.is_empty() {
-            continue;
-        }
-        if !idx.is_sorted_by(|&a, &b| azimuth(a) <= azimuth(b)) {
-            idx.sort_by(|&a, &b| azimuth(a).total_cmp(&azimuth(b)));
-        }
-        let len = idx.len();
-        // The ring closes at 2π: where the last return joins the first, the
-        // first run continues the last one, so start after the first break.
-        let first_break = (1..len).find(|&k| !joins(idx[k - 1], idx[k]));
-        let start = match first_break {
-            Some(k) if joins(idx[len - 1], idx[0]) => k,
-            _ => 0,
-        };
-        idx.rotate_left(start);
-        let mut k = 0;
-        while k < len {
-            let first = run_points.len();
-            run_points.push(idx[k]);
-            k += 1;
-            while k < len && joins(idx[k - 1], idx[k]) {
-                run_points.push(idx[k]);
-                k += 1;
+    let Segmentation {
+        segments,
+        elevations: seg_elevation,
+        point_segment,
+        aliases,
+    } = match segmenter.run(Visit::InputOrder) {
+        Some(s) => s,
+        None => {
+            // counting sort by ring, then each ring by azimuth (stable:
+            // returns of one azimuth keep their order)
+            let mut ring_start = vec![0_usize; rings + 1];
+            for p in points {
+                if let Some(c) = ring_start.get_mut(usize::from(p.ring) + 1) {
+                    *c += 1;
+                }
             }
-            let run = &run_points[first..];
-            let count = run.len() as f64;
-            let mut mean = Vec3::default();
-            let mut range = 0.0;
-            for &i in run {
-                mean = mean + points[i as usize].position;
-                range += points[i as usize].range_m;
+            for r in 0..rings {
+                ring_start[r + 1] += ring_start[r];
             }
-            let (head, tail) = (run[0], run[run.len() - 1]);
-            let width = (azimuth(tail) - azimuth(head)).rem_euclid(std::f64::consts::TAU);
-            let mean = mean * (1.0 / count);
-            let ends = [
-                points[head as usize].position,
-                points[tail as usize].position,
-            ];
-            let extent_m = (ends[0] - mean).norm().max((ends[1] - mean).norm());
-            segments.push(Segment {
-                rank: rank[ring],
-                first,
-                len: run.len(),
-                mean,
-                ends,
-                extent_m,
-                range_m: range / count,
-                phi_start_rad: (azimuth(head) - dphi / 2.0).rem_euclid(std::f64::consts::TAU),
-                phi_width_rad: width + dphi,
-            });
-            seg_elevation.push(geometry.ring_elevations_rad[ring]);
+            let mut by_ring = vec![0_u32; ring_start[rings]];
+            let mut fill = ring_start.clone();
+            for (i, p) in points.iter().enumerate() {
+                if let Some(at) = fill.get_mut(usize::from(p.ring)) {
+                    by_ring[*at] = i as u32;
+                    *at += 1;
+                }
+            }
+            for w in ring_start.windows(2) {
+                by_ring[w[0]..w[1]].sort_by(|&a, &b| {
+                    points[a as usize]
+                        .azimuth_rad
+                        .total_cmp(&points[b as usize].azimuth_rad)
+                });
+            }
+            match segmenter.run(Visit::Sorted(&by_ring)) {
+                Some(s) => s,
+                None => return labels, // not reached: unchecked
+            }
         }
-    }
+    };
 
     // Step 2: join segments across rings. Candidates of segment a: the
     // segments of the next `max_ring_gap` ranks (in elevation order) in the
@@ -585,6 +561,10 @@ fn scan_pattern_with(
     let bounds: Vec<Bounds> = segments.iter().map(representative_bounds).collect();
     let ranks = segments.iter().map(|s| s.rank + 1).max().unwrap_or(0);
     let mut parent: Vec<usize> = (0..segments.len()).collect();
+    // a ring's first run continued by its last one is that segment
+    for &(first, last) in &aliases {
+        parent[first] = last;
+    }
     match search {
         PairSearch::Grid => {
             let grid = SegmentGrid::new(&segments, &bounds, &joinable, ranks, d_max / 2.0);
@@ -652,33 +632,271 @@ fn scan_pattern_with(
     }
 
     // Labels, numbered by first point index; small clusters are noise.
-    let roots: Vec<usize> = (0..segments.len())
-        .map(|s| union_find_root(&mut parent, s))
-        .collect();
     let mut size = vec![0_usize; segments.len()];
-    for (seg, &r) in segments.iter().zip(&roots) {
+    let mut first = vec![u32::MAX; segments.len()];
+    let mut roots = Vec::with_capacity(segments.len());
+    for (s, seg) in segments.iter().enumerate() {
+        let r = union_find_root(&mut parent, s);
         size[r] += seg.len;
+        first[r] = first[r].min(seg.first_point);
+        roots.push(r);
     }
-    let mut root_of_point = vec![usize::MAX; n];
-    for (seg, &r) in segments.iter().zip(&roots) {
-        if size[r] >= params.min_cluster_points {
-            for &i in &run_points[seg.first..seg.first + seg.len] {
-                root_of_point[i as usize] = r;
-            }
-        }
-    }
+    let mut clusters: Vec<(u32, usize)> = (0..segments.len())
+        .filter(|&r| roots[r] == r && size[r] >= params.min_cluster_points)
+        .map(|r| (first[r], r))
+        .collect();
+    clusters.sort_unstable();
     let mut number = vec![NOISE; segments.len()];
-    let mut clusters = 0;
-    for (i, &r) in root_of_point.iter().enumerate() {
-        if r != usize::MAX {
-            if number[r] == NOISE {
-                number[r] = clusters;
-                clusters += 1;
-            }
-            labels[i] = number[r];
+    for (k, &(_, r)) in clusters.iter().enumerate() {
+        number[r] = k as i32;
+    }
+    let segment_label: Vec<i32> = roots.iter().map(|&r| number[r]).collect();
+    for (label, &s) in labels.iter_mut().zip(&point_segment) {
+        // `u32::MAX`: a return of no ring
+        if let Some(&l) = segment_label.get(s as usize) {
+            *label = l;
         }
     }
     labels
+}
+
+/// `x` in [0, 2π) for x in [−2π, 4π): `rem_euclid(2π)` without its division.
+fn wrap_turn(x: f64) -> f64 {
+    use std::f64::consts::TAU;
+    if (0.0..TAU).contains(&x) {
+        x
+    } else if (-TAU..0.0).contains(&x) {
+        x + TAU
+    } else if (TAU..2.0 * TAU).contains(&x) {
+        x - TAU
+    } else {
+        x.rem_euclid(TAU)
+    }
+}
+
+/// Segments of a scan, from [`Segmenter::run`].
+struct Segmentation {
+    segments: Vec<Segment>,
+    /// Elevation of each segment's ring.
+    elevations: Vec<f64>,
+    /// Each return's segment (`u32::MAX`: a return of no ring).
+    point_segment: Vec<u32>,
+    /// (first, last) runs of a ring that are one segment across 2π: the
+    /// first holds the returns before the ring's first break, the last all
+    /// of the segment's features (the first joins nothing).
+    aliases: Vec<(usize, usize)>,
+}
+
+/// The run of a ring being built.
+#[derive(Debug, Clone, Copy)]
+struct OpenRun {
+    segment: u32,
+    /// Lowest input index of its returns.
+    first_point: u32,
+    sum: Vec3,
+    range_sum: f64,
+    count: usize,
+    head: Vec3,
+    head_azimuth_rad: f64,
+    last: Vec3,
+    last_range_m: f64,
+    last_azimuth_rad: f64,
+}
+
+/// Where a ring's segmentation stands.
+#[derive(Debug, Clone, Copy, Default)]
+struct RingState {
+    open: Option<OpenRun>,
+    /// The ring's first run, once a break closed it.
+    first: Option<OpenRun>,
+    /// The ring's first return (position, range) and its azimuth.
+    first_return: Option<(Vec3, f64)>,
+    start_azimuth_rad: f64,
+    /// Where the azimuth fell, if it did (the scan began mid-turn): the
+    /// returns before and after (position, azimuth).
+    fall: Option<[(Vec3, f64); 2]>,
+}
+
+/// How [`Segmenter::run`] visits the returns.
+#[derive(Debug, Clone, Copy)]
+enum Visit<'a> {
+    /// In input order, checked to be each ring's azimuth order.
+    InputOrder,
+    /// Grouped by ring, each in azimuth order (not checked).
+    Sorted(&'a [u32]),
+}
+
+/// Step 1 of [`scan_pattern`]: consecutive returns of a ring closer than
+/// ε(s) form a segment.
+struct Segmenter<'a> {
+    points: &'a [ScanPoint],
+    geometry: &'a LidarGeometry,
+    params: &'a ScanPatternParams,
+    /// Elevation rank of each ring.
+    rank: &'a [usize],
+}
+
+impl Segmenter<'_> {
+    /// Whether two consecutive returns of a ring (position, range) are in one
+    /// segment: closer than ε(s) = N_min·Δφ·s, s the nearer range.
+    fn joins(&self, a: (Vec3, f64), b: (Vec3, f64)) -> bool {
+        let s = a.1.min(b.1);
+        let eps = (self.params.n_min * self.geometry.horizontal_resolution_rad * s)
+            .max(self.params.min_segment_gap_m);
+        let d = a.0 - b.0;
+        d.dot(d) < eps * eps
+    }
+
+    /// Segments the returns visited in `visit`; in input order `None` where
+    /// a ring's returns are not in azimuth order from some azimuth on round
+    /// the circle (a rotating sensor's scan may begin anywhere).
+    fn run(&self, visit: Visit<'_>) -> Option<Segmentation> {
+        match visit {
+            Visit::InputOrder => self.run_in(0..self.points.len() as u32, true),
+            Visit::Sorted(by_ring) => self.run_in(by_ring.iter().copied(), false),
+        }
+    }
+
+    fn run_in(&self, order: impl Iterator<Item = u32>, check: bool) -> Option<Segmentation> {
+        let rings = self.geometry.rings();
+        let mut out = Segmentation {
+            segments: Vec::new(),
+            elevations: Vec::new(),
+            point_segment: vec![u32::MAX; self.points.len()],
+            aliases: Vec::new(),
+        };
+        let mut state = vec![RingState::default(); rings];
+        for i in order {
+            let p = &self.points[i as usize];
+            let ring = usize::from(p.ring);
+            let Some(st) = state.get_mut(ring) else {
+                continue;
+            };
+            let here = (p.position, p.range_m);
+            if check
+                && let Some(run) = &st.open
+                && (p.azimuth_rad < run.last_azimuth_rad
+                    || (st.fall.is_some() && p.azimuth_rad >= st.start_azimuth_rad))
+            {
+                // the azimuth may fall once (past 2π), and the ring must then
+                // stay short of where it began
+                if st.fall.is_some() {
+                    return None;
+                }
+                st.fall = Some([
+                    (run.last, run.last_azimuth_rad),
+                    (p.position, p.azimuth_rad),
+                ]);
+                if p.azimuth_rad >= st.start_azimuth_rad {
+                    return None;
+                }
+            }
+            let open = match st.open.as_mut() {
+                Some(run) if self.joins((run.last, run.last_range_m), here) => {
+                    if !check {
+                        // visited in azimuth order: not the lowest first
+                        run.first_point = run.first_point.min(i);
+                    }
+                    run.sum = run.sum + p.position;
+                    run.range_sum += p.range_m;
+                    run.count += 1;
+                    run.last = p.position;
+                    run.last_range_m = p.range_m;
+                    run.last_azimuth_rad = p.azimuth_rad;
+                    run.segment
+                }
+                _ => {
+                    if let Some(run) = st.open {
+                        self.close(&mut out, ring, run, run);
+                        st.first.get_or_insert(run);
+                    }
+                    if st.first_return.is_none() {
+                        st.first_return = Some(here);
+                        st.start_azimuth_rad = p.azimuth_rad;
+                    }
+                    let segment = out.segments.len() as u32;
+                    out.segments.push(Segment::PLACEHOLDER);
+                    out.elevations.push(self.geometry.ring_elevations_rad[ring]);
+                    st.open = Some(OpenRun {
+                        segment,
+                        first_point: i,
+                        sum: p.position,
+                        range_sum: p.range_m,
+                        count: 1,
+                        head: p.position,
+                        head_azimuth_rad: p.azimuth_rad,
+                        last: p.position,
+                        last_range_m: p.range_m,
+                        last_azimuth_rad: p.azimuth_rad,
+                    });
+                    segment
+                }
+            };
+            out.point_segment[i as usize] = open;
+        }
+        for (ring, st) in state.iter().enumerate() {
+            let Some(last) = st.open else {
+                continue;
+            };
+            // The ring closes at 2π: where its last return joins its first,
+            // the last run continues into the first one.
+            match (st.first, st.first_return) {
+                (Some(first), Some(start)) if self.joins((last.last, last.last_range_m), start) => {
+                    let merged = OpenRun {
+                        first_point: last.first_point.min(first.first_point),
+                        sum: last.sum + first.sum,
+                        range_sum: last.range_sum + first.range_sum,
+                        count: last.count + first.count,
+                        ..last
+                    };
+                    self.close(&mut out, ring, merged, first);
+                    let dead = &mut out.segments[first.segment as usize];
+                    dead.len = 0;
+                    dead.extent_m = f64::INFINITY;
+                    out.aliases
+                        .push((first.segment as usize, last.segment as usize));
+                }
+                (None, _) if st.fall.is_some() => {
+                    // one run round the whole ring: it starts where azimuth
+                    // order starts, after the fall, as if sorted
+                    let [before, after] = st.fall.unwrap_or_default();
+                    let whole = OpenRun {
+                        head: after.0,
+                        head_azimuth_rad: after.1,
+                        ..last
+                    };
+                    let tail = OpenRun {
+                        last: before.0,
+                        last_azimuth_rad: before.1,
+                        ..last
+                    };
+                    self.close(&mut out, ring, whole, tail);
+                }
+                _ => self.close(&mut out, ring, last, last),
+            }
+        }
+        Some(out)
+    }
+
+    /// Writes the segment of `run`, whose last return is `tail`'s.
+    fn close(&self, out: &mut Segmentation, ring: usize, run: OpenRun, tail: OpenRun) {
+        let dphi = self.geometry.horizontal_resolution_rad;
+        let count = run.count as f64;
+        let mean = run.sum * (1.0 / count);
+        let ends = [run.head, tail.last];
+        let width = wrap_turn(tail.last_azimuth_rad - run.head_azimuth_rad);
+        out.segments[run.segment as usize] = Segment {
+            rank: self.rank[ring],
+            len: run.count,
+            first_point: run.first_point,
+            mean,
+            ends,
+            extent_m: (ends[0] - mean).norm().max((ends[1] - mean).norm()),
+            range_m: run.range_sum / count,
+            phi_start_rad: wrap_turn(run.head_azimuth_rad - dphi / 2.0),
+            phi_width_rad: width + dphi,
+        };
+    }
 }
 
 /// Which clustering to run, by configuration.
@@ -916,6 +1134,118 @@ mod tests {
             assert!(cluster_count(&all) >= 6, "{}", cluster_count(&all));
             assert_eq!(grid, all, "{}", g.model);
         }
+    }
+
+    /// The live segments of `points` in input order, in a canonical order.
+    fn segments_of(points: &[ScanPoint], g: &LidarGeometry) -> Vec<Segment> {
+        let mut order: Vec<usize> = (0..g.rings()).collect();
+        order.sort_by(|&a, &b| g.ring_elevations_rad[a].total_cmp(&g.ring_elevations_rad[b]));
+        let mut rank = vec![0; g.rings()];
+        for (r, &ring) in order.iter().enumerate() {
+            rank[ring] = r;
+        }
+        let params = ScanPatternParams::default();
+        let segmenter = Segmenter {
+            points,
+            geometry: g,
+            params: &params,
+            rank: &rank,
+        };
+        let mut out: Vec<Segment> = segmenter
+            .run(Visit::InputOrder)
+            .expect("each ring in azimuth order round the circle")
+            .segments
+            .into_iter()
+            .filter(|s| s.len > 0)
+            .collect();
+        out.sort_by(|a, b| {
+            (a.rank, a.phi_start_rad)
+                .partial_cmp(&(b.rank, b.phi_start_rad))
+                .unwrap()
+        });
+        out
+    }
+
+    #[test]
+    fn segments_do_not_depend_on_where_the_scan_begins() {
+        let mut g = LidarGeometry::helios32();
+        g.horizontal_resolution_rad *= 3.0;
+        let mut points = room_scan(&g);
+        // one more ring, round the sensor in one run: a circle on the floor
+        let ring = g.rings() as u16 - 1;
+        points.retain(|p| p.ring != ring);
+        for c in 0..g.columns() {
+            let az = c as f64 * g.horizontal_resolution_rad;
+            let p = Vec3::new(0.3 * az.cos(), 0.3 * az.sin(), -0.5);
+            points.push(ScanPoint::from_lidar_frame(p, ring));
+        }
+        let n = points.len();
+        let sorted = segments_of(&points, &g);
+        let whole = sorted.iter().filter(|s| s.phi_width_rad > 6.0).count();
+        assert_eq!(whole, 1, "the floor ring is one segment");
+        for k in [1, n / 3, n / 2 + 7, n - 100, n - 1] {
+            // the scan begins k returns later (mid-turn), as a sensor may
+            let mut begun = points.clone();
+            begun.rotate_left(k);
+            let rotated = segments_of(&begun, &g);
+            assert_eq!(rotated.len(), sorted.len(), "begun at return {k}");
+            for (a, b) in rotated.iter().zip(&sorted) {
+                assert_eq!((a.rank, a.len), (b.rank, b.len));
+                assert_eq!(a.ends, b.ends);
+                assert!((a.phi_start_rad - b.phi_start_rad).abs() < 1e-12);
+                assert!((a.phi_width_rad - b.phi_width_rad).abs() < 1e-12);
+                // the sums run in another order
+                assert!((a.mean - b.mean).norm() < 1e-12);
+                assert!((a.range_m - b.range_m).abs() < 1e-12);
+            }
+            let labels = scan_pattern(&begun, &g, &ScanPatternParams::default());
+            assert!(numbered_in_order(&labels), "begun at return {k}");
+        }
+    }
+
+    /// Whether clusters are numbered 0, 1, … by their first return.
+    fn numbered_in_order(labels: &[i32]) -> bool {
+        let mut next = 0;
+        for &l in labels {
+            if l == next {
+                next += 1;
+            } else if l > next {
+                return false;
+            }
+        }
+        next > 0
+    }
+
+    #[test]
+    fn a_shuffled_scan_gives_the_same_clusters() {
+        let mut g = LidarGeometry::vlp16();
+        g.horizontal_resolution_rad *= 3.0;
+        let points = room_scan(&g);
+        let labels = scan_pattern(&points, &g, &ScanPatternParams::default());
+        // a fixed permutation (LCG-driven Fisher–Yates)
+        let mut perm: Vec<usize> = (0..points.len()).collect();
+        let mut seed = 7_u64;
+        for i in (1..perm.len()).rev() {
+            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+            perm.swap(i, (seed >> 33) as usize % (i + 1));
+        }
+        let shuffled: Vec<ScanPoint> = perm.iter().map(|&i| points[i]).collect();
+        let got = scan_pattern(&shuffled, &g, &ScanPatternParams::default());
+        // the same partition: one label of the original per label here
+        let mut map = std::collections::HashMap::new();
+        for (j, &i) in perm.iter().enumerate() {
+            assert_eq!(got[j] == NOISE, labels[i] == NOISE, "return {i}");
+            if got[j] != NOISE {
+                assert_eq!(
+                    *map.entry(got[j]).or_insert(labels[i]),
+                    labels[i],
+                    "return {i}"
+                );
+            }
+        }
+        assert_eq!(map.len(), cluster_count(&labels));
+        assert!(map.len() >= 6);
+        assert!(numbered_in_order(&labels) && numbered_in_order(&got));
     }
 
     #[test]
