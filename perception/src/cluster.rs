@@ -299,6 +299,9 @@ fn arc_overlap(a_start: f64, a_width: f64, b_start: f64, b_width: f64) -> f64 {
 /// one scan; past it the cells grow (the search stays exact, only slower).
 const MAX_GRID_LISTS: usize = 1 << 18;
 
+/// Inclusive ranges of grid cells, (x, y).
+type Cells = ((usize, usize), (usize, usize));
+
 /// Segments binned by (BEV cell, elevation rank) in singly linked lists: a
 /// segment's join candidates are the few lists that its neighbourhood and the
 /// next `max_ring_gap` ranks touch. Each segment is in every cell its
@@ -370,7 +373,7 @@ impl SegmentGrid {
     }
 
     /// Cell ranges (x, y) that the box grown by `margin_m` touches.
-    fn cells(&self, b: &Bounds, margin_m: f64) -> ((usize, usize), (usize, usize)) {
+    fn cells(&self, b: &Bounds, margin_m: f64) -> Cells {
         let index = |v: f64, o: f64, n: usize| {
             // `as` saturates: NaN and negatives give 0
             (((v - o) * self.per_cell) as usize).min(n - 1)
@@ -387,10 +390,10 @@ impl SegmentGrid {
         )
     }
 
-    /// Every segment of `rank` in the cells the box grown by `margin_m`
-    /// touches (a segment in several cells comes once per cell).
-    fn for_each(&self, b: &Bounds, margin_m: f64, rank: usize, mut f: impl FnMut(usize)) {
-        let ((x_lo, x_hi), (y_lo, y_hi)) = self.cells(b, margin_m);
+    /// Every segment of `rank` in `cells` (from [`Self::cells`]; a segment in
+    /// several cells comes once per cell).
+    fn for_each(&self, cells: Cells, rank: usize, mut f: impl FnMut(usize)) {
+        let ((x_lo, x_hi), (y_lo, y_hi)) = cells;
         for y in y_lo..=y_hi {
             for x in x_lo..=x_hi {
                 let mut e = self.head[(y * self.nx + x) * self.ranks + rank];
@@ -574,17 +577,31 @@ fn scan_pattern_with(
             for (ring, &r) in rank.iter().enumerate() {
                 rank_elevation[r] = geometry.ring_elevations_rad[ring];
             }
+            // mean ring spacing from each rank to the next `max_ring_gap`
+            let gap = params.max_ring_gap;
+            let mut spacing = vec![0.0; ranks * (gap + 1)];
+            for r in 0..ranks {
+                for k in 1..=gap.min(ranks - 1 - r) {
+                    spacing[r * (gap + 1) + k] =
+                        (rank_elevation[r + k] - rank_elevation[r]).abs() / k as f64;
+                }
+            }
             for &a in &joinable {
                 let sa = &segments[a];
-                for r in sa.rank + 1..=(sa.rank + params.max_ring_gap).min(ranks.saturating_sub(1))
-                {
-                    // d_norm < eps_custom needs d < eps_custom·min(s_a, s_b)·Δθ ≤
-                    // eps_custom·s_a·Δθ: near the sensor that is millimetres, not
-                    // `max_mean_distance_m` (the slack covers rounding)
-                    let dtheta =
-                        (rank_elevation[r] - rank_elevation[sa.rank]).abs() / (r - sa.rank) as f64;
-                    let reach = d_max.min(params.eps_custom * sa.range_m * dtheta * (1.0 + 1e-9));
-                    grid.for_each(&bounds[a], reach, r, |b| {
+                let last = (sa.rank + gap).min(ranks.saturating_sub(1));
+                // d_norm < eps_custom needs d < eps_custom·min(s_a, s_b)·Δθ ≤
+                // eps_custom·s_a·Δθ: near the sensor that is millimetres, not
+                // `max_mean_distance_m` (the slack covers rounding)
+                let reach_to = |r: usize| {
+                    let dtheta = spacing[sa.rank * (gap + 1) + r - sa.rank];
+                    d_max.min(params.eps_custom * sa.range_m * dtheta * (1.0 + 1e-9))
+                };
+                // one cell range for all ranks, at the largest reach
+                let widest = (sa.rank + 1..=last).map(reach_to).fold(0.0, f64::max);
+                let cells = grid.cells(&bounds[a], widest);
+                for r in sa.rank + 1..=last {
+                    let reach = reach_to(r);
+                    grid.for_each(cells, r, |b| {
                         if met_by[b] == a
                             || bounds_gap_squared(&bounds[a], &bounds[b]) > reach * reach
                         {
