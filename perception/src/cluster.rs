@@ -501,6 +501,10 @@ fn scan_pattern_with(
     for (r, &ring) in order.iter().enumerate() {
         rank[ring] = r;
     }
+    let rank_elevation: Vec<f64> = order
+        .iter()
+        .map(|&ring| geometry.ring_elevations_rad[ring])
+        .collect();
 
     // Step 1: segments per ring, all rings in one pass over the returns in
     // the order they come (a rotating sensor fires a column at a time, so
@@ -514,7 +518,6 @@ fn scan_pattern_with(
     };
     let Segmentation {
         segments,
-        elevations: seg_elevation,
         point_segment,
         aliases,
     } = match segmenter.run(Visit::InputOrder) {
@@ -573,10 +576,6 @@ fn scan_pattern_with(
             let grid = SegmentGrid::new(&segments, &bounds, &joinable, ranks, d_max / 2.0);
             // the last segment that met each segment: one visit per pair
             let mut met_by = vec![usize::MAX; segments.len()];
-            let mut rank_elevation = vec![0.0; rings];
-            for (ring, &r) in rank.iter().enumerate() {
-                rank_elevation[r] = geometry.ring_elevations_rad[ring];
-            }
             // mean ring spacing from each rank to the next `max_ring_gap`
             let gap = params.max_ring_gap;
             let mut spacing = vec![0.0; ranks * (gap + 1)];
@@ -618,8 +617,8 @@ fn scan_pattern_with(
                         if segments_join(
                             sa,
                             &segments[b],
-                            seg_elevation[a],
-                            seg_elevation[b],
+                            rank_elevation[sa.rank],
+                            rank_elevation[segments[b].rank],
                             params,
                         ) {
                             parent[ra.max(rb)] = ra.min(rb);
@@ -635,7 +634,13 @@ fn scan_pattern_with(
                     let (sa, sb) = (&segments[a], &segments[b]);
                     if sb.rank > sa.rank
                         && sb.rank <= sa.rank + params.max_ring_gap
-                        && segments_join(sa, sb, seg_elevation[a], seg_elevation[b], params)
+                        && segments_join(
+                            sa,
+                            sb,
+                            rank_elevation[sa.rank],
+                            rank_elevation[sb.rank],
+                            params,
+                        )
                     {
                         let (ra, rb) = (
                             union_find_root(&mut parent, a),
@@ -694,8 +699,6 @@ fn wrap_turn(x: f64) -> f64 {
 /// Segments of a scan, from [`Segmenter::run`].
 struct Segmentation {
     segments: Vec<Segment>,
-    /// Elevation of each segment's ring.
-    elevations: Vec<f64>,
     /// Each return's segment (`u32::MAX`: a return of no ring).
     point_segment: Vec<u32>,
     /// (first, last) runs of a ring that are one segment across 2π: the
@@ -778,7 +781,6 @@ impl Segmenter<'_> {
         let rings = self.geometry.rings();
         let mut out = Segmentation {
             segments: Vec::new(),
-            elevations: Vec::new(),
             point_segment: vec![u32::MAX; self.points.len()],
             aliases: Vec::new(),
         };
@@ -833,7 +835,6 @@ impl Segmenter<'_> {
                     }
                     let segment = out.segments.len() as u32;
                     out.segments.push(Segment::PLACEHOLDER);
-                    out.elevations.push(self.geometry.ring_elevations_rad[ring]);
                     st.open = Some(OpenRun {
                         segment,
                         first_point: i,

@@ -630,6 +630,36 @@ mod diagnose_ids {
 mod diagnose_delayed_fp {
     use super::*;
 
+    /// The diagnostics' run (`DIAG_SCENARIO`, `DIAG_SEED`, 300 frames) and
+    /// its arrivals at 150 ± 8 ms.
+    fn diag_run() -> (LocalRun, Vec<(i64, usize, usize)>) {
+        let site = Site::hospital_hall();
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
+        let seed = crate::eval::diag_seed();
+        let run = run_local(&site, &name, 300, seed).unwrap();
+        let mut rng = Rng::derive(seed, &[11, 0, 0]);
+        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
+        (run, arrivals)
+    }
+
+    /// The metric's matching of truths (rows) and fused objects (columns):
+    /// Hungarian within the scoring gate.
+    fn scored_pairs(
+        truth: &[Labeled],
+        world: &[corridor_perception::fusion::WorldObject],
+    ) -> Vec<corridor_perception::assignment::Pair> {
+        let gate_m = corridor_perception::metrics::DEFAULT_GATE_M;
+        let costs = corridor_perception::assignment::CostMatrix::from_fn(
+            truth.len(),
+            world.len(),
+            |i, j| {
+                let d = (truth[i].x_m - world[j].state[0]).hypot(truth[i].y_m - world[j].state[1]);
+                if d <= gate_m { d } else { f64::INFINITY }
+            },
+        );
+        corridor_perception::assignment::solve(&costs)
+    }
+
     /// The false positives of both methods at 150 ± 8 ms, as Table III
     /// scores them: for each unmatched fused object, whether a matched one
     /// lies within 1 m (a duplicate), or the nearest truth is farther (a lag
@@ -639,12 +669,7 @@ mod diagnose_delayed_fp {
     #[test]
     #[ignore = "diagnostic printout"]
     fn delayed_fp() {
-        let site = Site::hospital_hall();
-        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
-        let seed = crate::eval::diag_seed();
-        let run = run_local(&site, &name, 300, seed).unwrap();
-        let mut rng = Rng::derive(seed, &[11, 0, 0]);
-        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
+        let (run, arrivals) = diag_run();
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
             let config = FusionConfig {
                 compensation,
@@ -657,18 +682,8 @@ mod diagnose_delayed_fp {
                     return;
                 };
                 let world = fuser.world();
-                // the metric's matching: Hungarian within 0.5 m
-                let costs = corridor_perception::assignment::CostMatrix::from_fn(
-                    truth.len(),
-                    world.len(),
-                    |i, j| {
-                        let d = (truth[i].x_m - world[j].state[0])
-                            .hypot(truth[i].y_m - world[j].state[1]);
-                        if d <= 0.5 { d } else { f64::INFINITY }
-                    },
-                );
                 let mut matched = vec![false; world.len()];
-                for p in corridor_perception::assignment::solve(&costs) {
+                for p in scored_pairs(truth, world) {
                     matched[p.col] = true;
                 }
                 for (j, o) in world.iter().enumerate().filter(|(j, _)| !matched[*j]) {
@@ -712,12 +727,7 @@ mod diagnose_delayed_fp {
     #[test]
     #[ignore = "diagnostic printout"]
     fn delayed_misses() {
-        let site = Site::hospital_hall();
-        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
-        let seed = crate::eval::diag_seed();
-        let run = run_local(&site, &name, 300, seed).unwrap();
-        let mut rng = Rng::derive(seed, &[11, 0, 0]);
-        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
+        let (run, arrivals) = diag_run();
         // per method and frame, per truth: id, matched, nearest object's
         // distance and its number of sources
         type Seen = (u64, bool, f64, usize);
@@ -733,17 +743,8 @@ mod diagnose_delayed_fp {
                     return;
                 };
                 let world = fuser.world();
-                let costs = corridor_perception::assignment::CostMatrix::from_fn(
-                    truth.len(),
-                    world.len(),
-                    |i, j| {
-                        let d = (truth[i].x_m - world[j].state[0])
-                            .hypot(truth[i].y_m - world[j].state[1]);
-                        if d <= 0.5 { d } else { f64::INFINITY }
-                    },
-                );
                 let mut matched = vec![false; truth.len()];
-                for p in corridor_perception::assignment::solve(&costs) {
+                for p in scored_pairs(truth, world) {
                     matched[p.row] = true;
                 }
                 for (i, g) in truth.iter().enumerate() {
