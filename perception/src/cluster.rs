@@ -231,6 +231,19 @@ impl Segment {
     }
 }
 
+/// The lesser of `a` and `b`, `a` where `b` is NaN: `f64::min` for
+/// numbers, one instruction instead of its NaN handling in the hot loops.
+#[inline]
+fn lesser(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
+/// The greater of `a` and `b`, `a` where `b` is NaN (see [`lesser`]).
+#[inline]
+fn greater(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
 /// Axis-aligned box `(lo, hi)` of a segment's representative points.
 type Bounds = (Vec3, Vec3);
 
@@ -238,14 +251,14 @@ fn representative_bounds(s: &Segment) -> Bounds {
     let [a, b, c] = s.representatives();
     (
         Vec3::new(
-            a.x.min(b.x).min(c.x),
-            a.y.min(b.y).min(c.y),
-            a.z.min(b.z).min(c.z),
+            lesser(lesser(a.x, b.x), c.x),
+            lesser(lesser(a.y, b.y), c.y),
+            lesser(lesser(a.z, b.z), c.z),
         ),
         Vec3::new(
-            a.x.max(b.x).max(c.x),
-            a.y.max(b.y).max(c.y),
-            a.z.max(b.z).max(c.z),
+            greater(greater(a.x, b.x), c.x),
+            greater(greater(a.y, b.y), c.y),
+            greater(greater(a.z, b.z), c.z),
         ),
     )
 }
@@ -259,7 +272,7 @@ fn representative_distance(a: &Segment, b: &Segment) -> f64 {
     for p in a.representatives() {
         for q in b.representatives() {
             let d = p - q;
-            best = best.min(d.dot(d));
+            best = lesser(best, d.dot(d));
         }
     }
     best.sqrt()
@@ -268,7 +281,7 @@ fn representative_distance(a: &Segment, b: &Segment) -> f64 {
 /// Squared distance between two boxes (0 where they overlap): a lower bound
 /// of [`representative_distance`]², cheap enough to try first.
 fn bounds_gap_squared(a: &Bounds, b: &Bounds) -> f64 {
-    let gap = |alo: f64, ahi: f64, blo: f64, bhi: f64| (blo - ahi).max(alo - bhi).max(0.0);
+    let gap = |alo: f64, ahi: f64, blo: f64, bhi: f64| greater(greater(blo - ahi, alo - bhi), 0.0);
     let x = gap(a.0.x, a.1.x, b.0.x, b.1.x);
     let y = gap(a.0.y, a.1.y, b.0.y, b.1.y);
     let z = gap(a.0.z, a.1.z, b.0.z, b.1.z);
@@ -407,17 +420,21 @@ impl SegmentGrid {
     }
 }
 
-/// The join test of two segments on different rings (elevations `ea`, `eb`):
-/// representative distance within `max_mean_distance_m` and
-/// d_norm + φ_∩norm < `eps_custom`.
-fn segments_join(sa: &Segment, sb: &Segment, ea: f64, eb: f64, params: &ScanPatternParams) -> bool {
+/// Mean ring spacing between ranks `ra` and `rb` (elevations `ea`, `eb`):
+/// adjacent rings on one vertical surface give d_norm ≈ 1 even where the
+/// spacing varies.
+fn ring_spacing_rad(ra: usize, rb: usize, ea: f64, eb: f64) -> f64 {
+    (ea - eb).abs() / ra.abs_diff(rb) as f64
+}
+
+/// The join test of two segments on different rings, `dtheta` their
+/// [`ring_spacing_rad`]: representative distance within
+/// `max_mean_distance_m` and d_norm + φ_∩norm < `eps_custom`.
+fn segments_join(sa: &Segment, sb: &Segment, dtheta: f64, params: &ScanPatternParams) -> bool {
     let d = representative_distance(sa, sb);
     if d > params.max_mean_distance_m {
         return false;
     }
-    // mean ring spacing between the two rings: adjacent rings on one
-    // vertical surface give d_norm ≈ 1 even where spacing varies
-    let dtheta = (ea - eb).abs() / sa.rank.abs_diff(sb.rank) as f64;
     let d_norm = d / (sa.range_m.min(sb.range_m) * dtheta);
     if d_norm >= params.eps_custom {
         return false; // φ_∩norm ≥ 0
@@ -582,7 +599,7 @@ fn scan_pattern_with(
             for r in 0..ranks {
                 for k in 1..=gap.min(ranks - 1 - r) {
                     spacing[r * (gap + 1) + k] =
-                        (rank_elevation[r + k] - rank_elevation[r]).abs() / k as f64;
+                        ring_spacing_rad(r, r + k, rank_elevation[r], rank_elevation[r + k]);
                 }
             }
             for &a in &joinable {
@@ -593,13 +610,17 @@ fn scan_pattern_with(
                 // `max_mean_distance_m` (the slack covers rounding)
                 let reach_to = |r: usize| {
                     let dtheta = spacing[sa.rank * (gap + 1) + r - sa.rank];
-                    d_max.min(params.eps_custom * sa.range_m * dtheta * (1.0 + 1e-9))
+                    lesser(
+                        d_max,
+                        params.eps_custom * sa.range_m * dtheta * (1.0 + 1e-9),
+                    )
                 };
                 // one cell range for all ranks, at the largest reach
                 let widest = (sa.rank + 1..=last).map(reach_to).fold(0.0, f64::max);
                 let cells = grid.cells(&bounds[a], widest);
                 for r in sa.rank + 1..=last {
                     let reach = reach_to(r);
+                    let dtheta = spacing[sa.rank * (gap + 1) + r - sa.rank];
                     grid.for_each(cells, r, |b| {
                         if met_by[b] == a
                             || bounds_gap_squared(&bounds[a], &bounds[b]) > reach * reach
@@ -614,13 +635,7 @@ fn scan_pattern_with(
                         if ra == rb {
                             return; // joined already
                         }
-                        if segments_join(
-                            sa,
-                            &segments[b],
-                            rank_elevation[sa.rank],
-                            rank_elevation[segments[b].rank],
-                            params,
-                        ) {
+                        if segments_join(sa, &segments[b], dtheta, params) {
                             parent[ra.max(rb)] = ra.min(rb);
                         }
                     });
@@ -637,8 +652,12 @@ fn scan_pattern_with(
                         && segments_join(
                             sa,
                             sb,
-                            rank_elevation[sa.rank],
-                            rank_elevation[sb.rank],
+                            ring_spacing_rad(
+                                sa.rank,
+                                sb.rank,
+                                rank_elevation[sa.rank],
+                                rank_elevation[sb.rank],
+                            ),
                             params,
                         )
                     {
@@ -707,20 +726,19 @@ struct Segmentation {
     aliases: Vec<(usize, usize)>,
 }
 
-/// The run of a ring being built.
+/// The run of a ring being built. Its returns are named by input index, so
+/// that extending it writes a few words (the hot loop of segmentation).
 #[derive(Debug, Clone, Copy)]
 struct OpenRun {
     segment: u32,
     /// Lowest input index of its returns.
     first_point: u32,
+    /// Its first and last return in azimuth order.
+    head_point: u32,
+    last_point: u32,
+    count: u32,
     sum: Vec3,
     range_sum: f64,
-    count: usize,
-    head: Vec3,
-    head_azimuth_rad: f64,
-    last: Vec3,
-    last_range_m: f64,
-    last_azimuth_rad: f64,
 }
 
 /// Where a ring's segmentation stands.
@@ -729,12 +747,12 @@ struct RingState {
     open: Option<OpenRun>,
     /// The ring's first run, once a break closed it.
     first: Option<OpenRun>,
-    /// The ring's first return (position, range) and its azimuth.
-    first_return: Option<(Vec3, f64)>,
+    /// The ring's first return.
+    first_return: Option<u32>,
     start_azimuth_rad: f64,
     /// Where the azimuth fell, if it did (the scan began mid-turn): the
-    /// returns before and after (position, azimuth).
-    fall: Option<[(Vec3, f64); 2]>,
+    /// returns before and after.
+    fall: Option<[u32; 2]>,
 }
 
 /// How [`Segmenter::run`] visits the returns.
@@ -757,13 +775,15 @@ struct Segmenter<'a> {
 }
 
 impl Segmenter<'_> {
-    /// Whether two consecutive returns of a ring (position, range) are in one
-    /// segment: closer than ε(s) = N_min·Δφ·s, s the nearer range.
-    fn joins(&self, a: (Vec3, f64), b: (Vec3, f64)) -> bool {
-        let s = a.1.min(b.1);
-        let eps = (self.params.n_min * self.geometry.horizontal_resolution_rad * s)
-            .max(self.params.min_segment_gap_m);
-        let d = a.0 - b.0;
+    /// Whether two consecutive returns of a ring are in one segment: closer
+    /// than ε(s) = N_min·Δφ·s, s the nearer range.
+    fn joins(&self, a: &ScanPoint, b: &ScanPoint) -> bool {
+        let s = lesser(a.range_m, b.range_m);
+        let eps = greater(
+            self.params.n_min * self.geometry.horizontal_resolution_rad * s,
+            self.params.min_segment_gap_m,
+        );
+        let d = a.position - b.position;
         d.dot(d) < eps * eps
     }
 
@@ -779,39 +799,33 @@ impl Segmenter<'_> {
 
     fn run_in(&self, order: impl Iterator<Item = u32>, check: bool) -> Option<Segmentation> {
         let rings = self.geometry.rings();
+        let points = self.points;
         let mut out = Segmentation {
             segments: Vec::new(),
-            point_segment: vec![u32::MAX; self.points.len()],
+            point_segment: vec![u32::MAX; points.len()],
             aliases: Vec::new(),
         };
         let mut state = vec![RingState::default(); rings];
         for i in order {
-            let p = &self.points[i as usize];
+            let p = &points[i as usize];
             let ring = usize::from(p.ring);
             let Some(st) = state.get_mut(ring) else {
                 continue;
             };
-            let here = (p.position, p.range_m);
             if check
                 && let Some(run) = &st.open
-                && (p.azimuth_rad < run.last_azimuth_rad
+                && (p.azimuth_rad < points[run.last_point as usize].azimuth_rad
                     || (st.fall.is_some() && p.azimuth_rad >= st.start_azimuth_rad))
             {
                 // the azimuth may fall once (past 2π), and the ring must then
                 // stay short of where it began
-                if st.fall.is_some() {
+                if st.fall.is_some() || p.azimuth_rad >= st.start_azimuth_rad {
                     return None;
                 }
-                st.fall = Some([
-                    (run.last, run.last_azimuth_rad),
-                    (p.position, p.azimuth_rad),
-                ]);
-                if p.azimuth_rad >= st.start_azimuth_rad {
-                    return None;
-                }
+                st.fall = Some([run.last_point, i]);
             }
             let open = match st.open.as_mut() {
-                Some(run) if self.joins((run.last, run.last_range_m), here) => {
+                Some(run) if self.joins(&points[run.last_point as usize], p) => {
                     if !check {
                         // visited in azimuth order: not the lowest first
                         run.first_point = run.first_point.min(i);
@@ -819,18 +833,16 @@ impl Segmenter<'_> {
                     run.sum = run.sum + p.position;
                     run.range_sum += p.range_m;
                     run.count += 1;
-                    run.last = p.position;
-                    run.last_range_m = p.range_m;
-                    run.last_azimuth_rad = p.azimuth_rad;
+                    run.last_point = i;
                     run.segment
                 }
                 _ => {
                     if let Some(run) = st.open {
-                        self.close(&mut out, ring, run, run);
+                        self.close(&mut out, ring, run, run.last_point);
                         st.first.get_or_insert(run);
                     }
                     if st.first_return.is_none() {
-                        st.first_return = Some(here);
+                        st.first_return = Some(i);
                         st.start_azimuth_rad = p.azimuth_rad;
                     }
                     let segment = out.segments.len() as u32;
@@ -838,14 +850,11 @@ impl Segmenter<'_> {
                     st.open = Some(OpenRun {
                         segment,
                         first_point: i,
+                        head_point: i,
+                        last_point: i,
+                        count: 1,
                         sum: p.position,
                         range_sum: p.range_m,
-                        count: 1,
-                        head: p.position,
-                        head_azimuth_rad: p.azimuth_rad,
-                        last: p.position,
-                        last_range_m: p.range_m,
-                        last_azimuth_rad: p.azimuth_rad,
                     });
                     segment
                 }
@@ -859,7 +868,9 @@ impl Segmenter<'_> {
             // The ring closes at 2π: where its last return joins its first,
             // the last run continues into the first one.
             match (st.first, st.first_return) {
-                (Some(first), Some(start)) if self.joins((last.last, last.last_range_m), start) => {
+                (Some(first), Some(start))
+                    if self.joins(&points[last.last_point as usize], &points[start as usize]) =>
+                {
                     let merged = OpenRun {
                         first_point: last.first_point.min(first.first_point),
                         sum: last.sum + first.sum,
@@ -867,7 +878,7 @@ impl Segmenter<'_> {
                         count: last.count + first.count,
                         ..last
                     };
-                    self.close(&mut out, ring, merged, first);
+                    self.close(&mut out, ring, merged, first.last_point);
                     let dead = &mut out.segments[first.segment as usize];
                     dead.len = 0;
                     dead.extent_m = f64::INFINITY;
@@ -879,39 +890,37 @@ impl Segmenter<'_> {
                     // order starts, after the fall, as if sorted
                     let [before, after] = st.fall.unwrap_or_default();
                     let whole = OpenRun {
-                        head: after.0,
-                        head_azimuth_rad: after.1,
+                        head_point: after,
                         ..last
                     };
-                    let tail = OpenRun {
-                        last: before.0,
-                        last_azimuth_rad: before.1,
-                        ..last
-                    };
-                    self.close(&mut out, ring, whole, tail);
+                    self.close(&mut out, ring, whole, before);
                 }
-                _ => self.close(&mut out, ring, last, last),
+                _ => self.close(&mut out, ring, last, last.last_point),
             }
         }
         Some(out)
     }
 
-    /// Writes the segment of `run`, whose last return is `tail`'s.
-    fn close(&self, out: &mut Segmentation, ring: usize, run: OpenRun, tail: OpenRun) {
+    /// Writes the segment of `run`, whose last return is `tail`.
+    fn close(&self, out: &mut Segmentation, ring: usize, run: OpenRun, tail: u32) {
         let dphi = self.geometry.horizontal_resolution_rad;
-        let count = run.count as f64;
+        let (head, tail) = (
+            &self.points[run.head_point as usize],
+            &self.points[tail as usize],
+        );
+        let count = f64::from(run.count);
         let mean = run.sum * (1.0 / count);
-        let ends = [run.head, tail.last];
-        let width = wrap_turn(tail.last_azimuth_rad - run.head_azimuth_rad);
+        let ends = [head.position, tail.position];
+        let width = wrap_turn(tail.azimuth_rad - head.azimuth_rad);
         out.segments[run.segment as usize] = Segment {
             rank: self.rank[ring],
-            len: run.count,
+            len: run.count as usize,
             first_point: run.first_point,
             mean,
             ends,
             extent_m: (ends[0] - mean).norm().max((ends[1] - mean).norm()),
             range_m: run.range_sum / count,
-            phi_start_rad: wrap_turn(run.head_azimuth_rad - dphi / 2.0),
+            phi_start_rad: wrap_turn(head.azimuth_rad - dphi / 2.0),
             phi_width_rad: width + dphi,
         };
     }
