@@ -328,7 +328,16 @@ pub fn visible_ground_truth(
     points: &[LidarPoint],
     k: u64,
 ) -> Vec<Labeled> {
-    let count = returns_in_roi(roi, rig, points);
+    visible_among(renderer, &returns_in_roi(roi, rig, points), k)
+}
+
+/// The ground truth of frame `k` with at least [`MIN_VISIBLE_RETURNS`] of
+/// `count` (returns per id in the node's ROI).
+fn visible_among(
+    renderer: &Renderer,
+    count: &std::collections::HashMap<u32, usize>,
+    k: u64,
+) -> Vec<Labeled> {
     renderer
         .ground_truth(k)
         .iter()
@@ -435,7 +444,7 @@ pub(crate) fn diag_seed() -> u64 {
 
 /// One node of a diagnostic's scenario (`DIAG_SEED`): frames 0..300 through
 /// the default local pipeline and tracker; `each(k, renderer, frame, tracker,
-/// visible truth)` after every tracker step.
+/// visible truth, returns per truth id in the ROI)` after every tracker step.
 #[cfg(test)]
 pub(crate) fn diag_track_node(
     name: &str,
@@ -446,6 +455,7 @@ pub(crate) fn diag_track_node(
         &corridor_perception::pipeline::LocalFrame,
         &Tracker,
         &[Labeled],
+        &std::collections::HashMap<u32, usize>,
     ),
 ) {
     let site = Site::hospital_hall();
@@ -470,8 +480,9 @@ pub(crate) fn diag_track_node(
         let out = pipe.process(&pts);
         let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
         tracker.step(renderer.time_s(k), &meas);
-        let gt = visible_ground_truth(&renderer, &roi, rig, &nf.points, k);
-        each(k, &renderer, &out, &tracker, &gt);
+        let returns = returns_in_roi(&roi, rig, &nf.points);
+        let gt = visible_among(&renderer, &returns, k);
+        each(k, &renderer, &out, &tracker, &gt, &returns);
     }
 }
 
@@ -674,7 +685,7 @@ mod track_diagnose {
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
         for n in 0..2 {
             let mut tally = std::collections::BTreeMap::<String, usize>::new();
-            crate::eval::diag_track_node(&name, n, |k, _, out, tracker, gt| {
+            crate::eval::diag_track_node(&name, n, |k, _, out, tracker, gt, _| {
                 for g in gt {
                     let gp = Vec2::new(g.x_m, g.y_m);
                     let dt = tracker
@@ -758,7 +769,7 @@ mod track_diagnose {
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "three-people-bed".into());
         for n in 0..2 {
             let mut tally = std::collections::BTreeMap::<String, usize>::new();
-            crate::eval::diag_track_node(&name, n, |k, renderer, _, tracker, gt| {
+            crate::eval::diag_track_node(&name, n, |k, renderer, _, tracker, gt, returns| {
                 let all = renderer.ground_truth(k);
                 for t in tracker.reported() {
                     let p = Vec2::new(t.state[0], t.state[1]);
@@ -794,6 +805,13 @@ mod track_diagnose {
                         },
                         if t.misses > 0 { "coasting" } else { "updated" }
                     );
+                    // a person too hidden to count: how hidden
+                    let key = if d < 0.5 && !gt.iter().any(|g| g.id == u64::from(nearest.id)) {
+                        let n = returns.get(&nearest.id).copied().unwrap_or(0);
+                        format!("{key}, {n} returns in the ROI")
+                    } else {
+                        key
+                    };
                     *tally.entry(key).or_insert(0) += 1;
                 }
             });
@@ -955,7 +973,7 @@ mod id_diagnose {
             .and_then(|v| v.parse().ok())
             .unwrap_or(1);
         let mut runs: std::collections::BTreeMap<u64, Vec<(u64, u64, u64)>> = Default::default();
-        crate::eval::diag_track_node(&name, n, |k, _, _, tracker, gt| {
+        crate::eval::diag_track_node(&name, n, |k, _, _, tracker, gt, _| {
             for g in gt {
                 let best = tracker
                     .reported()
@@ -1002,7 +1020,7 @@ mod dont_care_diagnose {
             for n in 0..2 {
                 let mut strict = MotAccumulator::new(gate_m).unwrap();
                 let mut dont_care = MotAccumulator::new(gate_m).unwrap();
-                diag_track_node(name, n, |k, renderer, _, tracker, visible| {
+                diag_track_node(name, n, |k, renderer, _, tracker, visible, _| {
                     let hyps: Vec<Labeled> = track_labels(tracker);
                     strict.update(k, visible, &hyps).unwrap();
                     let all = renderer.ground_truth(k);
