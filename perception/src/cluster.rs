@@ -1282,4 +1282,28 @@ mod tests {
         assert!((arc_overlap(TAU - 0.05, 0.1, 0.0, 0.1) - 0.05).abs() < 1e-12);
         assert!(arc_overlap(1.0, 0.1, 2.0, 0.1).abs() < 1e-12);
     }
+
+    #[test]
+    fn lesser_and_greater_are_min_and_max_for_numbers() {
+        let values = [
+            -3.5,
+            -0.0,
+            0.0,
+            1e-300,
+            2.0,
+            7.25,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for a in values {
+            for b in values {
+                // equal values (0 and −0 too) compare equal either way
+                assert_eq!(lesser(a, b), a.min(b), "lesser({a}, {b})");
+                assert_eq!(greater(a, b), a.max(b), "greater({a}, {b})");
+            }
+            // a NaN second argument is ignored, as `min`/`max` ignore it
+            assert_eq!(lesser(a, f64::NAN), a);
+            assert_eq!(greater(a, f64::NAN), a);
+        }
+    }
 }
