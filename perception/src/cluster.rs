@@ -1284,6 +1284,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::float_cmp)] // the same value, exactly, is the claim
     fn lesser_and_greater_are_min_and_max_for_numbers() {
         let values = [
             -3.5,
