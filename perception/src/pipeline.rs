@@ -375,6 +375,7 @@ impl Candidate {
             length_m: self.length_m,
             width_m: self.width_m,
             height_m: self.z_max_m,
+            returns: self.points,
         }
     }
 }

@@ -103,6 +103,14 @@ pub struct TrackerConfig {
     /// while a reported coasting track was mostly a person hidden from this
     /// node, i.e. a false positive of its view (ARCHITECTURE, "Tracking").
     pub report_max_misses: u32,
+    /// A track is reported only when the measurement that updated it this
+    /// frame has at least this many LiDAR returns (0: any). A cluster of
+    /// fewer is mostly a person hidden from this node behind someone else,
+    /// whom another node sees better; the track keeps its id and its state
+    /// while it is not reported. The evaluation's ground truth counts a
+    /// person from `MIN_VISIBLE_RETURNS` = 10; 8 keeps recall (BENCHMARKS,
+    /// "Thin tracks").
+    pub report_min_returns: usize,
 }
 
 impl Default for TrackerConfig {
@@ -115,6 +123,7 @@ impl Default for TrackerConfig {
             detection_probability: 0.9,
             false_alarm_ratio: 0.2,
             report_max_misses: 0,
+            report_min_returns: 8,
         }
     }
 }
@@ -127,6 +136,8 @@ pub struct Measurement {
     pub length_m: f64,
     pub width_m: f64,
     pub height_m: f64,
+    /// The LiDAR returns of the cluster it comes from.
+    pub returns: usize,
 }
 
 /// Life-cycle stage.
@@ -150,6 +161,8 @@ pub struct Track {
     pub length_m: f64,
     pub width_m: f64,
     pub height_m: f64,
+    /// The LiDAR returns of the measurement that last updated it.
+    pub returns: usize,
     /// Where the first hit was, for the velocity of the second.
     first_position: Vec2,
 }
@@ -378,12 +391,15 @@ impl Tracker {
         &self.tracks
     }
 
-    /// Confirmed tracks worth reporting now: updated this frame, or coasting
-    /// for at most `report_max_misses` frames.
+    /// Confirmed tracks worth reporting now: updated this frame (or coasting
+    /// for at most `report_max_misses` frames) by a measurement of at least
+    /// `report_min_returns` returns.
     pub fn reported(&self) -> impl Iterator<Item = &Track> {
-        self.tracks
-            .iter()
-            .filter(|t| t.stage == Stage::Confirmed && t.misses <= self.config.report_max_misses)
+        self.tracks.iter().filter(|t| {
+            t.stage == Stage::Confirmed
+                && t.misses <= self.config.report_max_misses
+                && t.returns >= self.config.report_min_returns
+        })
     }
 
     /// Advances to `time_s` and incorporates this frame's measurements.
@@ -487,6 +503,7 @@ impl Tracker {
         (t.state, t.covariance) = canonical(&t.state, &t.covariance);
         t.hits += 1;
         t.misses = 0;
+        t.returns = z.returns;
         let a = 0.3;
         t.length_m = (1.0 - a) * t.length_m + a * z.length_m;
         t.width_m = (1.0 - a) * t.width_m + a * z.width_m;
@@ -527,6 +544,7 @@ impl Tracker {
             length_m: z.length_m,
             width_m: z.width_m,
             height_m: z.height_m,
+            returns: z.returns,
             first_position: z.position,
         });
         self.next_id += 1;
@@ -551,6 +569,7 @@ mod tests {
             length_m: 0.4,
             width_m: 0.5,
             height_m: 1.7,
+            returns: 20,
         }
     }
 
@@ -720,6 +739,42 @@ mod tests {
             }
             assert_eq!(reported[13], vec![id], "seen again: the same id");
         }
+    }
+
+    #[test]
+    fn a_thin_track_is_not_reported_but_keeps_its_id() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        let min = t.config.report_min_returns;
+        assert!(min > 1);
+        let mut reported = Vec::new();
+        for k in 0..20 {
+            let time = f64::from(k) * 0.1;
+            let mut m = person_at(time, 0.0);
+            // mostly hidden for frames 10..13: a cluster one return short
+            if (10..13).contains(&k) {
+                m.returns = min - 1;
+            }
+            t.step(time, &[m]);
+            reported.push(t.reported().map(|x| x.id).collect::<Vec<_>>());
+        }
+        let id = reported[9][0];
+        assert_eq!(reported[9], vec![id]);
+        for ids in &reported[10..13] {
+            assert!(ids.is_empty(), "{reported:?}");
+        }
+        assert_eq!(t.tracks().len(), 1, "the thin measurements updated it");
+        assert_eq!(reported[13], vec![id], "seen well again: the same id");
+        // and with the rule off, the thin frames are reported too
+        let mut t = Tracker::new(TrackerConfig {
+            report_min_returns: 0,
+            ..TrackerConfig::default()
+        });
+        for k in 0..13 {
+            let mut m = person_at(f64::from(k) * 0.1, 0.0);
+            m.returns = 1;
+            t.step(f64::from(k) * 0.1, &[m]);
+        }
+        assert_eq!(t.reported().count(), 1);
     }
 
     #[test]

@@ -9,6 +9,8 @@
 //!   models to compare with the default;
 //! - `DIAG_REPORT=0,1,2`: the default with these `report_max_misses` (the
 //!   output rule: how long a coasting track is still reported);
+//! - `DIAG_MIN_RETURNS=0,8,10`: the default with these `report_min_returns`
+//!   (the returns a measurement needs for its track to be reported);
 //! - `DIAG_EVENTS=1`: each change of the track nearest a truth, with the
 //!   last variant;
 //! - `DIAG_DUMP=scenario,node,seed,a-b`: truth, measurements and tracks at
@@ -142,6 +144,15 @@ mod tests {
                     ..TrackerConfig::default()
                 };
                 variants.push((format!("report{m}"), c));
+            }
+        }
+        if let Ok(v) = std::env::var("DIAG_MIN_RETURNS") {
+            for m in v.split(',') {
+                let c = TrackerConfig {
+                    report_min_returns: m.parse().unwrap(),
+                    ..TrackerConfig::default()
+                };
+                variants.push((format!("min_returns{m}"), c));
             }
         }
         for (label, config) in &variants {
