@@ -143,9 +143,12 @@ pub struct FusionConfig {
     pub person: ClassModel,
     pub bed: ClassModel,
     /// Association gate: squared Mahalanobis distance of two positions (χ²,
-    /// 2 dof: 13.8 = 99.9 %) and a hard Euclidean bound, metres.
+    /// 2 dof: 13.8 = 99.9 %) and a hard Euclidean bound, metres, for a
+    /// fused object and a global track.
     pub gate_chi2: f64,
     pub gate_m: f64,
+    /// The Euclidean bound for two nodes' views of one person, metres.
+    pub view_gate_m: f64,
     /// The Euclidean bound for beds and robots (their placement from
     /// different sides differs more), metres.
     pub bed_gate_m: f64,
@@ -175,6 +178,11 @@ impl Default for FusionConfig {
             bed: ClassModel::bed(),
             gate_chi2: 13.8,
             gate_m: 1.0,
+            // Two nodes' views of one person agree within about 0.3 m once
+            // each is predicted to the same instant; two people walk 0.5 m
+            // apart and more. 1.0 m let one node's view of a person join a
+            // neighbour's object (BENCHMARKS, Table III, "The view gate").
+            view_gate_m: 0.8,
             bed_gate_m: 1.5,
             stale_after_s: 1.0,
             max_prediction_s: 1.0,
@@ -209,6 +217,7 @@ impl FusionConfig {
         for (name, v) in [
             ("gate_chi2", self.gate_chi2),
             ("gate_m", self.gate_m),
+            ("view_gate_m", self.view_gate_m),
             ("bed_gate_m", self.bed_gate_m),
             ("stale_after_s", self.stale_after_s),
             ("max_prediction_s", self.max_prediction_s),
@@ -231,13 +240,24 @@ impl FusionConfig {
         Ok(())
     }
 
-    /// The Euclidean bound for a pair: a bed's if either is a bed or robot.
+    /// The Euclidean bound for a fused object and a global track: a bed's
+    /// if either is a bed or robot.
     fn gate_m(&self, a: TrackClass, b: TrackClass) -> f64 {
+        self.pair_gate_m(a, b, self.gate_m)
+    }
+
+    /// The Euclidean bound for two nodes' views: a bed's if either is a bed
+    /// or robot.
+    fn view_gate_m(&self, a: TrackClass, b: TrackClass) -> f64 {
+        self.pair_gate_m(a, b, self.view_gate_m)
+    }
+
+    fn pair_gate_m(&self, a: TrackClass, b: TrackClass, person_m: f64) -> f64 {
         let large = |c| matches!(c, TrackClass::Bed | TrackClass::Robot);
         if large(a) || large(b) {
             self.bed_gate_m
         } else {
-            self.gate_m
+            person_m
         }
     }
 
@@ -762,7 +782,7 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
     // Euclidean gate (grown if the items spread far), filled by counting
     // sort: each item meets the items of its 3×3 cells.
     let positions: Vec<(f64, f64)> = items.iter().map(|it| (it.state[0], it.state[1])).collect();
-    let grid = FloorGrid::new(&positions, cfg.gate_m.max(cfg.bed_gate_m));
+    let grid = FloorGrid::new(&positions, cfg.view_gate_m.max(cfg.bed_gate_m));
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(parent: &mut [usize], mut i: usize) -> usize {
         while parent[i] != i {
@@ -783,7 +803,7 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                     &it.covariance,
                     &b.state,
                     &b.covariance,
-                    cfg.gate_m(it.object.class, b.object.class),
+                    cfg.view_gate_m(it.object.class, b.object.class),
                     cfg,
                 )
                 .is_some()
@@ -852,7 +872,7 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                     &g.covariance,
                     &o.state,
                     &o.covariance,
-                    cfg.gate_m(g.class, o.object.class),
+                    cfg.view_gate_m(g.class, o.object.class),
                     cfg,
                 )
                 .unwrap_or(f64::INFINITY)
@@ -1017,6 +1037,25 @@ mod tests {
             capture_ns,
             objects,
         }
+    }
+
+    #[test]
+    fn two_views_join_only_within_the_view_gate() {
+        // uncertain views (sd 0.4 m): the χ² gate alone would join them
+        let count = |dx: f64, view_gate_m: f64| {
+            let mut f = Fuser::new(FusionConfig {
+                view_gate_m,
+                ..FusionConfig::default()
+            });
+            f.offer(list(1, 0, vec![person(1, 0.0, 0.0, 0.0, 0.4)]));
+            f.offer(list(2, 0, vec![person(1, dx, 0.0, 0.0, 0.4)]));
+            f.fuse(0);
+            f.world().len()
+        };
+        let gate = FusionConfig::default().view_gate_m;
+        assert_eq!(count(0.3, gate), 1, "one person seen from two sides");
+        assert_eq!(count(gate + 0.1, gate), 2, "two people side by side");
+        assert_eq!(count(gate + 0.1, gate + 0.2), 1, "a wider gate joins them");
     }
 
     #[test]
