@@ -1131,31 +1131,35 @@ mod over_segmentation {
                 let rig = renderer.rig(n);
                 let roi =
                     learn_roi(&site, rig, 10, diag_seed()).expect("site walls bound the grid");
-                for (method, config) in table2_methods() {
-                    let pipe = LocalPipeline {
+                let methods = table2_methods();
+                let pipes: Vec<LocalPipeline> = methods
+                    .iter()
+                    .map(|(_, config)| LocalPipeline {
                         geometry: rig.geometry.clone(),
                         lidar_to_map: rig.lidar_to_map,
                         roi: roi.clone(),
-                        config,
-                    };
-                    let (mut raw, mut cand) = (Level::default(), Level::default());
-                    for k in 0..300 {
-                        let nf = renderer.node_frame(n, k);
-                        let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+                        config: *config,
+                    })
+                    .collect();
+                // per method: raw clusters, candidates
+                let mut levels = vec![(Level::default(), Level::default()); methods.len()];
+                for k in 0..300 {
+                    let nf = renderer.node_frame(n, k);
+                    let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+                    let returns = returns_in_roi(&roi, rig, &nf.points);
+                    let visible: HashSet<u32> = visible_among(&renderer, &returns, k)
+                        .iter()
+                        .map(|g| u32::try_from(g.id).expect("actor ids are u32"))
+                        .collect();
+                    for (pipe, (raw, cand)) in pipes.iter().zip(&mut levels) {
                         let out = pipe.process(&pts);
-                        let returns = returns_in_roi(&roi, rig, &nf.points);
-                        let visible: HashSet<u32> = returns
-                            .iter()
-                            .filter(|&(&id, &c)| id != 0 && c >= MIN_VISIBLE_RETURNS)
-                            .map(|(&id, _)| id)
-                            .collect();
                         let mut clusters: HashMap<i32, Vec<u32>> = HashMap::new();
                         for (i, &l) in out.labels.iter().enumerate() {
                             if l >= 0 {
                                 clusters.entry(l).or_default().push(i as u32);
                             }
                         }
-                        let min = config.filter.min_points;
+                        let min = pipe.config.filter.min_points;
                         raw.add(
                             clusters
                                 .values()
@@ -1170,6 +1174,8 @@ mod over_segmentation {
                             &visible,
                         );
                     }
+                }
+                for ((method, _), (raw, cand)) in methods.iter().zip(&levels) {
                     println!(
                         "{name:<17} node {n} {method:<12} raw clusters: {}; candidates: {}",
                         raw.line(),
