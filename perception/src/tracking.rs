@@ -91,6 +91,13 @@ pub struct TrackerConfig {
     pub bed: ClassModel,
     /// Hits before a tentative track is confirmed.
     pub confirm_hits: u32,
+    /// Hits before a tentative track with no confirmed track within
+    /// `isolation_m` is confirmed: someone entering the view, or re-appearing
+    /// away from everyone tracked. Near a confirmed track a new one may be a
+    /// fragment or a duplicate of that person, and needs `confirm_hits`.
+    pub isolated_confirm_hits: u32,
+    /// See `isolated_confirm_hits`.
+    pub isolation_m: f64,
     /// A tentative track dropped after this many misses.
     pub tentative_max_misses: u32,
     /// Detection probability and clutter ratio of the existence update.
@@ -119,6 +126,8 @@ impl Default for TrackerConfig {
             person: ClassModel::person(),
             bed: ClassModel::bed(),
             confirm_hits: 3,
+            isolated_confirm_hits: 2,
+            isolation_m: 1.0,
             tentative_max_misses: 1,
             detection_probability: 0.9,
             false_alarm_ratio: 0.2,
@@ -467,6 +476,22 @@ impl Tracker {
                 t.existence_probability = p * (1.0 - pd) / (p * (1.0 - pd) + (1.0 - p));
             }
         }
+        // A tentative track far from every confirmed one is someone entering
+        // the view or re-appearing away from everyone tracked: two hits do.
+        let confirmed: Vec<Vec2> = self
+            .tracks
+            .iter()
+            .filter(|t| t.stage == Stage::Confirmed)
+            .map(|t| Vec2::new(t.state[0], t.state[1]))
+            .collect();
+        for (t, &h) in self.tracks.iter_mut().zip(&hit) {
+            if h && t.stage == Stage::Tentative && t.hits >= cfg.isolated_confirm_hits {
+                let at = Vec2::new(t.state[0], t.state[1]);
+                if confirmed.iter().all(|c| c.distance(at) > cfg.isolation_m) {
+                    t.stage = Stage::Confirmed;
+                }
+            }
+        }
         self.tracks.retain(|t| match t.stage {
             Stage::Tentative => t.misses <= cfg.tentative_max_misses,
             Stage::Confirmed => t.misses <= model_of(&cfg, t.class).max_misses,
@@ -702,6 +727,43 @@ mod tests {
             t.step(time, &m);
         }
         assert_eq!(t.reported().map(|tr| tr.id).collect::<Vec<_>>().len(), 1);
+    }
+
+    #[test]
+    fn a_newcomer_alone_confirms_after_two_hits_one_beside_a_tracked_person_after_three() {
+        let cfg = TrackerConfig::default();
+        assert!(cfg.isolated_confirm_hits < cfg.confirm_hits);
+        // a walker along y = 0, tracked from frame 0
+        let walker = |k: u32| person_at(0.1 * f64::from(k), 0.0);
+        // frames at which a newcomer (from frame 10) is first reported
+        let first_reported = |newcomer_y: f64| {
+            let mut t = Tracker::new(cfg);
+            for k in 0..20 {
+                let time = f64::from(k) * 0.1;
+                let mut m = vec![walker(k)];
+                if k >= 10 {
+                    m.push(person_at(0.1 * f64::from(k), newcomer_y));
+                }
+                t.step(time, &m);
+                if k >= 10 && t.reported().count() == 2 {
+                    return Some(k - 10 + 1);
+                }
+            }
+            None
+        };
+        let alone = first_reported(3.0);
+        let beside = first_reported(0.8);
+        assert_eq!(alone, Some(cfg.isolated_confirm_hits), "3 m from anyone");
+        assert_eq!(
+            beside,
+            Some(cfg.confirm_hits),
+            "0.8 m from a tracked person"
+        );
+        // a one-frame false alarm alone still never confirms
+        let mut t = Tracker::new(cfg);
+        t.step(0.0, &[person_at(5.0, 5.0)]);
+        t.step(0.1, &[]);
+        assert_eq!(t.reported().count(), 0);
     }
 
     #[test]

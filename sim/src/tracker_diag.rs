@@ -11,10 +11,16 @@
 //!   output rule: how long a coasting track is still reported);
 //! - `DIAG_MIN_RETURNS=0,8,10`: the default with these `report_min_returns`
 //!   (the returns a measurement needs for its track to be reported);
+//! - `DIAG_CONFIRM=2:1,3:2`: the default with these `confirm_hits` and
+//!   `tentative_max_misses`;
 //! - `DIAG_EVENTS=1`: each change of the track nearest a truth, with the
 //!   last variant;
 //! - `DIAG_DUMP=scenario,node,seed,a-b`: truth, measurements and tracks at
 //!   frames a..=b, with the last variant.
+//!
+//! `cargo test -p corridor-sim --release where_recall_goes -- --ignored --nocapture`
+//! (`DIAG_SEEDS`): why each visible person or bed the default tracker's
+//! output misses is missed.
 
 #[cfg(test)]
 mod tests {
@@ -155,6 +161,18 @@ mod tests {
                 variants.push((format!("min_returns{m}"), c));
             }
         }
+        if let Ok(v) = std::env::var("DIAG_CONFIRM") {
+            // hits:tentative_max_misses,...
+            for spec in v.split(',') {
+                let (hits, misses) = spec.split_once(':').unwrap_or((spec, "1"));
+                let c = TrackerConfig {
+                    confirm_hits: hits.parse().unwrap(),
+                    tentative_max_misses: misses.parse().unwrap(),
+                    ..TrackerConfig::default()
+                };
+                variants.push((format!("confirm{hits}:{misses}"), c));
+            }
+        }
         for (label, config) in &variants {
             let config = *config;
             println!("== {label}");
@@ -173,13 +191,13 @@ mod tests {
                 };
                 let isw: u64 = s.iter().map(|s| s.id_switches).sum();
                 println!(
-                    "{name:18} {node}  P {:.4} R {:.4} MOTA {:.4} IDF1 {:.4} idsw {isw:3}  per seed IDF1/P {}",
+                    "{name:18} {node}  P {:.4} R {:.4} MOTA {:.4} IDF1 {:.4} idsw {isw:3}  per seed IDF1/P/R {}",
                     m(|s| s.precision),
                     m(|s| s.recall),
                     m(|s| s.mota),
                     m(|s| s.idf1),
                     s.iter()
-                        .map(|s| format!("{:.3}/{:.3}", s.idf1, s.precision))
+                        .map(|s| format!("{:.3}/{:.3}/{:.3}", s.idf1, s.precision, s.recall))
                         .collect::<Vec<_>>()
                         .join(" ")
                 );
@@ -376,6 +394,134 @@ mod tests {
                 last.insert(g.id, id);
                 followed.insert(id, g.id);
             }
+        }
+    }
+    /// Why a visible object is missed: per scenario and node, each visible
+    /// object no reported track matched (the same 0.5 m gate, one optimal
+    /// assignment per frame) is put in the first class that holds:
+    /// - `no measurement`: no measurement within the gate (the clustering or
+    ///   the candidate stage lost it, or merged it into a neighbour's
+    ///   candidate placed farther away);
+    /// - `shared`: its nearest measurement within the gate is nearer to
+    ///   another visible object (one candidate for two people);
+    /// - `tentative`: a tentative track within the gate (not yet confirmed);
+    /// - `thin`: a confirmed track within the gate updated by fewer than
+    ///   `report_min_returns` returns (the thin-track rule);
+    /// - `coasting`: a confirmed track within the gate not updated this frame;
+    /// - `taken`: a reported track within the gate, matched to another object;
+    /// - `no track`: a measurement within the gate but no track there (the
+    ///   track is farther off, or the tracker gave the measurement to another).
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn where_recall_goes() {
+        use corridor_perception::assignment::solve_sparse;
+        use corridor_perception::tracking::Stage;
+        const CLASSES: [&str; 7] = [
+            "no measurement",
+            "shared",
+            "tentative",
+            "thin",
+            "coasting",
+            "taken",
+            "no track",
+        ];
+        let seeds: Vec<u64> = std::env::var("DIAG_SEEDS")
+            .ok()
+            .map(|v| v.split(',').filter_map(|s| s.parse().ok()).collect())
+            .unwrap_or_else(|| vec![1, 2, 3, 4]);
+        let config = TrackerConfig::default();
+        let gate = 0.5;
+        let mut by_cell: std::collections::BTreeMap<(String, usize), (usize, [usize; 7])> =
+            Default::default();
+        for case in cases(&seeds) {
+            let cell = by_cell.entry((case.name.clone(), case.node)).or_default();
+            let mut tracker = Tracker::new(config);
+            for f in &case.frames {
+                tracker.step(f.time_s, &f.meas);
+                let hyp = track_labels(&tracker);
+                let dist = |g: &Labeled, x: f64, y: f64| (g.x_m - x).hypot(g.y_m - y);
+                let pairs: Vec<(usize, usize, f64)> =
+                    f.gt.iter()
+                        .enumerate()
+                        .flat_map(|(i, g)| {
+                            hyp.iter().enumerate().filter_map(move |(j, h)| {
+                                let d = dist(g, h.x_m, h.y_m);
+                                (d <= gate).then_some((i, j, d))
+                            })
+                        })
+                        .collect();
+                let matched = solve_sparse(f.gt.len(), hyp.len(), &pairs);
+                let gt_matched: Vec<bool> = (0..f.gt.len())
+                    .map(|i| matched.iter().any(|p| p.row == i))
+                    .collect();
+                let hyp_matched: Vec<bool> = (0..hyp.len())
+                    .map(|j| matched.iter().any(|p| p.col == j))
+                    .collect();
+                cell.0 += f.gt.len();
+                for (i, g) in f.gt.iter().enumerate().filter(|(i, _)| !gt_matched[*i]) {
+                    let near_meas = f
+                        .meas
+                        .iter()
+                        .map(|m| (dist(g, m.position.x, m.position.y), m))
+                        .filter(|(d, _)| *d <= gate)
+                        .min_by(|a, b| a.0.total_cmp(&b.0));
+                    let near_tracks: Vec<_> = tracker
+                        .tracks()
+                        .iter()
+                        .filter(|t| dist(g, t.state[0], t.state[1]) <= gate)
+                        .collect();
+                    let class = match near_meas {
+                        None => 0,
+                        Some((d, m))
+                            if f.gt.iter().enumerate().any(|(o, other)| {
+                                o != i && dist(other, m.position.x, m.position.y) < d
+                            }) =>
+                        {
+                            1
+                        }
+                        Some(_) => {
+                            if near_tracks.iter().any(|t| t.stage == Stage::Tentative) {
+                                2
+                            } else if near_tracks
+                                .iter()
+                                .any(|t| t.misses == 0 && t.returns < config.report_min_returns)
+                            {
+                                3
+                            } else if near_tracks
+                                .iter()
+                                .any(|t| t.misses > config.report_max_misses)
+                            {
+                                4
+                            } else if hyp
+                                .iter()
+                                .enumerate()
+                                .any(|(j, h)| hyp_matched[j] && dist(g, h.x_m, h.y_m) <= gate)
+                            {
+                                5
+                            } else {
+                                6
+                            }
+                        }
+                    };
+                    cell.1[class] += 1;
+                }
+            }
+        }
+        println!(
+            "missed visible objects per class, seeds {seeds:?} (share of the visible objects)"
+        );
+        for ((name, node), (visible, counts)) in &by_cell {
+            let missed: usize = counts.iter().sum();
+            let parts: Vec<String> = CLASSES
+                .iter()
+                .zip(counts)
+                .map(|(c, n)| format!("{c} {n} ({:.4})", *n as f64 / *visible as f64))
+                .collect();
+            println!(
+                "{name:<17} node {node}: recall {:.4}, missed {missed}: {}",
+                1.0 - missed as f64 / *visible as f64,
+                parts.join(", ")
+            );
         }
     }
 }
