@@ -399,9 +399,13 @@ mod tests {
     /// Why a visible object is missed: per scenario and node, each visible
     /// object no reported track matched (the same 0.5 m gate, one optimal
     /// assignment per frame) is put in the first class that holds:
-    /// - `no measurement`: no measurement within the gate (the clustering or
-    ///   the candidate stage lost it, or merged it into a neighbour's
-    ///   candidate placed farther away);
+    /// - `no measurement`: no measurement within twice the gate (the
+    ///   clustering or the candidate stage lost it);
+    /// - `merged`: none within the gate, the nearest within twice the gate
+    ///   nearer to another visible object (one candidate for two, placed
+    ///   off both);
+    /// - `off`: none within the gate, the nearest within twice the gate
+    ///   its own (a candidate placed too far from it);
     /// - `shared`: its nearest measurement within the gate is nearer to
     ///   another visible object (one candidate for two people);
     /// - `tentative`: a tentative track within the gate (not yet confirmed);
@@ -416,8 +420,10 @@ mod tests {
     fn where_recall_goes() {
         use corridor_perception::assignment::solve_sparse;
         use corridor_perception::tracking::Stage;
-        const CLASSES: [&str; 7] = [
+        const CLASSES: [&str; 9] = [
             "no measurement",
+            "merged",
+            "off",
             "shared",
             "tentative",
             "thin",
@@ -431,7 +437,7 @@ mod tests {
             .unwrap_or_else(|| vec![1, 2, 3, 4]);
         let config = TrackerConfig::default();
         let gate = 0.5;
-        let mut by_cell: std::collections::BTreeMap<(String, usize), (usize, [usize; 7])> =
+        let mut by_cell: std::collections::BTreeMap<(String, usize), (usize, [usize; 9])> =
             Default::default();
         for case in cases(&seeds) {
             let cell = by_cell.entry((case.name.clone(), case.node)).or_default();
@@ -459,47 +465,55 @@ mod tests {
                     .collect();
                 cell.0 += f.gt.len();
                 for (i, g) in f.gt.iter().enumerate().filter(|(i, _)| !gt_matched[*i]) {
-                    let near_meas = f
+                    let nearest = f
                         .meas
                         .iter()
                         .map(|m| (dist(g, m.position.x, m.position.y), m))
-                        .filter(|(d, _)| *d <= gate)
                         .min_by(|a, b| a.0.total_cmp(&b.0));
+                    let nearer_to_another = |m: &Measurement, d: f64| {
+                        f.gt.iter()
+                            .enumerate()
+                            .any(|(o, other)| o != i && dist(other, m.position.x, m.position.y) < d)
+                    };
+                    let near_meas = nearest.filter(|(d, _)| *d <= gate);
                     let near_tracks: Vec<_> = tracker
                         .tracks()
                         .iter()
                         .filter(|t| dist(g, t.state[0], t.state[1]) <= gate)
                         .collect();
                     let class = match near_meas {
-                        None => 0,
-                        Some((d, m))
-                            if f.gt.iter().enumerate().any(|(o, other)| {
-                                o != i && dist(other, m.position.x, m.position.y) < d
-                            }) =>
-                        {
-                            1
-                        }
+                        None => match nearest {
+                            Some((d, m)) if d <= 2.0 * gate => {
+                                if nearer_to_another(m, d) {
+                                    1
+                                } else {
+                                    2
+                                }
+                            }
+                            _ => 0,
+                        },
+                        Some((d, m)) if nearer_to_another(m, d) => 3,
                         Some(_) => {
                             if near_tracks.iter().any(|t| t.stage == Stage::Tentative) {
-                                2
+                                4
                             } else if near_tracks
                                 .iter()
                                 .any(|t| t.misses == 0 && t.returns < config.report_min_returns)
                             {
-                                3
+                                5
                             } else if near_tracks
                                 .iter()
                                 .any(|t| t.misses > config.report_max_misses)
                             {
-                                4
+                                6
                             } else if hyp
                                 .iter()
                                 .enumerate()
                                 .any(|(j, h)| hyp_matched[j] && dist(g, h.x_m, h.y_m) <= gate)
                             {
-                                5
+                                7
                             } else {
-                                6
+                                8
                             }
                         }
                     };
