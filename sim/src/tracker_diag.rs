@@ -120,13 +120,18 @@ mod tests {
         acc.summary()
     }
 
+    /// `DIAG_SEEDS`, seeds 1–4 by default.
+    fn diag_seeds() -> Vec<u64> {
+        std::env::var("DIAG_SEEDS")
+            .ok()
+            .map(|v| v.split(',').filter_map(|s| s.parse().ok()).collect())
+            .unwrap_or_else(|| vec![1, 2, 3, 4])
+    }
+
     #[test]
     #[ignore = "diagnostic printout"]
     fn tracker_sweep() {
-        let seeds: Vec<u64> = std::env::var("DIAG_SEEDS")
-            .ok()
-            .map(|v| v.split(',').filter_map(|s| s.parse().ok()).collect())
-            .unwrap_or_else(|| vec![1, 2, 3, 4]);
+        let seeds = diag_seeds();
         let cases = cases(&seeds);
         let mut variants: Vec<(String, TrackerConfig)> =
             vec![("default".into(), TrackerConfig::default())];
@@ -396,6 +401,7 @@ mod tests {
             }
         }
     }
+
     /// Why a visible object is missed: per scenario and node, each visible
     /// object no reported track matched (the same 0.5 m gate, one optimal
     /// assignment per frame) is put in the first class that holds:
@@ -431,12 +437,9 @@ mod tests {
             "taken",
             "no track",
         ];
-        let seeds: Vec<u64> = std::env::var("DIAG_SEEDS")
-            .ok()
-            .map(|v| v.split(',').filter_map(|s| s.parse().ok()).collect())
-            .unwrap_or_else(|| vec![1, 2, 3, 4]);
+        let seeds = diag_seeds();
         let config = TrackerConfig::default();
-        let gate = 0.5;
+        let gate = corridor_perception::metrics::DEFAULT_GATE_M;
         let mut by_cell: std::collections::BTreeMap<(String, usize), (usize, [usize; 9])> =
             Default::default();
         for case in cases(&seeds) {
