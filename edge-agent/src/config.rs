@@ -585,6 +585,12 @@ impl EdgeConfig {
                 "`onnx` needs camera images; a recording carries detections only (use `sim`)",
             );
         }
+        if let Err(message) = self.perception.tracker.validate() {
+            return Err(ConfigError::Invalid {
+                key: "perception.tracker",
+                message,
+            });
+        }
         if self.perception.roi_learn_frames == 0 && self.perception.roi_map.is_none() {
             return invalid(
                 "perception.roi_learn_frames",
@@ -669,5 +675,13 @@ mod tests {
         let e = EdgeConfig::parse("[node]\ntoken = \"node-a-secret\"\n[source]\nkind = \"tape\"\n")
             .unwrap_err();
         assert!(e.to_string().contains("tape"), "{e}");
+        let e = EdgeConfig::parse(
+            "[node]\ntoken = \"node-a-secret\"\n[perception.tracker]\nisolation_m = nan\n",
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("perception.tracker") && e.to_string().contains("isolation_m"),
+            "{e}"
+        );
     }
 }

@@ -11,8 +11,15 @@ use crate::roi::Roi;
 pub struct CandidateFilter {
     /// Fewer returns: noise.
     pub min_points: usize,
-    /// Vertical extent of the returns at least this (drops floor clutter).
+    /// Vertical extent of the returns at least this (drops floor clutter),
+    /// except for a flat deck (`flat_deck_min_z_m`).
     pub min_height_m: f64,
+    /// A flatter candidate is kept when it is as long as a bed
+    /// ([`LargeObjectModel::min_length_m`]), no taller than one, and all its
+    /// returns lie at least this high: a far bed's deck edge that a single
+    /// ring crosses (about 20 m from a helios32 only one ring reaches a
+    /// bed). Floor clutter lies lower, and a far person's slice is shorter.
+    pub flat_deck_min_z_m: f64,
     /// Footprint diagonal at most this (drops walls the ROI let through).
     pub max_footprint_m: f64,
 }
@@ -22,8 +29,23 @@ impl Default for CandidateFilter {
         Self {
             min_points: 5,
             min_height_m: 0.25,
+            flat_deck_min_z_m: 0.3,
             max_footprint_m: 3.0,
         }
+    }
+}
+
+impl CandidateFilter {
+    /// Whether `c` is an object candidate (see the fields).
+    #[must_use]
+    pub fn keeps(&self, c: &Candidate, large: &LargeObjectModel) -> bool {
+        let tall_enough = c.z_max_m - c.z_min_m >= self.min_height_m;
+        let flat_deck = c.length_m >= large.min_length_m
+            && c.z_max_m <= large.max_height_m
+            && c.z_min_m >= self.flat_deck_min_z_m;
+        c.points >= self.min_points
+            && (tall_enough || flat_deck)
+            && c.length_m.hypot(c.width_m) <= self.max_footprint_m
     }
 }
 
@@ -166,7 +188,6 @@ impl LocalPipeline {
             }
         }
         let sensor = self.lidar_to_map.translation.xy();
-        let f = &self.config.filter;
         let members = merge_stacked(&map, members, self.config.stack_merge_m);
         // two bodies in one cluster, then once more the pieces of a body
         // that the clustering cut off and that now lie on one of them
@@ -180,11 +201,7 @@ impl LocalPipeline {
         let raw = join_low_pieces(raw, &map, sensor, &self.config);
         let candidates = absorb_bed_pieces(raw, &map, sensor, &self.config)
             .into_iter()
-            .filter(|c| {
-                c.points >= f.min_points
-                    && c.z_max_m - c.z_min_m >= f.min_height_m
-                    && c.length_m.hypot(c.width_m) <= f.max_footprint_m
-            })
+            .filter(|c| self.config.filter.keeps(c, &self.config.large))
             .collect();
         LocalFrame {
             candidates,
@@ -759,6 +776,36 @@ mod tests {
         assert_eq!(beds[0].points, 62);
         let c = beds[0].position;
         assert!(c.distance(Vec2::new(10.0, 2.0)) < 0.15, "centre {c:?}");
+    }
+
+    #[test]
+    fn a_far_beds_deck_edge_on_one_ring_is_a_bed_floor_clutter_and_a_far_persons_slice_are_not() {
+        let cfg = LocalConfig::default();
+        let sensor = Vec2::new(0.0, 0.0);
+        // one ring's returns along a line at (20, y0..y1), height z
+        let slice = |y0: f64, y1: f64, z: f64| {
+            let map: Vec<Vec3> = (0..15)
+                .map(|k| {
+                    let t = f64::from(k) / 14.0;
+                    Vec3::new(20.0, y0 + (y1 - y0) * t, z + 0.01 * f64::from(k % 2))
+                })
+                .collect();
+            let c = summarise(&map, (0..15).collect(), sensor, &cfg).unwrap();
+            (
+                cfg.filter.keeps(&c, &cfg.large),
+                c.measurement(&cfg.large).class,
+            )
+        };
+        use crate::tracking::TrackClass;
+        assert_eq!(slice(0.0, 0.9, 0.55), (true, TrackClass::Bed), "deck edge");
+        assert!(!slice(0.0, 0.9, 0.1).0, "floor clutter");
+        assert!(!slice(0.0, 0.35, 0.55).0, "a far person's legs");
+        assert!(!slice(0.0, 0.9, 1.4).0, "higher than any bed");
+        // an upright body needs no such exemption
+        let mut map = Vec::new();
+        let m = body(&mut map, 5.0, 1.0, 1.75);
+        let c = summarise(&map, m, sensor, &cfg).unwrap();
+        assert!(cfg.filter.keeps(&c, &cfg.large));
     }
 
     /// Returns of an upright body at `(x, y)`: a column of rings over a

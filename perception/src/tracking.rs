@@ -98,6 +98,19 @@ pub struct TrackerConfig {
     pub isolated_confirm_hits: u32,
     /// See `isolated_confirm_hits`.
     pub isolation_m: f64,
+    /// A bed measurement no track took, shorter than `bed_piece_max_length_m`
+    /// and nearer than `bed_piece_radius_m` to a confirmed bed's track, is a
+    /// piece of that bed (an end board, a deck edge one ring crosses, a
+    /// corner) placed off its centre, and starts no track: a second bed's
+    /// centre cannot lie within a bed's width of the first's. Left to start
+    /// one, such a piece became a second bed track that took the bed's
+    /// identity. A longer measurement shows a whole side, is placed well,
+    /// and may start a track (the bed's own track may have drifted off).
+    /// Defaults: the bed's width and the visible extent from which a side is
+    /// seen ([`crate::pipeline::LargeObjectModel`]). A radius of 0 disables.
+    pub bed_piece_radius_m: f64,
+    /// See `bed_piece_radius_m`.
+    pub bed_piece_max_length_m: f64,
     /// A tentative track dropped after this many misses.
     pub tentative_max_misses: u32,
     /// Detection probability and clutter ratio of the existence update.
@@ -122,12 +135,15 @@ pub struct TrackerConfig {
 
 impl Default for TrackerConfig {
     fn default() -> Self {
+        let bed_size = crate::pipeline::LargeObjectModel::default();
         Self {
             person: ClassModel::person(),
             bed: ClassModel::bed(),
             confirm_hits: 3,
             isolated_confirm_hits: 2,
             isolation_m: 1.0,
+            bed_piece_radius_m: bed_size.width_m,
+            bed_piece_max_length_m: bed_size.side_min_length_m,
             tentative_max_misses: 1,
             detection_probability: 0.9,
             false_alarm_ratio: 0.2,
@@ -174,6 +190,55 @@ pub struct Track {
     pub returns: usize,
     /// Where the first hit was, for the velocity of the second.
     first_position: Vec2,
+}
+
+impl TrackerConfig {
+    /// Checks the values; names the first bad one.
+    ///
+    /// # Errors
+    /// A non-finite or out-of-range noise, gate, speed, distance or
+    /// probability, or a confirmation after 0 hits.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: String, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a finite number > 0, not {v}"))
+            }
+        };
+        let non_negative = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a finite number ≥ 0, not {v}"))
+            }
+        };
+        for (class, m) in [("person", &self.person), ("bed", &self.bed)] {
+            non_negative(&format!("{class}.accel_sd_mps2"), m.accel_sd_mps2)?;
+            non_negative(
+                &format!("{class}.yaw_accel_sd_radps2"),
+                m.yaw_accel_sd_radps2,
+            )?;
+            positive(format!("{class}.position_sd_m"), m.position_sd_m)?;
+            positive(format!("{class}.gate_chi2"), m.gate_chi2)?;
+            positive(format!("{class}.gate_m"), m.gate_m)?;
+            positive(format!("{class}.max_speed_mps"), m.max_speed_mps)?;
+        }
+        if self.confirm_hits == 0 || self.isolated_confirm_hits == 0 {
+            return Err("confirm_hits and isolated_confirm_hits must be at least 1".into());
+        }
+        non_negative("isolation_m", self.isolation_m)?;
+        non_negative("bed_piece_radius_m", self.bed_piece_radius_m)?;
+        non_negative("bed_piece_max_length_m", self.bed_piece_max_length_m)?;
+        non_negative("false_alarm_ratio", self.false_alarm_ratio)?;
+        if !(self.detection_probability > 0.0 && self.detection_probability < 1.0) {
+            return Err(format!(
+                "detection_probability must be in (0, 1), not {}",
+                self.detection_probability
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The tracker: call [`Tracker::step`] once per frame.
@@ -496,8 +561,21 @@ impl Tracker {
             Stage::Tentative => t.misses <= cfg.tentative_max_misses,
             Stage::Confirmed => t.misses <= model_of(&cfg, t.class).max_misses,
         });
+        let beds: Vec<Vec2> = self
+            .tracks
+            .iter()
+            .filter(|t| t.stage == Stage::Confirmed && t.class == TrackClass::Bed)
+            .map(|t| Vec2::new(t.state[0], t.state[1]))
+            .collect();
+        let bed_piece = |m: &Measurement| {
+            m.class == TrackClass::Bed
+                && m.length_m < cfg.bed_piece_max_length_m
+                && beds
+                    .iter()
+                    .any(|b| b.distance(m.position) < cfg.bed_piece_radius_m)
+        };
         for (j, m) in meas.iter().enumerate() {
-            if !taken[j] {
+            if !taken[j] && !bed_piece(m) {
                 self.birth(m);
             }
         }
@@ -764,6 +842,100 @@ mod tests {
         t.step(0.0, &[person_at(5.0, 5.0)]);
         t.step(0.1, &[]);
         assert_eq!(t.reported().count(), 0);
+    }
+
+    #[test]
+    fn a_bad_tracker_setting_is_named() {
+        assert_eq!(TrackerConfig::default().validate(), Ok(()));
+        let bad = |c: TrackerConfig| c.validate().unwrap_err();
+        let d = TrackerConfig::default();
+        let mut person = d.person;
+        person.gate_m = f64::NAN;
+        assert!(bad(TrackerConfig { person, ..d }).starts_with("person.gate_m"));
+        let mut bed = d.bed;
+        bed.position_sd_m = 0.0;
+        assert!(bad(TrackerConfig { bed, ..d }).starts_with("bed.position_sd_m"));
+        assert!(
+            bad(TrackerConfig {
+                isolation_m: -1.0,
+                ..d
+            })
+            .starts_with("isolation_m")
+        );
+        assert!(
+            bad(TrackerConfig {
+                confirm_hits: 0,
+                ..d
+            })
+            .contains("confirm_hits")
+        );
+        assert!(
+            bad(TrackerConfig {
+                detection_probability: 1.0,
+                ..d
+            })
+            .starts_with("detection_probability")
+        );
+    }
+
+    #[test]
+    fn a_piece_of_a_tracked_bed_starts_no_track_a_second_bed_and_a_person_beside_it_do() {
+        let cfg = TrackerConfig::default();
+        // a parked bed at (5, 0), tracked from frame 0
+        let bed = bed_at(5.0, 0.0);
+        // from frame 10: its end board placed 0.8 m off its centre (a piece),
+        // a second bed parked beside it (1.2 m: centres a bed's width and a
+        // gap apart) and a person 0.8 m from it
+        let piece = Measurement {
+            length_m: 0.9,
+            width_m: 0.08,
+            ..bed_at(5.8, 0.0)
+        };
+        let run = |extra: &[Measurement]| {
+            let mut t = Tracker::new(cfg);
+            for k in 0..20 {
+                let mut m = vec![bed];
+                if k >= 10 {
+                    m.extend_from_slice(extra);
+                }
+                t.step(f64::from(k) * 0.1, &m);
+            }
+            t
+        };
+        let t = run(&[piece]);
+        assert_eq!(t.tracks().len(), 1, "the piece started a track");
+        assert_eq!(t.reported().count(), 1);
+        let second = bed_at(5.0, 1.2);
+        let person = person_at(5.0, -0.8);
+        let t = run(&[piece, second, person]);
+        let mut at: Vec<(TrackClass, f64)> = t
+            .reported()
+            .map(|tr| (tr.class, (tr.state[1] * 10.0).round() / 10.0))
+            .collect();
+        at.sort_by(|a, b| a.1.total_cmp(&b.1));
+        assert_eq!(
+            at,
+            [
+                (TrackClass::Person, -0.8),
+                (TrackClass::Bed, 0.0),
+                (TrackClass::Bed, 1.2)
+            ]
+        );
+        // a whole side there is placed well and may start a track (the
+        // bed's own may have drifted off it)
+        let side = bed_at(5.8, 0.0);
+        assert!(side.length_m >= cfg.bed_piece_max_length_m);
+        assert_eq!(run(&[side]).reported().count(), 2);
+        // disabled, the piece is tracked as a bed of its own
+        let mut t = Tracker::new(TrackerConfig {
+            bed_piece_radius_m: 0.0,
+            ..cfg
+        });
+        for k in 0..20 {
+            let m = if k >= 10 { vec![bed, piece] } else { vec![bed] };
+            t.step(f64::from(k) * 0.1, &m);
+        }
+        assert_eq!(t.reported().count(), 2);
     }
 
     #[test]

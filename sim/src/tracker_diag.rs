@@ -421,6 +421,9 @@ mod tests {
     /// - `taken`: a reported track within the gate, matched to another object;
     /// - `no track`: a measurement within the gate but no track there (the
     ///   track is farther off, or the tracker gave the measurement to another).
+    ///
+    /// `DIAG_PRINT=1` lists each `no measurement` miss (frame, truth id,
+    /// whether it is a bed, the nearest candidate).
     #[test]
     #[ignore = "diagnostic printout"]
     fn where_recall_goes() {
@@ -521,6 +524,18 @@ mod tests {
                         }
                     };
                     cell.1[class] += 1;
+                    if class == 0 && std::env::var("DIAG_PRINT").is_ok() {
+                        println!(
+                            "no measurement: {} node {} seed {} frame {} truth {}{}, nearest candidate {}",
+                            case.name,
+                            case.node,
+                            case.seed,
+                            f.k,
+                            g.id,
+                            if f.beds.contains(&g.id) { " (bed)" } else { "" },
+                            nearest.map_or("none".into(), |(d, _)| format!("{d:.2} m"))
+                        );
+                    }
                 }
             }
         }
@@ -557,7 +572,8 @@ mod bed_geometry {
     /// `DIAG_BED=node,seed,a-b`: per frame, the bed's candidates in the
     /// true bed's frame (along its length, across it; the bed spans ±1.05 m
     /// and ±0.5 m): the returns' extent, the placed centre's error, and where
-    /// the sensor and the other people are in that frame.
+    /// the sensor and the other people are in that frame. `DIAG_BEDPTS=1`
+    /// adds the bed's own returns by the cluster that took them.
     /// `cargo test -p corridor-sim --release bed_pieces -- --ignored --nocapture`
     #[test]
     #[ignore = "diagnostic printout"]
@@ -608,6 +624,54 @@ mod bed_geometry {
                 let p = local(o.position);
                 if p.0.abs() < 3.0 && p.1.abs() < 3.0 {
                     println!("   person {} at ({:5.2}, {:5.2})", o.id, p.0, p.1);
+                }
+            }
+            if std::env::var("DIAG_BEDPTS").is_ok() {
+                // the bed's own returns in the ROI, by the cluster that took
+                // them (-1: noise): how many, of how many in the cluster,
+                // their height, rings and extent in the bed's frame
+                struct Part {
+                    n: usize,
+                    z_m: (f64, f64),
+                    along_m: (f64, f64),
+                    across_m: (f64, f64),
+                    rings: std::collections::BTreeSet<u16>,
+                }
+                let widen = |r: &mut (f64, f64), v: f64| *r = (r.0.min(v), r.1.max(v));
+                let mut parts: std::collections::BTreeMap<i32, Part> = Default::default();
+                for (i, p) in nf.points.iter().enumerate() {
+                    let q = rig.lidar_to_map.apply(pts[i].position);
+                    if p.ground_truth_id != bed.id || !pipe.roi.keep(q) {
+                        continue;
+                    }
+                    let empty = (f64::INFINITY, f64::NEG_INFINITY);
+                    let e = parts.entry(out.labels[i]).or_insert(Part {
+                        n: 0,
+                        z_m: empty,
+                        along_m: empty,
+                        across_m: empty,
+                        rings: Default::default(),
+                    });
+                    let (a, w) = local(q.xy());
+                    e.n += 1;
+                    widen(&mut e.z_m, q.z);
+                    widen(&mut e.along_m, a);
+                    widen(&mut e.across_m, w);
+                    e.rings.insert(p.ring);
+                }
+                for (label, e) in &parts {
+                    let total = out.labels.iter().filter(|l| *l == label).count();
+                    println!(
+                        "   bed returns in cluster {label}: {} of its {total}, z [{:.2}, {:.2}] along [{:5.2}, {:5.2}] across [{:5.2}, {:5.2}] rings {:?}",
+                        e.n,
+                        e.z_m.0,
+                        e.z_m.1,
+                        e.along_m.0,
+                        e.along_m.1,
+                        e.across_m.0,
+                        e.across_m.1,
+                        e.rings
+                    );
                 }
             }
             for c in &out.candidates {
