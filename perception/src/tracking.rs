@@ -111,6 +111,14 @@ pub struct TrackerConfig {
     pub bed_piece_radius_m: f64,
     /// See `bed_piece_radius_m`.
     pub bed_piece_max_length_m: f64,
+    /// Position noise (1 σ) of a bed measurement shorter than
+    /// `bed_piece_max_length_m` when it updates a track: a piece is placed
+    /// by a guess of which side or end it is, and the two guesses lie half a
+    /// bed's length less half its width apart (0.55 m), so about half that.
+    /// A whole side is placed to the bed's `position_sd_m`. Without it a far
+    /// node's misplaced pieces pulled a bed's track off the bed, and at the
+    /// center the bed's identity went with it.
+    pub bed_piece_position_sd_m: f64,
     /// A tentative track dropped after this many misses.
     pub tentative_max_misses: u32,
     /// Detection probability and clutter ratio of the existence update.
@@ -144,6 +152,7 @@ impl Default for TrackerConfig {
             isolation_m: 1.0,
             bed_piece_radius_m: bed_size.width_m,
             bed_piece_max_length_m: bed_size.side_min_length_m,
+            bed_piece_position_sd_m: 0.3,
             tentative_max_misses: 1,
             detection_probability: 0.9,
             false_alarm_ratio: 0.2,
@@ -230,6 +239,10 @@ impl TrackerConfig {
         non_negative("isolation_m", self.isolation_m)?;
         non_negative("bed_piece_radius_m", self.bed_piece_radius_m)?;
         non_negative("bed_piece_max_length_m", self.bed_piece_max_length_m)?;
+        positive(
+            "bed_piece_position_sd_m".into(),
+            self.bed_piece_position_sd_m,
+        )?;
         non_negative("false_alarm_ratio", self.false_alarm_ratio)?;
         if !(self.detection_probability > 0.0 && self.detection_probability < 1.0) {
             return Err(format!(
@@ -585,7 +598,11 @@ impl Tracker {
         let cfg = self.config;
         let t = &mut self.tracks[ti];
         let model = *model_of(&cfg, t.class);
-        let r = model.position_sd_m.powi(2);
+        let r = if z.class == TrackClass::Bed && z.length_m < cfg.bed_piece_max_length_m {
+            cfg.bed_piece_position_sd_m.powi(2)
+        } else {
+            model.position_sd_m.powi(2)
+        };
         if t.hits == 1 && dt > 0.0 {
             // Second hit: velocity from the displacement.
             let d = z.position - t.first_position;
@@ -842,6 +859,37 @@ mod tests {
         t.step(0.0, &[person_at(5.0, 5.0)]);
         t.step(0.1, &[]);
         assert_eq!(t.reported().count(), 0);
+    }
+
+    #[test]
+    fn a_bed_piece_pulls_the_beds_track_less_than_a_whole_side() {
+        // a parked bed at (5, 0) seen whole for 20 frames, then one piece
+        // placed 0.3 m off its centre
+        let moved = |cfg: TrackerConfig| {
+            let mut t = Tracker::new(cfg);
+            for k in 0..20 {
+                t.step(f64::from(k) * 0.1, &[bed_at(5.0, 0.0)]);
+            }
+            let piece = Measurement {
+                length_m: 0.9,
+                width_m: 0.08,
+                ..bed_at(5.3, 0.0)
+            };
+            t.step(2.0, &[piece]);
+            let out: Vec<&Track> = t.reported().collect();
+            assert_eq!(out.len(), 1, "the piece updates the bed's track");
+            out[0].state[0] - 5.0
+        };
+        let cfg = TrackerConfig::default();
+        let as_piece = moved(cfg);
+        let as_side = moved(TrackerConfig {
+            bed_piece_position_sd_m: cfg.bed.position_sd_m,
+            ..cfg
+        });
+        assert!(
+            as_piece > 0.0 && as_piece < 0.6 * as_side,
+            "{as_piece} vs {as_side}"
+        );
     }
 
     #[test]
