@@ -17,8 +17,9 @@ pub struct CandidateFilter {
     /// A flatter candidate is kept when it is as long as a bed
     /// ([`LargeObjectModel::min_length_m`]), no taller than one, and all its
     /// returns lie at least this high: a far bed's deck edge that a single
-    /// ring crosses (about 20 m from a helios32 only one ring reaches a
-    /// bed). Floor clutter lies lower, and a far person's slice is shorter.
+    /// ring crosses (in the simulated hall, a bed about 20 m from a helios32
+    /// is seen by one ring at deck height). Floor clutter lies lower, and a
+    /// far person's slice is shorter.
     pub flat_deck_min_z_m: f64,
     /// Footprint diagonal at most this (drops walls the ROI let through).
     pub max_footprint_m: f64,

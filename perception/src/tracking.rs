@@ -115,9 +115,9 @@ pub struct TrackerConfig {
     /// `bed_piece_max_length_m` when it updates a track: a piece is placed
     /// by a guess of which side or end it is, and the two guesses lie half a
     /// bed's length less half its width apart (0.55 m), so about half that.
-    /// A whole side is placed to the bed's `position_sd_m`. Without it a far
-    /// node's misplaced pieces pulled a bed's track off the bed, and at the
-    /// center the bed's identity went with it.
+    /// A whole side is placed to the bed's `position_sd_m`. Weighed as a
+    /// whole side, pieces cost the simulated bed its identity, on a node and
+    /// at the center (BENCHMARKS, "A far bed on one ring").
     pub bed_piece_position_sd_m: f64,
     /// A tentative track dropped after this many misses.
     pub tentative_max_misses: u32,
@@ -208,7 +208,7 @@ impl TrackerConfig {
     /// A non-finite or out-of-range noise, gate, speed, distance or
     /// probability, or a confirmation after 0 hits.
     pub fn validate(&self) -> Result<(), String> {
-        let positive = |name: String, v: f64| {
+        let positive = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
@@ -228,10 +228,10 @@ impl TrackerConfig {
                 &format!("{class}.yaw_accel_sd_radps2"),
                 m.yaw_accel_sd_radps2,
             )?;
-            positive(format!("{class}.position_sd_m"), m.position_sd_m)?;
-            positive(format!("{class}.gate_chi2"), m.gate_chi2)?;
-            positive(format!("{class}.gate_m"), m.gate_m)?;
-            positive(format!("{class}.max_speed_mps"), m.max_speed_mps)?;
+            positive(&format!("{class}.position_sd_m"), m.position_sd_m)?;
+            positive(&format!("{class}.gate_chi2"), m.gate_chi2)?;
+            positive(&format!("{class}.gate_m"), m.gate_m)?;
+            positive(&format!("{class}.max_speed_mps"), m.max_speed_mps)?;
         }
         if self.confirm_hits == 0 || self.isolated_confirm_hits == 0 {
             return Err("confirm_hits and isolated_confirm_hits must be at least 1".into());
@@ -239,10 +239,7 @@ impl TrackerConfig {
         non_negative("isolation_m", self.isolation_m)?;
         non_negative("bed_piece_radius_m", self.bed_piece_radius_m)?;
         non_negative("bed_piece_max_length_m", self.bed_piece_max_length_m)?;
-        positive(
-            "bed_piece_position_sd_m".into(),
-            self.bed_piece_position_sd_m,
-        )?;
+        positive("bed_piece_position_sd_m", self.bed_piece_position_sd_m)?;
         non_negative("false_alarm_ratio", self.false_alarm_ratio)?;
         if !(self.detection_probability > 0.0 && self.detection_probability < 1.0) {
             return Err(format!(
