@@ -251,6 +251,13 @@ impl TrackerConfig {
     }
 }
 
+impl TrackerConfig {
+    /// Whether `m` shows only a piece of a bed (see `bed_piece_radius_m`).
+    fn is_bed_piece(&self, m: &Measurement) -> bool {
+        m.class == TrackClass::Bed && m.length_m < self.bed_piece_max_length_m
+    }
+}
+
 /// The tracker: call [`Tracker::step`] once per frame.
 #[derive(Debug, Clone)]
 pub struct Tracker {
@@ -578,8 +585,7 @@ impl Tracker {
             .map(|t| Vec2::new(t.state[0], t.state[1]))
             .collect();
         let bed_piece = |m: &Measurement| {
-            m.class == TrackClass::Bed
-                && m.length_m < cfg.bed_piece_max_length_m
+            cfg.is_bed_piece(m)
                 && beds
                     .iter()
                     .any(|b| b.distance(m.position) < cfg.bed_piece_radius_m)
@@ -595,7 +601,7 @@ impl Tracker {
         let cfg = self.config;
         let t = &mut self.tracks[ti];
         let model = *model_of(&cfg, t.class);
-        let r = if z.class == TrackClass::Bed && z.length_m < cfg.bed_piece_max_length_m {
+        let r = if cfg.is_bed_piece(z) {
             cfg.bed_piece_position_sd_m.powi(2)
         } else {
             model.position_sd_m.powi(2)
