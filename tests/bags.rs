@@ -958,7 +958,7 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
         gate_m: 0.5,
         fusion: corridor_perception::fusion::FusionConfig::default(),
     };
-    let want = delay_rows("ros1.bag", 0, &run, &eval);
+    let want = delay_rows("ros1.bag", &run, &eval);
 
     let json = dir.path().join("delay.json");
     let mut cmd = common::corridor();

@@ -158,5 +158,5 @@ pub fn eval_delay_bags(
         .first()
         .and_then(|n| n.source.path.file_name())
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    Ok(delay_rows(&name, 0, &run, eval))
+    Ok(delay_rows(&name, &run, eval))
 }

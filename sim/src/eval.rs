@@ -442,6 +442,15 @@ pub(crate) fn diag_seed() -> u64 {
         .unwrap_or(1)
 }
 
+/// The mean link delay of the delay diagnostics: `DIAG_DELAY_MS`, default 150.
+#[cfg(test)]
+pub(crate) fn diag_delay_ms() -> f64 {
+    std::env::var("DIAG_DELAY_MS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(150.0)
+}
+
 /// One node of a diagnostic's scenario (`DIAG_SEED`): frames 0..300 through
 /// the default local pipeline and tracker; `each(k, renderer, frame, tracker,
 /// visible truth, returns per truth id in the ROI)` after every tracker step.

@@ -247,19 +247,31 @@ pub fn eval_delay(
     let mut rows = Vec::new();
     for (s, name) in eval.scenarios.iter().enumerate() {
         let run = run_local(site, name, eval.frames, eval.seed)?;
-        rows.extend(delay_rows(name, s as u64, &run, eval));
+        rows.extend(delay_rows(name, &run, eval));
         progress(s + 1, eval.scenarios.len());
     }
     Ok(rows)
 }
 
+/// The message delays' stream of one (scenario, delay, sd, seed): the same
+/// draws however the run is asked for (`--scenario X` or `all`, whatever
+/// other delays are listed), so a single scenario's rows equal its rows in
+/// a run of all of them.
+fn delay_rng(seed: u64, name: &str, delay_ms: f64, sd_ms: f64) -> Rng {
+    // FNV-1a: a name's key must not change between builds or platforms
+    let name_key = name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    Rng::derive(seed, &[11, name_key, delay_ms.to_bits(), sd_ms.to_bits()])
+}
+
 /// Table III rows of one run: every delay of `eval`, baseline and
-/// delay-aware fusion; message delays drawn from (seed, `index`, delay).
+/// delay-aware fusion; message delays drawn from (seed, `name`, delay, sd).
 #[must_use]
-pub fn delay_rows(name: &str, index: u64, run: &LocalRun, eval: &DelayEval) -> Vec<DelayRow> {
+pub fn delay_rows(name: &str, run: &LocalRun, eval: &DelayEval) -> Vec<DelayRow> {
     let mut rows = Vec::new();
-    for (d, &delay_ms) in eval.delays_ms.iter().enumerate() {
-        let mut rng = Rng::derive(eval.seed, &[11, index, d as u64]);
+    for &delay_ms in &eval.delays_ms {
+        let mut rng = delay_rng(eval.seed, name, delay_ms, eval.sd_ms);
         let latency = LatencyModel::from_ms(delay_ms, eval.sd_ms);
         for (compensation, acc) in fuse_run(run, latency, &mut rng, eval.fusion, eval.gate_m) {
             let m = acc.summary();
@@ -358,6 +370,36 @@ mod tests {
         assert!(aware.avg_de_m < base.avg_de_m, "{rows:#?}");
         assert!(aware.precision >= base.precision, "{rows:#?}");
         assert!(aware.avg_de_m < 0.12, "{rows:#?}");
+    }
+
+    #[test]
+    fn one_scenario_alone_draws_the_delays_it_draws_among_all() {
+        // at 100 ± 8 ms each draw decides whether a list is fused 100 or
+        // 200 ms old (at 50 and 150 ms every list is 100 or 200 ms old
+        // whatever is drawn), so these rows show whether the draws agree
+        let site = Site::hospital_hall();
+        let eval = |scenarios: &[&str], delays_ms: &[f64]| DelayEval {
+            scenarios: scenarios.iter().map(|s| (*s).to_owned()).collect(),
+            delays_ms: delays_ms.to_vec(),
+            sd_ms: 8.0,
+            frames: 40,
+            seed: 3,
+            gate_m: corridor_perception::metrics::DEFAULT_GATE_M,
+            fusion: FusionConfig::default(),
+        };
+        let all = eval_delay(
+            &site,
+            &eval(&["four-people", "three-people-bed"], &[50.0, 100.0]),
+            |_, _| {},
+        )
+        .unwrap();
+        let alone = eval_delay(&site, &eval(&["three-people-bed"], &[100.0]), |_, _| {}).unwrap();
+        let from_all: Vec<&DelayRow> = all
+            .iter()
+            .filter(|r| r.scenario == "three-people-bed" && r.delay_ms > 75.0)
+            .collect();
+        assert_eq!(alone.len(), 2);
+        assert_eq!(alone.iter().collect::<Vec<_>>(), from_all);
     }
 }
 
@@ -482,7 +524,7 @@ mod diagnose_ids {
 
     /// How often truths come close, and where the fused world's identity
     /// switches happen (by the nearest other truth in the second before),
-    /// at 150 ± 8 ms for both methods; then each truth's runs of fused ids.
+    /// at `DIAG_DELAY_MS` (150) ± 8 ms for both methods; then each truth's runs of fused ids.
     /// `DIAG_SCENARIO`, `DIAG_SEED`.
     /// `cargo test -p corridor-sim --release fused_ids -- --ignored --nocapture`
     #[test]
@@ -520,8 +562,9 @@ mod diagnose_ids {
             }
         }
         println!("frames with a truth pair closer than {BANDS_M:?} m: {close:?}");
-        let mut rng = Rng::derive(seed, &[11, 0, 0]);
-        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
+        let delay_ms = crate::eval::diag_delay_ms();
+        let mut rng = delay_rng(seed, &name, delay_ms, 8.0);
+        let arrivals = arrivals(&run, LatencyModel::from_ms(delay_ms, 8.0), &mut rng);
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
             let config = FusionConfig {
                 compensation,
@@ -631,14 +674,15 @@ mod diagnose_delayed_fp {
     use super::*;
 
     /// The diagnostics' run (`DIAG_SCENARIO`, `DIAG_SEED`, 300 frames) and
-    /// its arrivals at 150 ± 8 ms.
+    /// its arrivals at `DIAG_DELAY_MS` (150 by default) ± 8 ms.
     fn diag_run() -> (LocalRun, Vec<(i64, usize, usize)>) {
         let site = Site::hospital_hall();
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
         let seed = crate::eval::diag_seed();
         let run = run_local(&site, &name, 300, seed).unwrap();
-        let mut rng = Rng::derive(seed, &[11, 0, 0]);
-        let arrivals = arrivals(&run, LatencyModel::from_ms(150.0, 8.0), &mut rng);
+        let delay_ms = crate::eval::diag_delay_ms();
+        let mut rng = delay_rng(seed, &name, delay_ms, 8.0);
+        let arrivals = arrivals(&run, LatencyModel::from_ms(delay_ms, 8.0), &mut rng);
         (run, arrivals)
     }
 
