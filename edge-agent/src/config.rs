@@ -585,6 +585,12 @@ impl EdgeConfig {
                 "`onnx` needs camera images; a recording carries detections only (use `sim`)",
             );
         }
+        if let Err(message) = self.perception.local.validate() {
+            return Err(ConfigError::Invalid {
+                key: "perception.local",
+                message,
+            });
+        }
         if let Err(message) = self.perception.tracker.validate() {
             return Err(ConfigError::Invalid {
                 key: "perception.tracker",
@@ -681,6 +687,14 @@ mod tests {
         .unwrap_err();
         assert!(
             e.to_string().contains("perception.tracker") && e.to_string().contains("isolation_m"),
+            "{e}"
+        );
+        let e = EdgeConfig::parse(
+            "[node]\ntoken = \"node-a-secret\"\n[perception.local]\nstack_merge_m = -1.0\n",
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("perception.local") && e.to_string().contains("stack_merge_m"),
             "{e}"
         );
     }

@@ -127,6 +127,75 @@ impl Default for LocalConfig {
     }
 }
 
+impl LocalConfig {
+    /// Checks the values; names the first bad one (its TOML key under
+    /// `[perception.local]`).
+    ///
+    /// # Errors
+    /// A non-finite or out-of-range length, height, distance or count.
+    pub fn validate(&self) -> Result<(), String> {
+        let check = |name: &str, v: f64, ok: bool, want: &str| {
+            if v.is_finite() && ok {
+                Ok(())
+            } else {
+                Err(format!("{name} must be a finite number {want}, not {v}"))
+            }
+        };
+        let positive = |name: &str, v: f64| check(name, v, v > 0.0, "> 0");
+        let non_negative = |name: &str, v: f64| check(name, v, v >= 0.0, "≥ 0");
+        let at_least_one = |name: &str, v: usize| {
+            if v >= 1 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be at least 1"))
+            }
+        };
+        match &self.cluster {
+            ClusterMethod::ScanPattern(p) => {
+                positive("cluster.n_min", p.n_min)?;
+                positive("cluster.eps_custom", p.eps_custom)?;
+                positive("cluster.max_mean_distance_m", p.max_mean_distance_m)?;
+                non_negative("cluster.min_segment_gap_m", p.min_segment_gap_m)?;
+                positive("cluster.max_segment_extent_m", p.max_segment_extent_m)?;
+                at_least_one("cluster.min_cluster_points", p.min_cluster_points)?;
+            }
+            ClusterMethod::Dbscan(p) => {
+                positive("cluster.eps_m", p.eps_m)?;
+                at_least_one("cluster.min_pts", p.min_pts)?;
+            }
+        }
+        let f = &self.filter;
+        at_least_one("filter.min_points", f.min_points)?;
+        non_negative("filter.min_height_m", f.min_height_m)?;
+        non_negative("filter.flat_deck_min_z_m", f.flat_deck_min_z_m)?;
+        positive("filter.max_footprint_m", f.max_footprint_m)?;
+        non_negative("surface_to_center_m", self.surface_to_center_m)?;
+        non_negative("stack_merge_m", self.stack_merge_m)?;
+        non_negative("abreast_min_separation_m", self.abreast_min_separation_m)?;
+        check(
+            "upper_body_min_z_m",
+            self.upper_body_min_z_m,
+            true,
+            "(metres above the floor)",
+        )?;
+        let l = &self.large;
+        positive("large.min_length_m", l.min_length_m)?;
+        positive("large.max_height_m", l.max_height_m)?;
+        positive("large.width_m", l.width_m)?;
+        check(
+            "large.length_m",
+            l.length_m,
+            l.length_m >= l.width_m,
+            "≥ large.width_m",
+        )?;
+        positive("large.side_min_length_m", l.side_min_length_m)?;
+        positive("large.board_min_length_m", l.board_min_length_m)?;
+        positive("large.board_max_thickness_m", l.board_max_thickness_m)?;
+        non_negative("large.absorb_margin_m", l.absorb_margin_m)?;
+        Ok(())
+    }
+}
+
 /// An object candidate: one cluster, summarised in `map`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
@@ -706,6 +775,46 @@ fn summarise(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bad_local_setting_is_named() {
+        assert_eq!(LocalConfig::default().validate(), Ok(()));
+        let d = LocalConfig::default();
+        let bad = |c: LocalConfig| c.validate().unwrap_err();
+        assert!(
+            bad(LocalConfig {
+                cluster: ClusterMethod::Dbscan(crate::cluster::DbscanParams {
+                    eps_m: f64::NAN,
+                    min_pts: 4
+                }),
+                ..d
+            })
+            .starts_with("cluster.eps_m")
+        );
+        assert!(
+            bad(LocalConfig {
+                cluster: ClusterMethod::ScanPattern(ScanPatternParams {
+                    n_min: 0.0,
+                    ..ScanPatternParams::default()
+                }),
+                ..d
+            })
+            .starts_with("cluster.n_min")
+        );
+        let mut filter = d.filter;
+        filter.max_footprint_m = f64::INFINITY;
+        assert!(bad(LocalConfig { filter, ..d }).starts_with("filter.max_footprint_m"));
+        let mut large = d.large;
+        large.length_m = 0.5;
+        assert!(bad(LocalConfig { large, ..d }).contains("large.width_m"));
+        assert!(
+            bad(LocalConfig {
+                stack_merge_m: -0.1,
+                ..d
+            })
+            .starts_with("stack_merge_m")
+        );
+    }
 
     /// Returns on the faces of a 2.1 × 1.0 bed centred at `c` with heading
     /// `yaw` that a sensor at `s` sees (the faces turned towards it).
