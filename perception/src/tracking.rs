@@ -252,6 +252,12 @@ impl TrackerConfig {
 }
 
 impl TrackerConfig {
+    /// Whether a tentative track with `hits` is confirmed, `isolated`: no
+    /// confirmed track within `isolation_m` (see `isolated_confirm_hits`).
+    fn confirms(&self, hits: u32, isolated: bool) -> bool {
+        hits >= self.confirm_hits || (isolated && hits >= self.isolated_confirm_hits)
+    }
+
     /// Whether `m` shows only a piece of a bed (see `bed_piece_radius_m`).
     fn is_bed_piece(&self, m: &Measurement) -> bool {
         m.class == TrackClass::Bed && m.length_m < self.bed_piece_max_length_m
@@ -558,22 +564,7 @@ impl Tracker {
                 t.existence_probability = p * (1.0 - pd) / (p * (1.0 - pd) + (1.0 - p));
             }
         }
-        // A tentative track far from every confirmed one is someone entering
-        // the view or re-appearing away from everyone tracked: two hits do.
-        let confirmed: Vec<Vec2> = self
-            .tracks
-            .iter()
-            .filter(|t| t.stage == Stage::Confirmed)
-            .map(|t| Vec2::new(t.state[0], t.state[1]))
-            .collect();
-        for (t, &h) in self.tracks.iter_mut().zip(&hit) {
-            if h && t.stage == Stage::Tentative && t.hits >= cfg.isolated_confirm_hits {
-                let at = Vec2::new(t.state[0], t.state[1]);
-                if confirmed.iter().all(|c| c.distance(at) > cfg.isolation_m) {
-                    t.stage = Stage::Confirmed;
-                }
-            }
-        }
+        self.confirm(&hit);
         self.tracks.retain(|t| match t.stage {
             Stage::Tentative => t.misses <= cfg.tentative_max_misses,
             Stage::Confirmed => t.misses <= model_of(&cfg, t.class).max_misses,
@@ -593,6 +584,34 @@ impl Tracker {
         for (j, m) in meas.iter().enumerate() {
             if !taken[j] && !bed_piece(m) {
                 self.birth(m);
+            }
+        }
+    }
+
+    /// The one place tentative tracks hit this frame are confirmed: after
+    /// `confirm_hits` hits; then, against every confirmed track (those just
+    /// confirmed included), after `isolated_confirm_hits` where none is
+    /// within `isolation_m` (someone entering the view or re-appearing away
+    /// from everyone tracked).
+    fn confirm(&mut self, hit: &[bool]) {
+        let cfg = self.config;
+        for (t, &h) in self.tracks.iter_mut().zip(hit) {
+            if h && t.stage == Stage::Tentative && cfg.confirms(t.hits, false) {
+                t.stage = Stage::Confirmed;
+            }
+        }
+        let confirmed: Vec<Vec2> = self
+            .tracks
+            .iter()
+            .filter(|t| t.stage == Stage::Confirmed)
+            .map(|t| Vec2::new(t.state[0], t.state[1]))
+            .collect();
+        for (t, &h) in self.tracks.iter_mut().zip(hit) {
+            if h && t.stage == Stage::Tentative && cfg.confirms(t.hits, true) {
+                let at = Vec2::new(t.state[0], t.state[1]);
+                if confirmed.iter().all(|c| c.distance(at) > cfg.isolation_m) {
+                    t.stage = Stage::Confirmed;
+                }
             }
         }
     }
@@ -634,9 +653,6 @@ impl Tracker {
         let p = t.existence_probability;
         let pd = cfg.detection_probability;
         t.existence_probability = p * pd / (p * pd + (1.0 - p) * cfg.false_alarm_ratio);
-        if t.stage == Stage::Tentative && t.hits >= cfg.confirm_hits {
-            t.stage = Stage::Confirmed;
-        }
         if t.class == TrackClass::Unknown && z.class != TrackClass::Unknown {
             t.class = z.class;
         }
@@ -654,7 +670,7 @@ impl Tracker {
         self.tracks.push(Track {
             id: self.next_id,
             class: z.class,
-            stage: if self.config.confirm_hits <= 1 {
+            stage: if self.config.confirms(1, false) {
                 Stage::Confirmed
             } else {
                 Stage::Tentative
