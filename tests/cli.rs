@@ -518,6 +518,15 @@ fn bench_load_runs_both_servers_and_reports() {
         assert!(r["lists_per_s"].as_f64().unwrap() > 5.0, "{r}");
         assert!(r["snapshots_per_s"].as_f64().unwrap() > 5.0, "{r}");
         assert!(!r["rss_mb"].as_array().unwrap().is_empty(), "{r}");
+        let (rss, anon) = (
+            r["rss_mb"].as_array().unwrap(),
+            r["rss_anon_mb"].as_array().unwrap(),
+        );
+        assert_eq!(anon.len(), rss.len(), "{r}");
+        for (t, a) in rss.iter().zip(anon) {
+            let (t, a) = (t.as_f64().unwrap(), a.as_f64().unwrap());
+            assert!(a > 0.0 && a <= t, "anon {a} of {t} MB: {r}");
+        }
     }
     let out = corridor()
         .args(["bench", "load", "--duration", "0"])

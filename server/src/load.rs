@@ -65,6 +65,10 @@ pub struct LoadReport {
     pub server_cores: f64,
     /// Resident memory of the process, sampled every 5 s, MB.
     pub rss_mb: Vec<f64>,
+    /// Its anonymous part (heap and stacks: what a leak would grow) at the
+    /// same instants, MB; the rest is mapped files and shared memory
+    /// (SQLite's WAL index among them).
+    pub rss_anon_mb: Vec<f64>,
     /// Deepest storage write queue seen at the RSS samples (batches; corridor only).
     pub storage_queue_max: usize,
     /// Batches the storage queue dropped (full) during the run.
@@ -99,11 +103,11 @@ impl LoadBench {
             ));
         }
         s.push_str(
-            "server     lists/s  objects/s  cycle p50/p99 ms  latency p50/p99 ms  snapshots/s  cores  RSS MB (first..last)\n",
+            "server     lists/s  objects/s  cycle p50/p99 ms  latency p50/p99 ms  snapshots/s  cores  RSS MB (first..last, anon)\n",
         );
         for r in std::iter::once(&self.corridor).chain(&self.baseline) {
             s.push_str(&format!(
-                "{:<9} {:>8.0} {:>10.0} {:>8.2} / {:<6.2} {:>9.2} / {:<7.2} {:>11.0} {:>6.2}  {:.0}..{:.0}\n",
+                "{:<9} {:>8.0} {:>10.0} {:>8.2} / {:<6.2} {:>9.2} / {:<7.2} {:>11.0} {:>6.2}  {:.0}..{:.0} ({:.0}..{:.0})\n",
                 r.server,
                 r.lists_per_s,
                 r.objects_per_s,
@@ -115,6 +119,8 @@ impl LoadBench {
                 r.server_cores,
                 r.rss_mb.first().copied().unwrap_or(0.0),
                 r.rss_mb.last().copied().unwrap_or(0.0),
+                r.rss_anon_mb.first().copied().unwrap_or(0.0),
+                r.rss_anon_mb.last().copied().unwrap_or(0.0),
             ));
         }
         let c = &self.corridor;
@@ -215,15 +221,17 @@ fn thread_cpu_s(prefixes: &[&str]) -> f64 {
     total
 }
 
-fn rss_mb() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find_map(|l| l.strip_prefix("VmRSS:"))
-                .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
+/// The process's resident memory and its anonymous part, MB.
+fn rss_mb() -> (f64, f64) {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
+            .map_or(0.0, |kb| kb / 1024.0)
+    };
+    (field("VmRSS:"), field("RssAnon:"))
 }
 
 fn object(node: u32, id: u32) -> v1::TrackedObject {
@@ -450,7 +458,8 @@ async fn measure(
         latency_p99_ms: latencies.percentile(0.99),
         snapshots_per_s: snapshots as f64 / wall,
         server_cores: cpu / wall,
-        rss_mb: rss,
+        rss_mb: rss.iter().map(|r| r.0).collect(),
+        rss_anon_mb: rss.iter().map(|r| r.1).collect(),
         storage_queue_max: queue_max,
         storage_dropped_batches: storage().1 - dropped0,
     })
