@@ -176,7 +176,7 @@ impl LocalConfig {
             "upper_body_min_z_m",
             self.upper_body_min_z_m,
             true,
-            "(metres above the floor)",
+            "of metres above the floor",
         )?;
         let l = &self.large;
         positive("large.min_length_m", l.min_length_m)?;

@@ -66,8 +66,8 @@ pub struct LoadReport {
     /// Resident memory of the process, sampled every 5 s, MB.
     pub rss_mb: Vec<f64>,
     /// Its anonymous part (heap and stacks: what a leak would grow) at the
-    /// same instants, MB; the rest is mapped files and shared memory
-    /// (SQLite's WAL index among them).
+    /// same instants, MB; the rest is mapped files (the binary, SQLite's
+    /// WAL index).
     pub rss_anon_mb: Vec<f64>,
     /// Deepest storage write queue seen at the RSS samples (batches; corridor only).
     pub storage_queue_max: usize,
