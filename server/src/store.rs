@@ -157,6 +157,14 @@ pub struct WriteHealth {
 /// Batches queued to the writer before new ones are dropped.
 pub const WRITE_QUEUE: usize = 1024;
 
+/// Most samples one transaction takes from the queue. A writer behind its
+/// queue drains it in transactions of this size instead of one of the whole
+/// backlog: a 500-batch backlog of 1920 tracks was one 1M-sample
+/// transaction whose buffers (about 200 MB) the allocator kept afterwards
+/// (BENCHMARKS, "Soak again"). At the 1 s default commit interval and 10 Hz
+/// a commit holds 10 cycles, 19 200 samples at 1920 tracks.
+pub const MAX_SAMPLES_PER_COMMIT: usize = 65_536;
+
 /// How the store is opened.
 #[derive(Debug, Clone)]
 pub struct StoreOptions {
@@ -813,8 +821,14 @@ async fn writer_task(
         // Everything that arrives until the commit interval is up goes into
         // one transaction; a flush or close ends the wait.
         let deadline = last_commit + commit_interval;
+        let samples_of = |m: &WriteMsg| match m {
+            WriteMsg::Samples { samples, .. } => samples.len(),
+            _ => 0,
+        };
+        let mut held = samples_of(&first);
         let mut batch = vec![first];
         while batch.len() < WRITE_QUEUE
+            && held < MAX_SAMPLES_PER_COMMIT
             && !matches!(batch.last(), Some(WriteMsg::Flush(_) | WriteMsg::Close(_)))
         {
             let next = match rx.try_recv() {
@@ -828,7 +842,10 @@ async fn writer_task(
                 }
             };
             match next {
-                Some(m) => batch.push(m),
+                Some(m) => {
+                    held += samples_of(&m);
+                    batch.push(m);
+                }
                 None => break,
             }
         }
@@ -918,7 +935,10 @@ async fn write_batch(
 ) -> Result<(), sqlx::Error> {
     // Coalesce the batch: every message's samples and occupancy rows go into
     // a few large statements.
-    let mut samples: Vec<(String, Sample)> = Vec::new();
+    // (index into `levels`, sample): one level name per message, not a
+    // copy per sample
+    let mut levels: Vec<String> = Vec::new();
+    let mut samples: Vec<(usize, Sample)> = Vec::new();
     let mut occupancy: Vec<OccupancyRow> = Vec::new();
     let mut nodes = Vec::new();
     for msg in batch {
@@ -928,7 +948,16 @@ async fn write_batch(
             WriteMsg::Samples {
                 level_name,
                 samples: s,
-            } => samples.extend(s.into_iter().map(|x| (level_name.clone(), x))),
+            } => {
+                let level = levels
+                    .iter()
+                    .position(|l| *l == level_name)
+                    .unwrap_or_else(|| {
+                        levels.push(level_name);
+                        levels.len() - 1
+                    });
+                samples.extend(s.into_iter().map(|x| (level, x)));
+            }
             WriteMsg::Occupancy(rows) => occupancy.extend(rows),
             node @ WriteMsg::Node { .. } => nodes.push(node),
         }
@@ -937,10 +966,10 @@ async fn write_batch(
     // Track rows: one per id.
     let mut tracks: std::collections::BTreeMap<u64, (i32, &str, i64, i64)> =
         std::collections::BTreeMap::new();
-    for (level, s) in &samples {
+    for &(level, ref s) in &samples {
         let e = tracks.entry(s.track_id).or_insert((
             s.object_class,
-            level.as_str(),
+            levels[level].as_str(),
             s.first_seen_unix_ns,
             s.stamp_unix_ns,
         ));
@@ -1630,6 +1659,50 @@ mod tests {
             assert!(p[0].0 != p[1].0 || p[0].2 < p[1].1, "{spans:?}");
         }
         assert_eq!(store.counts().await.unwrap().1, 205 + 210 + 1);
+        store.close().await;
+    }
+
+    #[tokio::test]
+    async fn a_backlog_is_written_in_bounded_transactions_and_loses_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let store = Store::open_with(
+            &path,
+            &StoreOptions {
+                retention: century,
+                max_bytes: None,
+                commit_interval: Duration::from_secs(5),
+                compact_interval: Duration::from_secs(3600),
+            },
+        )
+        .await
+        .unwrap();
+        let w = store.writer();
+        // 2.5 × MAX_SAMPLES_PER_COMMIT samples queued at once, inside one
+        // commit interval, in cycles of 256 tracks (four per recent bucket),
+        // two levels: the writer takes at most one cap's worth per
+        // transaction, so three commits, 64 recent rows each.
+        let tracks = 256_u64;
+        let cycles = (MAX_SAMPLES_PER_COMMIT as u64 * 5 / 2).div_ceil(tracks);
+        for k in 0..cycles {
+            let level = if k % 2 == 0 { "ground" } else { "first" };
+            w.samples(
+                level,
+                (0..tracks)
+                    .map(|id| sample(id + 1, 1_000_000 + k as i64 * 100_000_000))
+                    .collect(),
+            );
+        }
+        w.flush().await.unwrap();
+        assert_eq!(w.dropped(), 0);
+        let (recent, _) = tier_rows(&store.read).await;
+        assert_eq!(recent, 3 * RECENT_BUCKETS as i64, "three transactions");
+        assert_eq!(store.counts().await.unwrap().0, tracks);
+        assert_eq!(store.counts().await.unwrap().1, cycles * tracks);
+        let one = store.samples(5, 0, i64::MAX).await.unwrap();
+        assert_eq!(one.len() as u64, cycles);
+        assert_eq!(store.track(6).await.unwrap().unwrap().1, "ground");
         store.close().await;
     }
 
