@@ -1662,22 +1662,27 @@ mod tests {
         store.close().await;
     }
 
-    #[tokio::test]
-    async fn a_backlog_is_written_in_bounded_transactions_and_loses_nothing() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("corridor.db");
-        let century = Duration::from_secs(100 * 365 * 86_400);
-        let store = Store::open_with(
-            &path,
+    /// A store at `path` that keeps everything, commits every `interval`
+    /// and does not compact during a test.
+    async fn open_committing_every(path: &Path, interval: Duration) -> Store {
+        Store::open_with(
+            path,
             &StoreOptions {
-                retention: century,
+                retention: Duration::from_secs(100 * 365 * 86_400),
                 max_bytes: None,
-                commit_interval: Duration::from_secs(5),
+                commit_interval: interval,
                 compact_interval: Duration::from_secs(3600),
             },
         )
         .await
-        .unwrap();
+        .unwrap()
+    }
+
+    #[tokio::test]
+    async fn a_backlog_is_written_in_bounded_transactions_and_loses_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let store = open_committing_every(&path, Duration::from_secs(5)).await;
         let w = store.writer();
         // 2.5 × MAX_SAMPLES_PER_COMMIT samples queued at once, inside one
         // commit interval, in cycles of 256 tracks (four per recent bucket),
@@ -1710,18 +1715,7 @@ mod tests {
     async fn a_commit_interval_packs_cycles_into_one_chunk_and_ranges_cut_through_chunks() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("corridor.db");
-        let century = Duration::from_secs(100 * 365 * 86_400);
-        let store = Store::open_with(
-            &path,
-            &StoreOptions {
-                retention: century,
-                max_bytes: None,
-                commit_interval: Duration::from_millis(400),
-                compact_interval: Duration::from_secs(3600),
-            },
-        )
-        .await
-        .unwrap();
+        let store = open_committing_every(&path, Duration::from_millis(400)).await;
         let w = store.writer();
         let ms = 1_000_000;
         // Three fusion cycles 100 ms apart, well inside one interval (the
