@@ -72,6 +72,12 @@ pub struct LocalConfig {
     /// least this far apart is two people abreast and is split (see
     /// `split_abreast`). 0 disables.
     pub abreast_min_separation_m: f64,
+    /// A candidate's support ([`Candidate::support`]) counts the ROI's
+    /// returns within this of its centroid, in plan: about a body's radius
+    /// around the near surface, so returns of a person that the clustering
+    /// dropped as noise or cut off as small pieces count too. 0: its own
+    /// returns only.
+    pub support_radius_m: f64,
 }
 
 /// Beds: low, long objects of known size, recognised by their returns and
@@ -123,6 +129,7 @@ impl Default for LocalConfig {
             large: LargeObjectModel::default(),
             upper_body_min_z_m: 1.0,
             abreast_min_separation_m: 0.4,
+            support_radius_m: 0.35,
         }
     }
 }
@@ -172,6 +179,7 @@ impl LocalConfig {
         non_negative("surface_to_center_m", self.surface_to_center_m)?;
         non_negative("stack_merge_m", self.stack_merge_m)?;
         non_negative("abreast_min_separation_m", self.abreast_min_separation_m)?;
+        non_negative("support_radius_m", self.support_radius_m)?;
         check(
             "upper_body_min_z_m",
             self.upper_body_min_z_m,
@@ -210,6 +218,11 @@ pub struct Candidate {
     pub length_m: f64,
     pub width_m: f64,
     pub points: usize,
+    /// The returns that back it: its own, or all the ROI's returns within
+    /// [`LocalConfig::support_radius_m`] of its centroid where those are more.
+    /// This is what the tracker's output rule counts
+    /// ([`crate::tracking::TrackerConfig::report_min_returns`]).
+    pub support: usize,
     /// Indices into the frame's input points.
     pub point_indices: Vec<u32>,
 }
@@ -269,10 +282,11 @@ impl LocalPipeline {
             .filter_map(|m| summarise(&map, m, sensor, &self.config))
             .collect();
         let raw = join_low_pieces(raw, &map, sensor, &self.config);
-        let candidates = absorb_bed_pieces(raw, &map, sensor, &self.config)
+        let mut candidates: Vec<Candidate> = absorb_bed_pieces(raw, &map, sensor, &self.config)
             .into_iter()
             .filter(|c| self.config.filter.keeps(c, &self.config.large))
             .collect();
+        count_support(&mut candidates, &map, &kept, self.config.support_radius_m);
         LocalFrame {
             candidates,
             points_in: points.len(),
@@ -280,6 +294,24 @@ impl LocalPipeline {
             clusters,
             labels,
         }
+    }
+}
+
+/// Sets each candidate's [`Candidate::support`]: its own returns, or the ROI's
+/// returns (`kept`, indices into `map`) within `radius_m` of its centroid in
+/// plan where those are more. A frame has a few hundred ROI returns and tens of
+/// candidates, so every pair is tested.
+fn count_support(candidates: &mut [Candidate], map: &[Vec3], kept: &[u32], radius_m: f64) {
+    let r2 = radius_m * radius_m;
+    for c in candidates {
+        let near = kept
+            .iter()
+            .filter(|&&i| {
+                let d = map[i as usize].xy() - c.centroid;
+                d.dot(d) <= r2
+            })
+            .count();
+        c.support = c.points.max(near);
     }
 }
 
@@ -462,7 +494,7 @@ impl Candidate {
             length_m: self.length_m,
             width_m: self.width_m,
             height_m: self.z_max_m,
-            returns: self.points,
+            returns: self.support,
         }
     }
 }
@@ -768,6 +800,7 @@ fn summarise(
         length_m: length,
         width_m: width,
         points: members.len(),
+        support: members.len(),
         point_indices: members,
     })
 }
@@ -775,6 +808,44 @@ fn summarise(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_candidates_support_counts_the_roi_returns_near_it_that_the_clustering_dropped() {
+        let cfg = LocalConfig::default();
+        let sensor = Vec2::new(0.0, 0.0);
+        // a person's upper body seen from the sensor: 8 returns in the cluster
+        let mut map: Vec<Vec3> = (0..8)
+            .map(|i| Vec3::new(5.0, -0.14 + 0.04 * f64::from(i), 1.0 + 0.08 * f64::from(i)))
+            .collect();
+        // their legs, 4 returns the clustering left as noise
+        map.extend((0..4).map(|i| Vec3::new(5.05, -0.1 + 0.07 * f64::from(i), 0.3)));
+        // someone 1 m behind, and a return near the person outside the ROI
+        map.push(Vec3::new(6.0, 0.0, 1.2));
+        map.push(Vec3::new(5.0, 0.0, 0.5));
+        let kept: Vec<u32> = (0..13).collect();
+        let person = summarise(&map, (0..8).collect(), sensor, &cfg).unwrap();
+        assert_eq!((person.points, person.support), (8, 8));
+        let mut c = [person.clone()];
+        count_support(&mut c, &map, &kept, cfg.support_radius_m);
+        assert_eq!(c[0].support, 12, "its own 8 and the 4 dropped leg returns");
+        assert_eq!(c[0].measurement(&cfg.large).returns, 12);
+        let mut own = [person];
+        count_support(&mut own, &map, &kept, 0.0);
+        assert_eq!(own[0].support, 8, "radius 0: its own returns");
+        // a bed's side is longer than the radius: it keeps its own returns
+        let side: Vec<Vec3> = (0..20)
+            .map(|i| Vec3::new(8.0 + 0.1 * f64::from(i), 2.0, 0.6))
+            .collect();
+        let bed = summarise(&side, (0..20).collect(), sensor, &cfg).unwrap();
+        let mut b = [bed];
+        count_support(
+            &mut b,
+            &side,
+            &(0..20).collect::<Vec<u32>>(),
+            cfg.support_radius_m,
+        );
+        assert_eq!(b[0].support, 20);
+    }
 
     #[test]
     fn a_bad_local_setting_is_named() {
@@ -813,6 +884,13 @@ mod tests {
                 ..d
             })
             .starts_with("stack_merge_m")
+        );
+        assert!(
+            bad(LocalConfig {
+                support_radius_m: f64::NAN,
+                ..d
+            })
+            .starts_with("support_radius_m")
         );
     }
 

@@ -132,12 +132,15 @@ pub struct TrackerConfig {
     /// node, i.e. a false positive of its view (ARCHITECTURE, "Tracking").
     pub report_max_misses: u32,
     /// A track is reported only when the measurement that updated it this
-    /// frame has at least this many LiDAR returns (0: any). A cluster of
-    /// fewer is mostly a person hidden from this node behind someone else,
-    /// whom another node sees better; the track keeps its id and its state
-    /// while it is not reported. The evaluation's ground truth counts a
-    /// person from `MIN_VISIBLE_RETURNS` = 10; 8 keeps recall (BENCHMARKS,
-    /// "Thin tracks").
+    /// frame is backed by at least this many LiDAR returns (0: any; the
+    /// candidate's support, its own returns or the ROI's returns around it,
+    /// [`crate::pipeline::Candidate::support`]). Fewer is mostly a person
+    /// hidden from this node behind someone else, whom another node sees
+    /// better; the track keeps its id and its state while it is not
+    /// reported. 10 is the evaluation's visibility (`MIN_VISIBLE_RETURNS`:
+    /// the ground truth counts an object from 10 returns in the ROI);
+    /// counting the returns around a cluster, not only its own, keeps the
+    /// people the clustering took only part of (BENCHMARKS, "Thin tracks").
     pub report_min_returns: usize,
 }
 
@@ -157,7 +160,7 @@ impl Default for TrackerConfig {
             detection_probability: 0.9,
             false_alarm_ratio: 0.2,
             report_max_misses: 0,
-            report_min_returns: 8,
+            report_min_returns: 10,
         }
     }
 }
@@ -170,7 +173,8 @@ pub struct Measurement {
     pub length_m: f64,
     pub width_m: f64,
     pub height_m: f64,
-    /// The LiDAR returns of the cluster it comes from.
+    /// The LiDAR returns that back it (a candidate's support: its cluster's,
+    /// or the ROI's returns around it where those are more).
     pub returns: usize,
 }
 

@@ -529,6 +529,98 @@ pub fn render_local_table(rows: &[LocalRow]) -> String {
 mod diagnose {
     use super::*;
 
+    /// Which updated confirmed tracks a return threshold keeps, by the
+    /// cluster's returns and by its support at several radii (the larger of
+    /// those and the ROI's returns around its centroid, which counts returns
+    /// the clustering dropped; `Candidate::support`):
+    /// kept tracks on a visible person (≈ true positives) and on a hidden one
+    /// or nothing (false positives). The measurement is the candidate nearest
+    /// the updated track. `DIAG_SCENARIO`, `DIAG_SEED`; `cargo test -p
+    /// corridor-sim --release thin_track_support -- --ignored --nocapture`.
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn thin_track_support() {
+        let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
+        let radii = [0.25, 0.35, 0.45];
+        let site = Site::hospital_hall();
+        let spec = ScenarioSpec::named(&name, diag_seed()).unwrap();
+        let renderer = Renderer::new(
+            Scene::build(site.clone(), spec).unwrap(),
+            RenderOptions::default(),
+        );
+        for n in 0..2 {
+            let rig = renderer.rig(n);
+            let roi = learn_roi(&site, rig, 10, diag_seed()).unwrap();
+            let pipe = LocalPipeline {
+                geometry: rig.geometry.clone(),
+                lidar_to_map: rig.lidar_to_map,
+                roi: roi.clone(),
+                config: LocalConfig::default(),
+            };
+            let cameras = site.nodes[n].cameras();
+            let mut tracker = Tracker::new(TrackerConfig {
+                report_min_returns: 0,
+                ..TrackerConfig::default()
+            });
+            // (cluster returns, support per radius, on a visible person)
+            type Record = (usize, Vec<usize>, bool);
+            let mut rec: Vec<Record> = Vec::new();
+            for k in 0..300 {
+                let nf = renderer.node_frame(n, k);
+                let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+                let out = pipe.process(&pts);
+                let meas = measurements(&cameras, &nf, &out.candidates, &pipe.config.large);
+                tracker.step(renderer.time_s(k), &meas);
+                let returns = returns_in_roi(&roi, rig, &nf.points);
+                let gt = visible_among(&renderer, &returns, k);
+                let roi_xy: Vec<Vec2> = nf
+                    .points
+                    .iter()
+                    .map(|p| rig.lidar_to_map.apply(lidar_xyz(p)))
+                    .filter(|m| roi.keep(*m))
+                    .map(|m| m.xy())
+                    .collect();
+                for t in tracker.reported() {
+                    let p = Vec2::new(t.state[0], t.state[1]);
+                    let Some(c) = out
+                        .candidates
+                        .iter()
+                        .min_by(|a, b| a.position.distance(p).total_cmp(&b.position.distance(p)))
+                    else {
+                        continue;
+                    };
+                    let support = radii
+                        .iter()
+                        .map(|r| {
+                            let near = roi_xy.iter().filter(|q| q.distance(c.centroid) <= *r);
+                            c.points.max(near.count())
+                        })
+                        .collect();
+                    let on_visible = gt
+                        .iter()
+                        .any(|g| p.distance(Vec2::new(g.x_m, g.y_m)) <= 0.5);
+                    rec.push((c.points, support, on_visible));
+                }
+            }
+            let count = |keep: &dyn Fn(&Record) -> bool| {
+                let tp = rec.iter().filter(|r| r.2 && keep(r)).count();
+                let fp = rec.iter().filter(|r| !r.2 && keep(r)).count();
+                (tp, fp)
+            };
+            println!("{name} node {n} seed {}:", diag_seed());
+            for th in [0, 8, 9, 10] {
+                let (tp, fp) = count(&|r| r.0 >= th);
+                println!("   cluster >= {th:2}: tp {tp:6} fp {fp:5}");
+            }
+            for (i, r) in radii.iter().enumerate() {
+                for th in [8, 10, 11, 12, 14] {
+                    let (tp, fp) = count(&|x| x.1[i] >= th);
+                    println!("   support({r}) >= {th:2}: tp {tp:6} fp {fp:5}");
+                }
+            }
+        }
+    }
+
     /// Where recall and precision go.
     /// `cargo test -p corridor-sim --release diagnose -- --ignored --nocapture`
     #[test]
