@@ -140,7 +140,8 @@ pub struct TrackerConfig {
     /// reported. 10 is the evaluation's visibility (`MIN_VISIBLE_RETURNS`:
     /// the ground truth counts an object from 10 returns in the ROI);
     /// counting the returns around a cluster, not only its own, keeps the
-    /// people the clustering took only part of (BENCHMARKS, "Thin tracks").
+    /// people the clustering took only part of (BENCHMARKS, "Thin tracks"
+    /// and "Support: the returns around a cluster").
     pub report_min_returns: usize,
 }
 
