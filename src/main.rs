@@ -345,6 +345,10 @@ struct ClusterArgs {
 enum EvalCommand {
     /// Local perception per scenario, node and method (the paper's Table II).
     Local(EvalArgs),
+    /// The over-segmentation before tracking, per scenario, node and method:
+    /// the raw clusters and the candidates the shared candidate stage makes
+    /// of them (what the paper's DBSCAN1 shows in Table II).
+    Segmentation(SegmentationArgs),
     /// Cross-node fusion under network delay, baseline vs delay-aware (the
     /// paper's Table III).
     Delay {
@@ -383,6 +387,28 @@ struct EvalArgs {
     quiet: bool,
     #[command(flatten)]
     bag: BagEvalArgs,
+}
+
+/// What `eval segmentation` takes (a simulated scenario; no gate: a
+/// detection is named by the actor most of its returns hit).
+#[derive(Debug, clap::Args)]
+struct SegmentationArgs {
+    /// A scenario name, or `all`.
+    #[arg(long, default_value = "all")]
+    scenario: String,
+    /// Frames per scenario.
+    #[arg(long, default_value_t = 300)]
+    frames: u64,
+    /// Seeds (comma-separated): with several, the table shows the mean over
+    /// them and the JSON holds each seed's rows too.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    seed: Vec<u64>,
+    /// Also write the rows as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 /// The tables on a labelled recording instead of the simulator.
@@ -1118,26 +1144,45 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         })) => {
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
-            let total = (scenarios.len() * site.nodes.len() * seed.len()) as u64;
-            let bar = progress_bar(quiet, total, "scenario x node x seed")?;
-            let mut runs = Vec::new();
-            for (k, &s) in seed.iter().enumerate() {
-                let before = (k * scenarios.len() * site.nodes.len()) as u64;
-                runs.push(corridor_sim::eval::eval_local(
+            let per_seed = scenarios.len() * site.nodes.len();
+            let runs = over_seeds(&seed, per_seed, quiet, |s, progress| {
+                corridor_sim::eval::eval_local(&site, &scenarios, frames, s, gate, |done, _| {
+                    progress(done);
+                })
+            })?;
+            let rows = corridor_sim::eval::mean_local_rows(&runs);
+            print_seeds_header(&seed);
+            print!("{}", corridor_sim::eval::render_local_table(&rows));
+            if let Some(path) = json {
+                write_json(&path, &seeded_json(&rows, &seed, &runs))?;
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Eval(EvalCommand::Segmentation(SegmentationArgs {
+            scenario,
+            frames,
+            seed,
+            json,
+            quiet,
+        })) => {
+            let scenarios = scenario_names(scenario);
+            let site = corridor_sim::site::Site::hospital_hall();
+            let per_seed = scenarios.len() * site.nodes.len();
+            let runs = over_seeds(&seed, per_seed, quiet, |s, progress| {
+                corridor_sim::eval_segmentation::eval_segmentation(
                     &site,
                     &scenarios,
                     frames,
                     s,
-                    gate,
-                    |done, _| {
-                        bar.set_position(before + done as u64);
-                    },
-                )?);
-            }
-            bar.finish_and_clear();
-            let rows = corridor_sim::eval::mean_local_rows(&runs);
+                    |done, _| progress(done),
+                )
+            })?;
+            let rows = corridor_sim::eval_segmentation::mean_segmentation_rows(&runs);
             print_seeds_header(&seed);
-            print!("{}", corridor_sim::eval::render_local_table(&rows));
+            print!(
+                "{}",
+                corridor_sim::eval_segmentation::render_segmentation_table(&rows)
+            );
             if let Some(path) = json {
                 write_json(&path, &seeded_json(&rows, &seed, &runs))?;
             }
@@ -1302,6 +1347,31 @@ fn run_cluster(args: &ClusterArgs) -> anyhow::Result<()> {
         labels.iter().filter(|&&l| l < 0).count()
     );
     Ok(())
+}
+
+/// `eval(seed, progress)` for each seed, under one progress bar of
+/// `per_seed` steps (scenario × node) a seed; `progress(done)` within a seed.
+fn over_seeds<R, E>(
+    seeds: &[u64],
+    per_seed: usize,
+    quiet: bool,
+    mut eval: impl FnMut(u64, &dyn Fn(usize)) -> Result<Vec<R>, E>,
+) -> anyhow::Result<Vec<Vec<R>>>
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
+    let bar = progress_bar(
+        quiet,
+        (per_seed * seeds.len()) as u64,
+        "scenario x node x seed",
+    )?;
+    let mut runs = Vec::with_capacity(seeds.len());
+    for (k, &s) in seeds.iter().enumerate() {
+        let before = (k * per_seed) as u64;
+        runs.push(eval(s, &|done| bar.set_position(before + done as u64))?);
+    }
+    bar.finish_and_clear();
+    Ok(runs)
 }
 
 fn progress_bar(quiet: bool, len: u64, unit: &str) -> anyhow::Result<indicatif::ProgressBar> {

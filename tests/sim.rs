@@ -198,6 +198,57 @@ fn plot_draws_every_ground_truth_object() {
 }
 
 #[test]
+fn eval_segmentation_prints_both_stages_and_writes_json_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("segmentation.json");
+    let out = run_ok(&[
+        OsStr::new("eval"),
+        OsStr::new("segmentation"),
+        OsStr::new("--scenario"),
+        OsStr::new("three-people-bed"),
+        OsStr::new("--frames"),
+        OsStr::new("6"),
+        OsStr::new("--quiet"),
+        OsStr::new("--json"),
+        json.as_os_str(),
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    for stage in ["clusters", "candidates"] {
+        // two nodes x three methods
+        assert_eq!(text.matches(stage).count(), 6, "{stage}:\n{text}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2 * 3 * 2);
+    for r in rows {
+        for key in [
+            "scenario",
+            "node",
+            "method",
+            "stage",
+            "precision",
+            "recall",
+            "detections_per_object",
+        ] {
+            assert!(r.get(key).is_some(), "{key} missing in {r}");
+        }
+        assert!(r["detections_per_object"].as_f64().unwrap() >= 1.0, "{r}");
+    }
+    // DBSCAN1's raw clusters are the more precise after the candidate stage
+    for node in ["node-a", "node-b"] {
+        let p = |stage: &str| {
+            rows.iter()
+                .find(|r| r["node"] == node && r["method"] == "dbscan1" && r["stage"] == stage)
+                .unwrap()["precision"]
+                .as_f64()
+                .unwrap()
+        };
+        assert!(p("candidates") > p("clusters"), "{node}");
+    }
+}
+
+#[test]
 fn eval_local_prints_table_two_and_writes_json_rows() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("local.json");

@@ -350,6 +350,21 @@ fn visible_among(
         .collect()
 }
 
+/// The ids of the ground-truth objects with at least [`MIN_VISIBLE_RETURNS`]
+/// returns in the node's ROI.
+pub(crate) fn visible_ids(
+    renderer: &Renderer,
+    roi: &Roi,
+    rig: &LidarRig,
+    points: &[LidarPoint],
+    k: u64,
+) -> std::collections::HashSet<u32> {
+    visible_ground_truth(renderer, roi, rig, points, k)
+        .iter()
+        .map(|g| u32::try_from(g.id).expect("actor ids are u32"))
+        .collect()
+}
+
 /// Ground truth at the instant `stamp_unix_ns` that at least one node sees
 /// (≥ [`MIN_VISIBLE_RETURNS`] returns in its ROI; `rois` by node): what a
 /// live system's fused world should hold then. `k` draws the scan noise.
@@ -1150,139 +1165,6 @@ mod dont_care_diagnose {
                     "{name:<17} node {n}: precision {:.3} -> {:.3} with don't-care, recall {:.3} -> {:.3}",
                     s.precision, d.precision, s.recall, d.recall
                 );
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod over_segmentation {
-    use super::*;
-    use std::collections::{HashMap, HashSet};
-
-    /// Counts per level: detections, visible objects found, detections of a
-    /// found object beyond its first (fragments), visible objects.
-    #[derive(Default, Clone, Copy)]
-    struct Level {
-        detections: usize,
-        found: usize,
-        fragments: usize,
-        visible: usize,
-    }
-
-    impl Level {
-        /// One frame: each detection (its returns' input indices) is named by
-        /// the actor most of its returns hit (0: background).
-        fn add<'a>(
-            &mut self,
-            detections: impl IntoIterator<Item = &'a [u32]>,
-            points: &[LidarPoint],
-            visible: &HashSet<u32>,
-        ) {
-            let mut per_object: HashMap<u32, usize> = HashMap::new();
-            for d in detections {
-                self.detections += 1;
-                let mut votes: HashMap<u32, usize> = HashMap::new();
-                for &i in d {
-                    *votes.entry(points[i as usize].ground_truth_id).or_default() += 1;
-                }
-                let owner = votes
-                    .into_iter()
-                    .max_by_key(|&(id, n)| (n, std::cmp::Reverse(id)))
-                    .map_or(0, |(id, _)| id);
-                if visible.contains(&owner) {
-                    *per_object.entry(owner).or_default() += 1;
-                }
-            }
-            self.found += per_object.len();
-            self.fragments += per_object.values().map(|n| n - 1).sum::<usize>();
-            self.visible += visible.len();
-        }
-
-        fn line(&self) -> String {
-            let ratio = |a: usize, b: usize| a as f64 / b.max(1) as f64;
-            format!(
-                "precision {:.3} recall {:.3} detections per found object {:.2}",
-                ratio(self.found, self.detections),
-                ratio(self.found, self.visible),
-                ratio(self.found + self.fragments, self.found)
-            )
-        }
-    }
-
-    /// The paper's over-segmentation, measured before tracking: per method,
-    /// the raw clusters (at least `CandidateFilter::min_points` returns) and
-    /// the candidates the shared candidate stage makes of them, each named by
-    /// the actor most of its returns hit. A visible object (Table II's ground
-    /// truth) found by one detection is a true positive; every further
-    /// detection of it is a fragment, and counts, like a detection of the
-    /// background or of a hidden person, against precision. `DIAG_SEED`.
-    /// `cargo test -p corridor-sim --release over_segmentation -- --ignored --nocapture`
-    #[test]
-    #[ignore = "diagnostic printout"]
-    fn raw_clusters_and_candidates_per_method() {
-        let site = Site::hospital_hall();
-        for name in crate::scenario::SCENARIOS {
-            let spec = ScenarioSpec::named(name, diag_seed()).expect("a known scenario");
-            let renderer = Renderer::new(
-                Scene::build(site.clone(), spec).expect("the scene builds"),
-                RenderOptions::default(),
-            );
-            for n in 0..site.nodes.len() {
-                let rig = renderer.rig(n);
-                let roi =
-                    learn_roi(&site, rig, 10, diag_seed()).expect("site walls bound the grid");
-                let methods = table2_methods();
-                let pipes: Vec<LocalPipeline> = methods
-                    .iter()
-                    .map(|(_, config)| LocalPipeline {
-                        geometry: rig.geometry.clone(),
-                        lidar_to_map: rig.lidar_to_map,
-                        roi: roi.clone(),
-                        config: *config,
-                    })
-                    .collect();
-                // per method: raw clusters, candidates
-                let mut levels = vec![(Level::default(), Level::default()); methods.len()];
-                for k in 0..300 {
-                    let nf = renderer.node_frame(n, k);
-                    let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
-                    let returns = returns_in_roi(&roi, rig, &nf.points);
-                    let visible: HashSet<u32> = visible_among(&renderer, &returns, k)
-                        .iter()
-                        .map(|g| u32::try_from(g.id).expect("actor ids are u32"))
-                        .collect();
-                    for (pipe, (raw, cand)) in pipes.iter().zip(&mut levels) {
-                        let out = pipe.process(&pts);
-                        let mut clusters: HashMap<i32, Vec<u32>> = HashMap::new();
-                        for (i, &l) in out.labels.iter().enumerate() {
-                            if l >= 0 {
-                                clusters.entry(l).or_default().push(i as u32);
-                            }
-                        }
-                        let min = pipe.config.filter.min_points;
-                        raw.add(
-                            clusters
-                                .values()
-                                .filter(|c| c.len() >= min)
-                                .map(Vec::as_slice),
-                            &nf.points,
-                            &visible,
-                        );
-                        cand.add(
-                            out.candidates.iter().map(|c| c.point_indices.as_slice()),
-                            &nf.points,
-                            &visible,
-                        );
-                    }
-                }
-                for ((method, _), (raw, cand)) in methods.iter().zip(&levels) {
-                    println!(
-                        "{name:<17} node {n} {method:<12} raw clusters: {}; candidates: {}",
-                        raw.line(),
-                        cand.line()
-                    );
-                }
             }
         }
     }

@@ -17,6 +17,7 @@ pub mod bench;
 pub mod detector;
 pub mod eval;
 pub mod eval_delay;
+pub mod eval_segmentation;
 pub mod latency;
 pub mod lidar;
 pub mod pcd;
