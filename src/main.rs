@@ -358,6 +358,11 @@ enum EvalCommand {
         /// Standard deviation of the delay, ms.
         #[arg(long, default_value_t = 8.0)]
         sd_ms: f64,
+        /// A fusion setting for both methods, as a `[fusion]` key of
+        /// corridor.toml would give it (repeatable), e.g.
+        /// `--fusion view_gate_m=0.7 --fusion person_velocity_memory_s=3`.
+        #[arg(long = "fusion", value_name = "KEY=VALUE")]
+        fusion: Vec<String>,
         #[command(flatten)]
         common: EvalArgs,
     },
@@ -1191,6 +1196,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Eval(EvalCommand::Delay {
             delay_ms,
             sd_ms,
+            fusion,
             common:
                 EvalArgs {
                     scenario,
@@ -1209,6 +1215,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     .all(|d| d.is_finite() && *d >= 0.0),
                 "delays must be finite and >= 0 ms"
             );
+            let fusion = fusion_settings(&fusion)?;
             if !bag.node_config.is_empty() {
                 let (nodes, labels) = bag_eval_inputs(&bag)?;
                 let eval = corridor_sim::eval_delay::DelayEval {
@@ -1218,7 +1225,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     frames: 0,
                     seed: seed[0],
                     gate_m: gate,
-                    fusion: corridor_perception::fusion::FusionConfig::default(),
+                    fusion,
                 };
                 let bar = progress_bar(quiet, nodes.len() as u64, "nodes")?;
                 let rows =
@@ -1239,7 +1246,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 frames,
                 seed: seed[0],
                 gate_m: gate,
-                fusion: corridor_perception::fusion::FusionConfig::default(),
+                fusion,
             };
             let site = corridor_sim::site::Site::hospital_hall();
             let per_seed = eval.scenarios.len() as u64;
@@ -1268,6 +1275,25 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 /// `all` or one scenario name.
+/// The default fusion settings with `KEY=VALUE` overrides, read as the
+/// `[fusion]` table of corridor.toml is (unknown keys and bad values are
+/// errors).
+fn fusion_settings(
+    overrides: &[String],
+) -> anyhow::Result<corridor_perception::fusion::FusionConfig> {
+    let mut table = String::new();
+    for o in overrides {
+        let Some((key, value)) = o.split_once('=') else {
+            anyhow::bail!("--fusion takes KEY=VALUE, not `{o}`");
+        };
+        table.push_str(&format!("{} = {}\n", key.trim(), value.trim()));
+    }
+    let cfg: corridor_perception::fusion::FusionConfig =
+        toml::from_str(&table).map_err(|e| anyhow::anyhow!("--fusion: {}", e.message()))?;
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    Ok(cfg)
+}
+
 fn scenario_names(scenario: String) -> Vec<String> {
     if scenario == "all" {
         corridor_sim::scenario::SCENARIOS

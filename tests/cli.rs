@@ -310,6 +310,52 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
 }
 
 #[test]
+fn eval_delay_takes_fusion_settings_and_refuses_bad_ones() {
+    let de = |extra: &[&str]| {
+        let (_, v) = eval_delay(&[&["--frames", "40"], extra].concat());
+        let rows = v["rows"].as_array().unwrap().clone();
+        let of = |method: &str| {
+            rows.iter()
+                .find(|r| r["method"] == method)
+                .map(|r| r["avg_de_m"].as_f64().unwrap())
+                .unwrap()
+        };
+        (of("baseline"), of("delay-aware"))
+    };
+    // a velocity memory moves the compensated people less far than plain
+    // CTRV does; the baseline does not predict, so it is unmoved
+    let (base, aware) = de(&[]);
+    let (base_memory, aware_memory) = de(&["--fusion", "person_velocity_memory_s=3"]);
+    assert!(
+        (base - base_memory).abs() < 1e-12,
+        "{base} vs {base_memory}"
+    );
+    assert!(
+        (aware - aware_memory).abs() > 1e-6,
+        "{aware} vs {aware_memory}"
+    );
+    for (bad, says) in [
+        (
+            "person_velocity_memory_s=0",
+            "fusion.person_velocity_memory_s",
+        ),
+        (
+            "person_velocity_memory_s=inf",
+            "fusion.person_velocity_memory_s",
+        ),
+        ("no_such_key=1", "no_such_key"),
+        ("view_gate_m", "KEY=VALUE"),
+    ] {
+        let out = corridor()
+            .args(["eval", "delay", "--frames", "5", "-q", "--fusion", bad])
+            .output()
+            .expect("runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(says), "{bad}: {err}");
+    }
+}
+
+#[test]
 fn eval_delay_over_several_seeds_reports_their_mean() {
     let (text, v) = eval_delay(&["--frames", "30", "--seed", "1,2"]);
     assert!(text.contains("mean over seeds 1,2"), "{text}");

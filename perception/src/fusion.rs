@@ -168,6 +168,16 @@ pub struct FusionConfig {
     /// Fused objects less likely than this to exist are left out of the
     /// world (a track one node has been coasting on for frames, alone).
     pub min_existence_probability: f64,
+    /// How long a person's velocity is remembered when the center predicts
+    /// (a list over its age, a snapshot to the caller's time), seconds: with
+    /// `Some(τ)` the velocity is taken to decorrelate with this time
+    /// constant, so a person is moved `v τ (1 − e^(−Δt/τ))` rather than
+    /// `v Δt` (the mean of a Singer / Ornstein–Uhlenbeck velocity). `None`
+    /// (the default): plain CTRV, the paper's model. Beds and robots, which
+    /// are driven, are always predicted at constant velocity. What it trades
+    /// (shorter horizons a little better, longer ones worse in Avg. DE):
+    /// BENCHMARKS, Table III, "Velocity memory".
+    pub person_velocity_memory_s: Option<f64>,
 }
 
 impl Default for FusionConfig {
@@ -195,6 +205,7 @@ impl Default for FusionConfig {
             // Hides what one node alone has coasted on for two frames
             // (three-people-bed precision 0.69 -> 0.80 at no recall cost).
             min_existence_probability: 0.8,
+            person_velocity_memory_s: None,
         }
     }
 }
@@ -207,6 +218,20 @@ impl FusionConfig {
             TrackClass::Bed | TrackClass::Robot => &self.bed,
             TrackClass::Person | TrackClass::Unknown => &self.person,
         }
+    }
+
+    /// `(state, cov)` predicted by `dt_s` with `class`'s motion model, a
+    /// person's displacement shortened by [`Self::person_velocity_memory_s`].
+    #[must_use]
+    pub fn predict(&self, state: &State, cov: &Cov, dt_s: f64, class: TrackClass) -> (State, Cov) {
+        let model = self.model(class);
+        let person = matches!(class, TrackClass::Person | TrackClass::Unknown);
+        let dt_s = match self.person_velocity_memory_s {
+            // the expected displacement of an OU velocity over |dt|, signed
+            Some(tau_s) if person => tau_s * (1.0 - (-dt_s.abs() / tau_s).exp()) * dt_s.signum(),
+            _ => dt_s,
+        };
+        tracking::predict(state, cov, dt_s, model)
     }
 
     /// Checks the values; names the first bad one.
@@ -230,6 +255,13 @@ impl FusionConfig {
                     "fusion.{name} must be a finite number > 0, not {v}"
                 ));
             }
+        }
+        if let Some(tau_s) = self.person_velocity_memory_s
+            && !(tau_s.is_finite() && tau_s > 0.0)
+        {
+            return Err(format!(
+                "fusion.person_velocity_memory_s must be a finite number > 0 (leave it out for plain CTRV), not {tau_s}"
+            ));
         }
         if !(0.0..=1.0).contains(&self.min_existence_probability) {
             return Err(format!(
@@ -443,8 +475,7 @@ impl Fuser {
                 Compensation::Baseline => 0.0,
             };
             for o in &list.objects {
-                let (state, covariance) =
-                    tracking::predict(&o.state, &o.covariance, dt_s, cfg.model(o.class));
+                let (state, covariance) = cfg.predict(&o.state, &o.covariance, dt_s, o.class);
                 items.push(Item {
                     node: list.node,
                     object: o,
@@ -1086,6 +1117,45 @@ mod tests {
                     "prediction grows the covariance"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn a_persons_prediction_can_remember_velocity_for_a_while_and_a_beds_keeps_it() {
+        let walker = person(1, 0.0, 0.0, 1.2, 0.05);
+        let x_after = |cfg: &FusionConfig, class: TrackClass, dt_s: f64| {
+            cfg.predict(&walker.state, &walker.covariance, dt_s, class)
+                .0[0]
+        };
+        // the default is plain CTRV
+        let plain = FusionConfig::default();
+        assert!((x_after(&plain, TrackClass::Person, 0.15) - 0.18).abs() < 1e-12);
+        // v τ (1 − e^(−Δt/τ)): shorter than v Δt, by more the longer the delay
+        let tau_s = 3.0;
+        let cfg = FusionConfig {
+            person_velocity_memory_s: Some(tau_s),
+            ..plain
+        };
+        assert!(cfg.validate().is_ok());
+        for dt_s in [0.05, 0.15, 1.0] {
+            let x = x_after(&cfg, TrackClass::Person, dt_s);
+            assert!((x - 1.2 * tau_s * (1.0 - (-dt_s / tau_s).exp())).abs() < 1e-12);
+            assert!(x < 1.2 * dt_s && x > 1.2 * dt_s * (1.0 - dt_s / (2.0 * tau_s)));
+            // retrodiction is the mirror image
+            assert!((x_after(&cfg, TrackClass::Person, -dt_s) + x).abs() < 1e-12);
+            // a bed or robot is driven: constant velocity
+            for class in [TrackClass::Bed, TrackClass::Robot] {
+                assert!((x_after(&cfg, class, dt_s) - 1.2 * dt_s).abs() < 1e-12);
+            }
+        }
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = FusionConfig {
+                person_velocity_memory_s: Some(bad),
+                ..cfg
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.contains("fusion.person_velocity_memory_s"), "{e}");
         }
     }
 

@@ -15,6 +15,7 @@
 //! [fusion]                         # corridor_perception::fusion::FusionConfig
 //! compensation = "delay-aware"     # or "baseline" (the paper's)
 //! stale_after_s = 1.0              # lists older than this are not fused
+//! # person_velocity_memory_s = 3.0 # a person's velocity decorrelates over this when predicted (default: plain CTRV)
 //!
 //! [storage]
 //! retention_days = 7.0
@@ -530,6 +531,7 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
         assert_eq!(c.level_of(c.nodes[1].level.as_ref()), "first");
         assert_eq!(c.level_of(c.nodes[0].level.as_ref()), "ground");
         assert_eq!(c.storage.retention_days, 7.0);
+        assert_eq!(c.fusion.person_velocity_memory_s, None, "plain CTRV");
         // The doc comment's example is valid too.
         let doc: String = include_str!("config.rs")
             .lines()
@@ -586,6 +588,10 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
                 .contains("no area")
         );
         assert!(e("[fusion]\ngate_m = -1.0").contains("fusion.gate_m"));
+        assert!(
+            e("[fusion]\nperson_velocity_memory_s = 0.0")
+                .contains("fusion.person_velocity_memory_s")
+        );
         assert!(
             e("[[wall]]\nfrom = [0.0, nan]\nto = [1.0, 1.0]").contains("wall[0]"),
             "{}",

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use corridor_perception::geometry::Vec2;
-use corridor_perception::tracking::{Cov, State, predict};
+use corridor_perception::tracking::{Cov, State};
 use corridor_proto::v1;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
@@ -174,7 +174,7 @@ fn select(
         if !maybe {
             return;
         }
-        let (state, covariance) = predict(&o.state, &o.covariance, dt_s, cfg.model(o.class));
+        let (state, covariance) = cfg.predict(&o.state, &o.covariance, dt_s, o.class);
         let at = Vec2::new(state[0], state[1]);
         let inside = match &filter.area {
             Area::All => true,
