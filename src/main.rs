@@ -1274,7 +1274,6 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     })
 }
 
-/// `all` or one scenario name.
 /// The default fusion settings with `KEY=VALUE` overrides, read as the
 /// `[fusion]` table of corridor.toml is (unknown keys and bad values are
 /// errors).
@@ -1294,6 +1293,7 @@ fn fusion_settings(
     Ok(cfg)
 }
 
+/// `all` or one scenario name.
 fn scenario_names(scenario: String) -> Vec<String> {
     if scenario == "all" {
         corridor_sim::scenario::SCENARIOS
