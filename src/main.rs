@@ -363,6 +363,11 @@ enum EvalCommand {
         /// `--fusion view_gate_m=0.7 --fusion person_velocity_memory_s=3`.
         #[arg(long = "fusion", value_name = "KEY=VALUE")]
         fusion: Vec<String>,
+        /// Frames per block of the paired bootstrap that says whether each
+        /// difference is beyond noise (blocks of consecutive frames, since
+        /// neighbouring frames are not independent).
+        #[arg(long, default_value_t = corridor_sim::paired::DEFAULT_BLOCK_FRAMES)]
+        block_frames: usize,
         #[command(flatten)]
         common: EvalArgs,
     },
@@ -1197,6 +1202,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             delay_ms,
             sd_ms,
             fusion,
+            block_frames,
             common:
                 EvalArgs {
                     scenario,
@@ -1215,6 +1221,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     .all(|d| d.is_finite() && *d >= 0.0),
                 "delays must be finite and >= 0 ms"
             );
+            anyhow::ensure!(block_frames >= 1, "--block-frames must be at least 1");
+            let bootstrap = corridor_sim::paired::Bootstrap {
+                block_frames,
+                ..corridor_sim::paired::Bootstrap::default()
+            };
             let fusion = fusion_settings(&fusion)?;
             if !bag.node_config.is_empty() {
                 let (nodes, labels) = bag_eval_inputs(&bag)?;
@@ -1228,14 +1239,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     fusion,
                 };
                 let bar = progress_bar(quiet, nodes.len() as u64, "nodes")?;
-                let rows =
+                let cells =
                     corridor_edge_agent::eval_bag::eval_delay_bags(&nodes, &labels, &eval, |n| {
                         bar.set_position(n as u64);
                     })?;
                 bar.finish_and_clear();
-                print!("{}", corridor_sim::eval_delay::render_delay_table(&rows));
+                let rows = corridor_sim::eval_delay::rows_of(&cells);
+                let comparisons = print_delay_tables(&rows, &[cells], &bootstrap);
                 if let Some(path) = json {
-                    write_json(&path, &serde_json::json!({ "rows": rows }))?;
+                    write_json(
+                        &path,
+                        &serde_json::json!({ "rows": rows, "comparisons": comparisons }),
+                    )?;
                 }
                 return Ok(ExitCode::SUCCESS);
             }
@@ -1263,15 +1278,39 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 )?);
             }
             bar.finish_and_clear();
-            let rows = corridor_sim::eval_delay::mean_delay_rows(&runs);
+            let seed_rows: Vec<_> = runs
+                .iter()
+                .map(|c| corridor_sim::eval_delay::rows_of(c))
+                .collect();
+            let rows = corridor_sim::eval_delay::mean_delay_rows(&seed_rows);
             print_seeds_header(&seed);
-            print!("{}", corridor_sim::eval_delay::render_delay_table(&rows));
+            let comparisons = print_delay_tables(&rows, &runs, &bootstrap);
             if let Some(path) = json {
-                write_json(&path, &seeded_json(&rows, &seed, &runs))?;
+                let mut v = seeded_json(&rows, &seed, &seed_rows);
+                v["comparisons"] = serde_json::to_value(&comparisons)?;
+                write_json(&path, &v)?;
             }
             ExitCode::SUCCESS
         }
     })
+}
+
+/// Prints Table III (`rows`, the mean over seeds) and under it whether
+/// each difference between the methods is beyond noise (from each seed's
+/// cells); returns those comparisons.
+fn print_delay_tables(
+    rows: &[corridor_sim::eval_delay::DelayRow],
+    seeds: &[Vec<corridor_sim::eval_delay::DelayCell>],
+    bootstrap: &corridor_sim::paired::Bootstrap,
+) -> Vec<corridor_sim::paired::Comparison> {
+    print!("{}", corridor_sim::eval_delay::render_delay_table(rows));
+    let comparisons = corridor_sim::paired::compare_methods(seeds, bootstrap);
+    println!();
+    print!(
+        "{}",
+        corridor_sim::paired::render_comparisons(&comparisons, bootstrap)
+    );
+    comparisons
 }
 
 /// The default fusion settings with `KEY=VALUE` overrides, read as the

@@ -863,7 +863,7 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
     use corridor_perception::metrics::Labeled;
     use corridor_perception::pipeline::LocalPipeline;
     use corridor_sim::eval_delay::{
-        DelayEval, LocalRun, delay_rows, node_lists, scan_pattern_config,
+        DelayEval, LocalRun, delay_cells, node_lists, rows_of, scan_pattern_config,
     };
     use std::collections::BTreeMap;
     let Some(python) = common::python() else {
@@ -958,7 +958,8 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
         gate_m: 0.5,
         fusion: corridor_perception::fusion::FusionConfig::default(),
     };
-    let want = delay_rows("ros1.bag", &run, &eval);
+    let want_cells = delay_cells("ros1.bag", &run, &eval);
+    let want = rows_of(&want_cells);
 
     let json = dir.path().join("delay.json");
     let mut cmd = common::corridor();
@@ -993,8 +994,25 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
         text.contains("delay-aware") || text.contains("baseline"),
         "{text}"
     );
-    let got: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    let got = got["rows"].as_array().unwrap();
+    let json: Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    // the beyond-noise verdicts too, from the same frames as the simulator's
+    let comparisons = corridor_sim::paired::compare_methods(
+        &[want_cells],
+        &corridor_sim::paired::Bootstrap::default(),
+    );
+    let got = json["comparisons"].as_array().unwrap();
+    assert_eq!(got.len(), comparisons.len());
+    for (g, w) in got.iter().zip(&comparisons) {
+        let w_json = serde_json::to_value(w).unwrap();
+        for key in ["scenario", "delay_ms", "metric", "verdict"] {
+            assert_eq!(g[key], w_json[key], "{g} vs {w_json}");
+        }
+        for key in ["baseline", "delay_aware", "difference", "ci_low", "ci_high"] {
+            let (x, v) = (g[key].as_f64().unwrap(), w_json[key].as_f64().unwrap());
+            assert!((x - v).abs() < 1e-9, "{key}: {g} vs {w_json}");
+        }
+    }
+    let got = json["rows"].as_array().unwrap();
     assert_eq!(got.len(), want.len());
     for (g, w) in got.iter().zip(&want) {
         assert_eq!(g["method"].as_str(), Some(w.method.as_str()));

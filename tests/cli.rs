@@ -287,6 +287,7 @@ fn eval_delay(extra: &[&str]) -> (String, serde_json::Value) {
 }
 
 #[test]
+#[allow(clippy::float_cmp)] // one seed: the compared values are the rows', exactly
 fn eval_delay_prints_table_iii_and_writes_json_rows() {
     let (text, v) = eval_delay(&["--frames", "40"]);
     assert!(
@@ -307,6 +308,53 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
     ] {
         assert!(rows[0].get(key).is_some(), "{key}");
     }
+    // under the table: is each difference beyond noise?
+    assert!(text.contains("paired circular block bootstrap"), "{text}");
+    let comparisons = v["comparisons"].as_array().unwrap();
+    let metrics: Vec<&str> = comparisons
+        .iter()
+        .map(|c| c["metric"].as_str().unwrap())
+        .collect();
+    assert_eq!(metrics, ["precision", "recall", "avg_de_m"]);
+    for c in comparisons {
+        let (base, aware) = (
+            c["baseline"].as_f64().unwrap(),
+            c["delay_aware"].as_f64().unwrap(),
+        );
+        let row = |m: &str| rows.iter().find(|r| r["method"] == m).unwrap();
+        let key = c["metric"].as_str().unwrap();
+        assert_eq!(row("baseline")[key].as_f64().unwrap(), base);
+        assert_eq!(row("delay-aware")[key].as_f64().unwrap(), aware);
+        let (lo, hi) = (
+            c["ci_low"].as_f64().unwrap(),
+            c["ci_high"].as_f64().unwrap(),
+        );
+        assert!(lo <= aware - base && aware - base <= hi, "{c}");
+        let verdict = c["verdict"].as_str().unwrap();
+        assert!(
+            ["better", "worse", "within-noise", "same"].contains(&verdict),
+            "{c}"
+        );
+    }
+    // 40 frames at 150 ms: compensation's gain in Avg. DE is far beyond noise
+    assert_eq!(comparisons[2]["verdict"], "better", "{}", v["comparisons"]);
+    let out = corridor()
+        .args([
+            "eval",
+            "delay",
+            "--frames",
+            "5",
+            "-q",
+            "--block-frames",
+            "0",
+        ])
+        .output()
+        .expect("runs");
+    assert!(
+        !out.status.success()
+            && String::from_utf8_lossy(&out.stderr).contains("--block-frames must be at least 1"),
+        "{out:?}"
+    );
 }
 
 #[test]

@@ -98,9 +98,9 @@ pub fn eval_delay_bags(
     labels: &Labels,
     eval: &corridor_sim::eval_delay::DelayEval,
     mut progress: impl FnMut(usize),
-) -> Result<Vec<corridor_sim::eval_delay::DelayRow>, EvalBagError> {
+) -> Result<Vec<corridor_sim::eval_delay::DelayCell>, EvalBagError> {
     use corridor_perception::pipeline::LocalPipeline;
-    use corridor_sim::eval_delay::{LocalRun, delay_rows, node_lists, scan_pattern_config};
+    use corridor_sim::eval_delay::{LocalRun, delay_cells, node_lists, scan_pattern_config};
     let (Some(&first), Some(&last)) = (labels.keys().next(), labels.keys().next_back()) else {
         return Err(EvalBagError::NoLabels);
     };
@@ -158,5 +158,5 @@ pub fn eval_delay_bags(
         .first()
         .and_then(|n| n.source.path.file_name())
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    Ok(delay_rows(&name, &run, eval))
+    Ok(delay_cells(&name, &run, eval))
 }

@@ -176,6 +176,36 @@ fn arrivals(run: &LocalRun, latency: LatencyModel, rng: &mut Rng) -> Vec<(i64, u
     arrivals
 }
 
+/// One scored frame of one method: the counts behind precision, recall and
+/// Avg. DE (what [`crate::paired`] resamples).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameScore {
+    /// Ground-truth objects.
+    pub objects: u32,
+    /// Fused objects.
+    pub predictions: u32,
+    /// Matches within the gate (switches included).
+    pub detections: u32,
+    /// Sum of the matched distances, metres.
+    pub distance_m: f64,
+}
+
+/// One (scenario, delay) of Table III: baseline and delay-aware, their
+/// rows and the scores of every scored frame (the same frames for both).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DelayCell {
+    /// `[baseline, delay-aware]`.
+    pub rows: [DelayRow; 2],
+    /// Per scored frame, in frame order; `[baseline, delay-aware]`.
+    pub frames: [Vec<FrameScore>; 2],
+}
+
+/// The rows of `cells`, baseline then delay-aware for each.
+#[must_use]
+pub fn rows_of(cells: &[DelayCell]) -> Vec<DelayRow> {
+    cells.iter().flat_map(|c| c.rows.clone()).collect()
+}
+
 /// Fuses one scenario's lists after delays drawn from `latency`; the
 /// center fuses at every frame instant.
 fn fuse_run(
@@ -184,7 +214,7 @@ fn fuse_run(
     rng: &mut Rng,
     config: FusionConfig,
     gate_m: f64,
-) -> [(Compensation, MotAccumulator); 2] {
+) -> [(Compensation, MotAccumulator, Vec<FrameScore>); 2] {
     let arrivals = arrivals(run, latency, rng);
     [Compensation::Baseline, Compensation::DelayAware].map(|compensation| {
         let config = FusionConfig {
@@ -192,6 +222,7 @@ fn fuse_run(
             ..config
         };
         let mut acc = MotAccumulator::new(gate_m).expect("valid gate");
+        let mut scores = Vec::new();
         replay(run, &arrivals, config, |k, _, fuser, _| {
             let hyp: Vec<Labeled> = fuser
                 .world()
@@ -203,11 +234,19 @@ fn fuse_run(
                 })
                 .collect();
             if let Some(truth) = &run.truth[k] {
-                acc.update(k as u64, truth, &hyp)
+                let events = acc
+                    .update(k as u64, truth, &hyp)
                     .expect("ids unique and finite");
+                let found = events.matched.iter().chain(&events.switched);
+                scores.push(FrameScore {
+                    objects: truth.len() as u32,
+                    predictions: hyp.len() as u32,
+                    detections: (events.matched.len() + events.switched.len()) as u32,
+                    distance_m: found.map(|m| m.2).sum(),
+                });
             }
         });
-        (compensation, acc)
+        (compensation, acc, scores)
     })
 }
 
@@ -243,14 +282,22 @@ pub fn eval_delay(
     site: &Site,
     eval: &DelayEval,
     mut progress: impl FnMut(usize, usize),
-) -> Result<Vec<DelayRow>, ScenarioError> {
-    let mut rows = Vec::new();
+) -> Result<Vec<DelayCell>, ScenarioError> {
+    let mut cells = Vec::new();
     for (s, name) in eval.scenarios.iter().enumerate() {
         let run = run_local(site, name, eval.frames, eval.seed)?;
-        rows.extend(delay_rows(name, &run, eval));
+        cells.extend(delay_cells(name, &run, eval));
         progress(s + 1, eval.scenarios.len());
     }
-    Ok(rows)
+    Ok(cells)
+}
+
+/// A stable key of a scenario name (FNV-1a: a name's key must not change
+/// between builds or platforms).
+pub(crate) fn name_key(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
 }
 
 /// The message delays' stream of one (scenario, delay, sd, seed): the same
@@ -258,38 +305,50 @@ pub fn eval_delay(
 /// other delays are listed), so a single scenario's rows equal its rows in
 /// a run of all of them.
 fn delay_rng(seed: u64, name: &str, delay_ms: f64, sd_ms: f64) -> Rng {
-    // FNV-1a: a name's key must not change between builds or platforms
-    let name_key = name.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    });
-    Rng::derive(seed, &[11, name_key, delay_ms.to_bits(), sd_ms.to_bits()])
+    Rng::derive(
+        seed,
+        &[11, name_key(name), delay_ms.to_bits(), sd_ms.to_bits()],
+    )
 }
 
-/// Table III rows of one run: every delay of `eval`, baseline and
+/// Table III cells of one run: every delay of `eval`, baseline and
 /// delay-aware fusion; message delays drawn from (seed, `name`, delay, sd).
 #[must_use]
-pub fn delay_rows(name: &str, run: &LocalRun, eval: &DelayEval) -> Vec<DelayRow> {
-    let mut rows = Vec::new();
+pub fn delay_cells(name: &str, run: &LocalRun, eval: &DelayEval) -> Vec<DelayCell> {
+    let mut cells = Vec::new();
     for &delay_ms in &eval.delays_ms {
         let mut rng = delay_rng(eval.seed, name, delay_ms, eval.sd_ms);
         let latency = LatencyModel::from_ms(delay_ms, eval.sd_ms);
-        for (compensation, acc) in fuse_run(run, latency, &mut rng, eval.fusion, eval.gate_m) {
-            let m = acc.summary();
-            rows.push(DelayRow {
-                scenario: name.to_owned(),
-                delay_ms,
-                sd_ms: eval.sd_ms,
-                method: compensation.name().to_owned(),
-                precision: m.precision,
-                recall: m.recall,
-                avg_de_m: m.avg_de_m,
-                mota: m.mota,
-                idf1: m.idf1,
-                switches: m.id_switches,
-            });
-        }
+        let [base, aware] = fuse_run(run, latency, &mut rng, eval.fusion, eval.gate_m).map(
+            |(compensation, acc, scores)| {
+                let m = acc.summary();
+                let row = DelayRow {
+                    scenario: name.to_owned(),
+                    delay_ms,
+                    sd_ms: eval.sd_ms,
+                    method: compensation.name().to_owned(),
+                    precision: m.precision,
+                    recall: m.recall,
+                    avg_de_m: m.avg_de_m,
+                    mota: m.mota,
+                    idf1: m.idf1,
+                    switches: m.id_switches,
+                };
+                (row, scores)
+            },
+        );
+        cells.push(DelayCell {
+            rows: [base.0, aware.0],
+            frames: [base.1, aware.1],
+        });
     }
-    rows
+    cells
+}
+
+/// Table III rows of one run ([`delay_cells`] without the frame scores).
+#[must_use]
+pub fn delay_rows(name: &str, run: &LocalRun, eval: &DelayEval) -> Vec<DelayRow> {
+    rows_of(&delay_cells(name, run, eval))
 }
 
 /// The mean of the same rows over several seeds (matched by scenario, delay
@@ -349,18 +408,23 @@ pub fn render_delay_table(rows: &[DelayRow]) -> String {
 mod tests {
     use super::*;
 
-    #[test]
-    fn delay_aware_fusion_beats_the_baseline_at_150_ms() {
-        let eval = DelayEval {
-            scenarios: vec!["four-people".into()],
-            delays_ms: vec![150.0],
+    /// The default evaluation of `scenarios` at `delays_ms` ± 8 ms.
+    fn eval_of(scenarios: &[&str], delays_ms: &[f64], frames: u64, seed: u64) -> DelayEval {
+        DelayEval {
+            scenarios: scenarios.iter().map(|s| (*s).to_owned()).collect(),
+            delays_ms: delays_ms.to_vec(),
             sd_ms: 8.0,
-            frames: 80,
-            seed: 1,
+            frames,
+            seed,
             gate_m: corridor_perception::metrics::DEFAULT_GATE_M,
             fusion: FusionConfig::default(),
-        };
-        let rows = eval_delay(&Site::hospital_hall(), &eval, |_, _| {}).unwrap();
+        }
+    }
+
+    #[test]
+    fn delay_aware_fusion_beats_the_baseline_at_150_ms() {
+        let eval = eval_of(&["four-people"], &[150.0], 80, 1);
+        let rows = rows_of(&eval_delay(&Site::hospital_hall(), &eval, |_, _| {}).unwrap());
         assert_eq!(rows.len(), 2);
         let (base, aware) = (&rows[0], &rows[1]);
         assert_eq!(
@@ -373,20 +437,29 @@ mod tests {
     }
 
     #[test]
+    fn the_frame_scores_add_up_to_the_rows() {
+        let eval = eval_of(&["three-people-bed"], &[100.0], 40, 2);
+        let cells = eval_delay(&Site::hospital_hall(), &eval, |_, _| {}).unwrap();
+        let [cell] = &cells[..] else {
+            panic!("one cell: {cells:?}")
+        };
+        for (row, frames) in cell.rows.iter().zip(&cell.frames) {
+            assert_eq!(frames.len(), 40);
+            let sum = |f: fn(&FrameScore) -> f64| frames.iter().map(f).sum::<f64>();
+            let det = sum(|s| f64::from(s.detections));
+            assert!((det / sum(|s| f64::from(s.predictions)) - row.precision).abs() < 1e-12);
+            assert!((det / sum(|s| f64::from(s.objects)) - row.recall).abs() < 1e-12);
+            assert!((sum(|s| s.distance_m) / det - row.avg_de_m).abs() < 1e-12);
+        }
+    }
+
+    #[test]
     fn one_scenario_alone_draws_the_delays_it_draws_among_all() {
         // at 100 ± 8 ms each draw decides whether a list is fused 100 or
         // 200 ms old (at 50 and 150 ms every list is 100 or 200 ms old
         // whatever is drawn), so these rows show whether the draws agree
         let site = Site::hospital_hall();
-        let eval = |scenarios: &[&str], delays_ms: &[f64]| DelayEval {
-            scenarios: scenarios.iter().map(|s| (*s).to_owned()).collect(),
-            delays_ms: delays_ms.to_vec(),
-            sd_ms: 8.0,
-            frames: 40,
-            seed: 3,
-            gate_m: corridor_perception::metrics::DEFAULT_GATE_M,
-            fusion: FusionConfig::default(),
-        };
+        let eval = |scenarios: &[&str], delays_ms: &[f64]| eval_of(scenarios, delays_ms, 40, 3);
         let all = eval_delay(
             &site,
             &eval(&["four-people", "three-people-bed"], &[50.0, 100.0]),
@@ -394,11 +467,11 @@ mod tests {
         )
         .unwrap();
         let alone = eval_delay(&site, &eval(&["three-people-bed"], &[100.0]), |_, _| {}).unwrap();
-        let from_all: Vec<&DelayRow> = all
+        let from_all: Vec<&DelayCell> = all
             .iter()
-            .filter(|r| r.scenario == "three-people-bed" && r.delay_ms > 75.0)
+            .filter(|c| c.rows[0].scenario == "three-people-bed" && c.rows[0].delay_ms > 75.0)
             .collect();
-        assert_eq!(alone.len(), 2);
+        assert_eq!(alone.len(), 1);
         assert_eq!(alone.iter().collect::<Vec<_>>(), from_all);
     }
 }

@@ -20,6 +20,7 @@ pub mod eval_delay;
 pub mod eval_segmentation;
 pub mod latency;
 pub mod lidar;
+pub mod paired;
 pub mod pcd;
 pub mod plot;
 pub mod record;
