@@ -389,6 +389,8 @@ struct EvalArgs {
     /// Matching gate, metres.
     #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
     gate: f64,
+    #[command(flatten)]
+    perception: PerceptionArgs,
     /// Also write the rows as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -397,6 +399,18 @@ struct EvalArgs {
     quiet: bool,
     #[command(flatten)]
     bag: BagEvalArgs,
+}
+
+/// The simulated nodes' settings.
+#[derive(Debug, clap::Args)]
+struct PerceptionArgs {
+    /// A setting of the simulated nodes, as a key of a node TOML's
+    /// `[perception]` table would give it (repeatable), e.g.
+    /// `--perception local.support_radius_m=0.25 --perception
+    /// tracker.report_min_returns=11`. With --node-config, each node's own
+    /// `[perception]` table is used instead.
+    #[arg(long = "perception", value_name = "KEY=VALUE")]
+    settings: Vec<String>,
 }
 
 /// What `eval segmentation` takes (a simulated scenario; no gate: a
@@ -413,6 +427,9 @@ struct SegmentationArgs {
     /// them and the JSON holds each seed's rows too.
     #[arg(long, value_delimiter = ',', default_value = "1")]
     seed: Vec<u64>,
+    /// (Before tracking: only the `local.*` keys matter here.)
+    #[command(flatten)]
+    perception: PerceptionArgs,
     /// Also write the rows as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -1115,8 +1132,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
             quiet,
             bag,
+            perception,
             ..
         })) if !bag.node_config.is_empty() => {
+            refuse_perception_with_bags(&perception)?;
             let (nodes, labels) = bag_eval_inputs(&bag)?;
             anyhow::ensure!(
                 nodes.len() == 1,
@@ -1150,15 +1169,23 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             gate,
             json,
             quiet,
+            perception,
             ..
         })) => {
+            let node = perception_settings(&perception)?;
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
             let per_seed = scenarios.len() * site.nodes.len();
             let runs = over_seeds(&seed, per_seed, quiet, |s, progress| {
-                corridor_sim::eval::eval_local(&site, &scenarios, frames, s, gate, |done, _| {
-                    progress(done);
-                })
+                corridor_sim::eval::eval_local(
+                    &site,
+                    &scenarios,
+                    frames,
+                    s,
+                    gate,
+                    &node,
+                    |done, _| progress(done),
+                )
             })?;
             let rows = corridor_sim::eval::mean_local_rows(&runs);
             print_seeds_header(&seed);
@@ -1172,9 +1199,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             scenario,
             frames,
             seed,
+            perception,
             json,
             quiet,
         })) => {
+            let node = perception_settings(&perception)?;
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
             let per_seed = scenarios.len() * site.nodes.len();
@@ -1184,6 +1213,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     &scenarios,
                     frames,
                     s,
+                    &node.local,
                     |done, _| progress(done),
                 )
             })?;
@@ -1209,6 +1239,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     frames,
                     seed,
                     gate,
+                    perception,
                     json,
                     quiet,
                     bag,
@@ -1228,6 +1259,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             let fusion = fusion_settings(&fusion)?;
             if !bag.node_config.is_empty() {
+                refuse_perception_with_bags(&perception)?;
                 let (nodes, labels) = bag_eval_inputs(&bag)?;
                 let eval = corridor_sim::eval_delay::DelayEval {
                     scenarios: Vec::new(),
@@ -1237,6 +1269,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     seed: seed[0],
                     gate_m: gate,
                     fusion,
+                    // each node's own [perception] runs its bag
+                    node: corridor_sim::eval::NodeSettings::default(),
                 };
                 let bar = progress_bar(quiet, nodes.len() as u64, "nodes")?;
                 let cells =
@@ -1262,6 +1296,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 seed: seed[0],
                 gate_m: gate,
                 fusion,
+                node: perception_settings(&perception)?,
             };
             let site = corridor_sim::site::Site::hospital_hall();
             let per_seed = eval.scenarios.len() as u64;
@@ -1313,23 +1348,75 @@ fn print_delay_tables(
     comparisons
 }
 
-/// The default fusion settings with `KEY=VALUE` overrides, read as the
-/// `[fusion]` table of corridor.toml is (unknown keys and bad values are
-/// errors).
-fn fusion_settings(
+/// The defaults of a config table with `KEY=VALUE` overrides, read as the
+/// table of a config file is (unknown keys and bad values are errors that
+/// name `flag`).
+fn table_settings<T: serde::de::DeserializeOwned>(
+    flag: &str,
     overrides: &[String],
-) -> anyhow::Result<corridor_perception::fusion::FusionConfig> {
+) -> anyhow::Result<T> {
     let mut table = String::new();
     for o in overrides {
         let Some((key, value)) = o.split_once('=') else {
-            anyhow::bail!("--fusion takes KEY=VALUE, not `{o}`");
+            anyhow::bail!("{flag} takes KEY=VALUE, not `{o}`");
         };
         table.push_str(&format!("{} = {}\n", key.trim(), value.trim()));
     }
-    let cfg: corridor_perception::fusion::FusionConfig =
-        toml::from_str(&table).map_err(|e| anyhow::anyhow!("--fusion: {}", e.message()))?;
+    toml::from_str(&table).map_err(|e| anyhow::anyhow!("{flag}: {}", e.message()))
+}
+
+/// The default fusion settings with `--fusion KEY=VALUE` overrides, read as
+/// the `[fusion]` table of corridor.toml is.
+fn fusion_settings(
+    overrides: &[String],
+) -> anyhow::Result<corridor_perception::fusion::FusionConfig> {
+    let cfg: corridor_perception::fusion::FusionConfig = table_settings("--fusion", overrides)?;
     cfg.validate().map_err(anyhow::Error::msg)?;
     Ok(cfg)
+}
+
+/// The simulated nodes' settings: the defaults with `--perception
+/// KEY=VALUE` overrides, read as a node TOML's `[perception]` table is
+/// (its `local` and `tracker` tables; the simulator learns the ROI itself,
+/// and the Table II methods set the clustering).
+fn perception_settings(args: &PerceptionArgs) -> anyhow::Result<corridor_sim::eval::NodeSettings> {
+    use corridor_edge_agent::config::PerceptionSection;
+    let p: PerceptionSection = table_settings("--perception", &args.settings)?;
+    anyhow::ensure!(
+        p.roi_map.is_none() && p.roi_learn_frames == PerceptionSection::default().roi_learn_frames,
+        "--perception sets local.* and tracker.* keys: the simulator learns each node's ROI from \
+         {} scans of the empty site",
+        corridor_sim::eval::ROI_LEARN_FRAMES
+    );
+    anyhow::ensure!(
+        matches!(
+            p.local.cluster,
+            corridor_perception::cluster::ClusterMethod::ScanPattern(_)
+        ),
+        "--perception: the Table II methods set the clustering; local.cluster can only give the \
+         scan-pattern method's parameters"
+    );
+    p.local
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--perception: perception.local: {e}"))?;
+    p.tracker
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--perception: perception.tracker: {e}"))?;
+    Ok(corridor_sim::eval::NodeSettings {
+        local: p.local,
+        tracker: p.tracker,
+    })
+}
+
+/// `--perception` is for the simulator: a recording's nodes run their own
+/// `[perception]` tables.
+fn refuse_perception_with_bags(args: &PerceptionArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.settings.is_empty(),
+        "--perception sets the simulated nodes; with --node-config set them in each node's \
+         [perception] table"
+    );
+    Ok(())
 }
 
 /// `all` or one scenario name.

@@ -777,6 +777,7 @@ fn eval_local_on_a_labelled_bag_scores_as_the_simulator() {
         &roi,
         &w.renderer.cameras(NODE)[..1],
         frames,
+        &corridor_sim::eval::NodeSettings::default(),
         0.5,
     );
 
@@ -839,6 +840,17 @@ fn eval_local_on_a_labelled_bag_scores_as_the_simulator() {
         reference.iter().any(|(_, s)| s.recall > 0.5),
         "{reference:?}"
     );
+    // The methods run the node's own [perception] settings: a tracker that
+    // reports no track finds nobody, in every method.
+    let node_toml = std::fs::read_to_string(dir.path().join("node.toml")).unwrap();
+    std::fs::write(
+        dir.path().join("node.toml"),
+        format!("{node_toml}[perception.tracker]\nreport_min_returns = 1000\n"),
+    )
+    .unwrap();
+    for row in run("labels.csv", &[]) {
+        assert_eq!(row["recall"].as_f64(), Some(0.0), "{row}");
+    }
     // CVAT without its geometry is refused with what is missing.
     let mut bad = common::corridor();
     let bad = bad
@@ -889,7 +901,7 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
             geometry: rig.geometry.clone(),
             lidar_to_map: rig.lidar_to_map,
             roi: roi.clone(),
-            config: scan_pattern_config(),
+            config: scan_pattern_config(&Default::default()),
         };
         let period_s = 1.0 / rig.geometry.rate_hz;
         let frames = w.frames.iter().enumerate().map(|(k, f)| {
@@ -901,6 +913,7 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
             n as u32,
             &pipe,
             &w.renderer.cameras(n)[..1],
+            &Default::default(),
             frames,
             |k, nf| {
                 for g in
@@ -957,6 +970,7 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
         seed: 4,
         gate_m: 0.5,
         fusion: corridor_perception::fusion::FusionConfig::default(),
+        node: corridor_sim::eval::NodeSettings::default(),
     };
     let want_cells = delay_cells("ros1.bag", &run, &eval);
     let want = rows_of(&want_cells);

@@ -423,6 +423,91 @@ fn eval_delay_over_several_seeds_reports_their_mean() {
     }
 }
 
+/// `corridor eval <what> -q --json F` with `args`: the JSON's rows.
+fn eval_rows(what: &str, args: &[&str]) -> Vec<serde_json::Value> {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("rows.json");
+    let out = corridor()
+        .args(["eval", what, "-q", "--json"])
+        .arg(&json)
+        .args(args)
+        .output()
+        .expect("runs");
+    assert!(out.status.success(), "{out:?}");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    v["rows"].as_array().unwrap().clone()
+}
+
+#[test]
+fn evals_take_the_simulated_nodes_settings_and_refuse_bad_ones() {
+    let four = ["--scenario", "four-people", "--frames", "20"];
+    let silent = ["--perception", "tracker.report_min_returns=1000"];
+    // a tracker that reports no track: the nodes find nobody, in every
+    // Table II method and at the center
+    let local = eval_rows("local", &four);
+    assert!(local.iter().any(|r| r["recall"].as_f64().unwrap() > 0.5));
+    for row in eval_rows("local", &[&four[..], &silent].concat()) {
+        assert_eq!(row["recall"].as_f64(), Some(0.0), "{row}");
+    }
+    for row in eval_rows(
+        "delay",
+        &[&four[..], &silent, &["--delay-ms", "150"]].concat(),
+    ) {
+        assert_eq!(row["recall"].as_f64(), Some(0.0), "{row}");
+    }
+    // no merging of stacked pieces: more candidates per person before tracking
+    let seg = ["--scenario", "four-people", "--frames", "10"];
+    let candidates = |rows: &[serde_json::Value]| -> f64 {
+        rows.iter()
+            .filter(|r| r["stage"] == "candidates")
+            .map(|r| r["detections_per_object"].as_f64().unwrap())
+            .sum()
+    };
+    let merged = eval_rows("segmentation", &seg);
+    let unmerged = eval_rows(
+        "segmentation",
+        &[&seg[..], &["--perception", "local.stack_merge_m=0"]].concat(),
+    );
+    assert!(candidates(&unmerged) > candidates(&merged), "{unmerged:?}");
+    for (bad, says) in [
+        ("local.support_radius_m=-1", "support_radius_m"),
+        ("roi_learn_frames=3", "learns each node's ROI"),
+        ("nosuch=1", "unknown field `nosuch`"),
+        ("tracker.report_min_returns", "KEY=VALUE"),
+        (
+            "local.cluster={method=\"dbscan\",eps_m=0.5,min_pts=4}",
+            "set the clustering",
+        ),
+    ] {
+        let out = corridor()
+            .args(["eval", "local", "--frames", "2", "-q", "--perception", bad])
+            .output()
+            .expect("runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(says), "{bad}: {err}");
+    }
+    // a recording's nodes run their own [perception] tables
+    let out = corridor()
+        .args([
+            "eval",
+            "delay",
+            "-q",
+            "--node-config",
+            "a.toml",
+            "--labels",
+            "l.csv",
+        ])
+        .args(silent)
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("each node's [perception] table"),
+        "{err}"
+    );
+}
+
 #[test]
 fn edge_and_demo_refuse_bad_settings_clearly() {
     let out = corridor()

@@ -7,7 +7,7 @@
 //! as an empty BEV image in a CVAT export does.
 
 use corridor_sensor_io::labels::Labels;
-use corridor_sim::eval::{LocalRow, eval_node_frames};
+use corridor_sim::eval::{LocalRow, NodeSettings, eval_node_frames};
 
 use crate::bag_source::BagReplay;
 use crate::config::{BagSource, PerceptionSection};
@@ -25,7 +25,8 @@ pub enum EvalBagError {
     PastTheEnd { last: u64, scans: u64 },
 }
 
-/// Runs the Table II methods over the bag of `source` and scores them
+/// Runs the Table II methods over the bag of `source` on the node's
+/// `perception` settings (each method its own clustering) and scores them
 /// against `labels`; `progress(scans done)` after each scan.
 ///
 /// # Errors
@@ -63,6 +64,10 @@ pub fn eval_bag(
         &roi,
         &replay.cameras,
         frames,
+        &NodeSettings {
+            local: perception.local,
+            tracker: perception.tracker,
+        },
         gate_m,
     );
     if last >= scans {
@@ -86,8 +91,9 @@ pub struct BagNode {
     pub perception: PerceptionSection,
 }
 
-/// Table III on a recording: each node's bag through the scan-pattern
-/// method, its lists then delayed and fused at the first node's scan
+/// Table III on a recording: each node's bag through its own `[perception]`
+/// settings (what `corridor edge` runs; by default the scan-pattern
+/// method), its lists then delayed and fused at the first node's scan
 /// instants (the fusion clock), scored against `labels` in `map` (frame =
 /// the first node's scan index; the span rule of [`eval_bag`]).
 ///
@@ -100,7 +106,7 @@ pub fn eval_delay_bags(
     mut progress: impl FnMut(usize),
 ) -> Result<Vec<corridor_sim::eval_delay::DelayCell>, EvalBagError> {
     use corridor_perception::pipeline::LocalPipeline;
-    use corridor_sim::eval_delay::{LocalRun, delay_cells, node_lists, scan_pattern_config};
+    use corridor_sim::eval_delay::{LocalRun, delay_cells, node_lists};
     let (Some(&first), Some(&last)) = (labels.keys().next(), labels.keys().next_back()) else {
         return Err(EvalBagError::NoLabels);
     };
@@ -118,7 +124,7 @@ pub fn eval_delay_bags(
             geometry: replay.geometry.clone(),
             lidar_to_map: replay.lidar_to_map,
             roi,
-            config: scan_pattern_config(),
+            config: node.perception.local,
         };
         let t0 = replay.span_unix_ns.0;
         let frames = std::iter::from_fn(|| {
@@ -129,6 +135,7 @@ pub fn eval_delay_bags(
             n as u32,
             &pipe,
             &replay.cameras,
+            &node.perception.tracker,
             frames,
             |_, _| {},
         ));

@@ -20,12 +20,27 @@ use crate::site::Site;
 /// returns pass the node's ROI.
 pub const MIN_VISIBLE_RETURNS: usize = 10;
 
-/// The three methods of Table II.
+/// Scans of the empty site each simulated node learns its ROI from.
+pub const ROI_LEARN_FRAMES: u64 = 10;
+
+/// What a node runs besides its ROI: the local settings every Table II
+/// method shares (each sets its own clustering) and the tracker's (the
+/// `[perception.local]` and `[perception.tracker]` tables of a node's TOML).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NodeSettings {
+    pub local: LocalConfig,
+    pub tracker: TrackerConfig,
+}
+
+/// The three methods of Table II on `base`'s settings: the paper's two
+/// DBSCANs, and the scan-pattern clustering with `base`'s own parameters
+/// where it has scan-pattern ones (the defaults otherwise).
 #[must_use]
-pub fn table2_methods() -> Vec<(&'static str, LocalConfig)> {
-    let with = |cluster| LocalConfig {
-        cluster,
-        ..LocalConfig::default()
+pub fn table2_methods(base: &LocalConfig) -> Vec<(&'static str, LocalConfig)> {
+    let with = |cluster| LocalConfig { cluster, ..*base };
+    let scan_pattern = match base.cluster {
+        ClusterMethod::ScanPattern(p) => p,
+        ClusterMethod::Dbscan(_) => ScanPatternParams::default(),
     };
     vec![
         (
@@ -38,7 +53,7 @@ pub fn table2_methods() -> Vec<(&'static str, LocalConfig)> {
         ),
         (
             "scan-pattern",
-            with(ClusterMethod::ScanPattern(ScanPatternParams::default())),
+            with(ClusterMethod::ScanPattern(scan_pattern)),
         ),
     ]
 }
@@ -144,6 +159,7 @@ pub fn eval_local(
     frames: u64,
     seed: u64,
     gate_m: f64,
+    node_settings: &NodeSettings,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<LocalRow>, ScenarioError> {
     let mut rows = Vec::new();
@@ -154,7 +170,8 @@ pub fn eval_local(
         let renderer = Renderer::new(scene, RenderOptions::default());
         for (n, node) in site.nodes.iter().enumerate() {
             let rig = renderer.rig(n);
-            let roi = learn_roi(site, rig, 10, seed).expect("site walls bound the grid");
+            let roi =
+                learn_roi(site, rig, ROI_LEARN_FRAMES, seed).expect("site walls bound the grid");
             let cameras = node.cameras();
             let frames = (0..frames).map(|k| {
                 let nf = renderer.node_frame(n, k);
@@ -167,6 +184,7 @@ pub fn eval_local(
                 &roi,
                 &cameras,
                 frames,
+                node_settings,
                 gate_m,
             );
             rows.extend(
@@ -182,7 +200,8 @@ pub fn eval_local(
 }
 
 /// One node's frames `(k, tracker time s, frame, ground truth)` through
-/// every Table II method; frames whose ground truth is `None` are tracked
+/// every Table II method on the node's settings ([`table2_methods`], its
+/// tracker settings); frames whose ground truth is `None` are tracked
 /// but not scored. Used by the simulated tables and by recordings with
 /// labels alike.
 ///
@@ -194,9 +213,10 @@ pub fn eval_node_frames(
     roi: &Roi,
     cameras: &[corridor_perception::camera::Camera],
     frames: impl IntoIterator<Item = (u64, f64, crate::render::NodeFrame, Option<Vec<Labeled>>)>,
+    node_settings: &NodeSettings,
     gate_m: f64,
 ) -> Vec<(&'static str, corridor_perception::metrics::Summary)> {
-    let methods = table2_methods();
+    let methods = table2_methods(&node_settings.local);
     let pipelines: Vec<LocalPipeline> = methods
         .iter()
         .map(|(_, config)| LocalPipeline {
@@ -212,7 +232,7 @@ pub fn eval_node_frames(
         .collect();
     let mut trackers: Vec<Tracker> = methods
         .iter()
-        .map(|_| Tracker::new(TrackerConfig::default()))
+        .map(|_| Tracker::new(node_settings.tracker))
         .collect();
     for (k, time_s, nf, gt) in frames {
         let points: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();

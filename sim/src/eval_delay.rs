@@ -15,7 +15,9 @@ use corridor_perception::metrics::{Labeled, MotAccumulator};
 use corridor_perception::pipeline::LocalPipeline;
 use corridor_perception::tracking::{Tracker, TrackerConfig};
 
-use crate::eval::{learn_roi, measurements, scan_point, table2_methods, visible_ground_truth};
+use crate::eval::{
+    NodeSettings, learn_roi, measurements, scan_point, table2_methods, visible_ground_truth,
+};
 use crate::latency::LatencyModel;
 use crate::render::{RenderOptions, Renderer};
 use crate::rng::Rng;
@@ -52,6 +54,9 @@ pub struct DelayEval {
     pub gate_m: f64,
     /// Fusion settings (the compensation field is set per method).
     pub fusion: FusionConfig,
+    /// What each simulated node runs: the scan-pattern method on these
+    /// settings ([`scan_pattern_config`]) and this tracker.
+    pub node: NodeSettings,
 }
 
 /// The node lists of one scenario or recording: `lists[node][frame]`, the
@@ -64,14 +69,16 @@ pub struct LocalRun {
     pub stamps_ns: Vec<i64>,
 }
 
-/// The Table II scan-pattern method's local settings (what each node runs
-/// for Table III).
+/// The Table II scan-pattern method's local settings on `base` (what each
+/// simulated node runs for Table III).
 ///
 /// # Panics
 /// Never: the method is in Table II.
 #[must_use]
-pub fn scan_pattern_config() -> corridor_perception::pipeline::LocalConfig {
-    table2_methods()
+pub fn scan_pattern_config(
+    base: &corridor_perception::pipeline::LocalConfig,
+) -> corridor_perception::pipeline::LocalConfig {
+    table2_methods(base)
         .into_iter()
         .find(|(name, _)| *name == "scan-pattern")
         .map(|(_, c)| c)
@@ -79,15 +86,17 @@ pub fn scan_pattern_config() -> corridor_perception::pipeline::LocalConfig {
 }
 
 /// One node's object lists: its frames `(tracker time s, frame)` through
-/// `pipe`, camera fusion and a tracker; `inspect(k, frame)` sees each frame.
+/// `pipe`, camera fusion and a tracker of `tracker` settings;
+/// `inspect(k, frame)` sees each frame.
 pub fn node_lists(
     node: u32,
     pipe: &LocalPipeline,
     cameras: &[corridor_perception::camera::Camera],
+    tracker: &TrackerConfig,
     frames: impl IntoIterator<Item = (f64, crate::render::NodeFrame)>,
     mut inspect: impl FnMut(u64, &crate::render::NodeFrame),
 ) -> Vec<NodeList> {
-    let mut tracker = Tracker::new(TrackerConfig::default());
+    let mut tracker = Tracker::new(*tracker);
     let mut lists = Vec::new();
     for (k, (time_s, nf)) in frames.into_iter().enumerate() {
         inspect(k as u64, &nf);
@@ -121,15 +130,17 @@ fn run_local(
     scenario: &str,
     frames: u64,
     seed: u64,
+    node_settings: &NodeSettings,
 ) -> Result<LocalRun, ScenarioError> {
     let scene = Scene::build(site.clone(), ScenarioSpec::named(scenario, seed)?)?;
     let renderer = Renderer::new(scene, RenderOptions::default());
-    let config = scan_pattern_config();
+    let config = scan_pattern_config(&node_settings.local);
     let mut lists = Vec::new();
     let mut truth: Vec<HashMap<u64, Labeled>> = vec![HashMap::new(); frames as usize];
     for (n, node) in site.nodes.iter().enumerate() {
         let rig = renderer.rig(n);
-        let roi = learn_roi(site, rig, 10, seed).expect("site walls bound the grid");
+        let roi = learn_roi(site, rig, crate::eval::ROI_LEARN_FRAMES, seed)
+            .expect("site walls bound the grid");
         let pipe = LocalPipeline {
             geometry: rig.geometry.clone(),
             lidar_to_map: rig.lidar_to_map,
@@ -141,6 +152,7 @@ fn run_local(
             n as u32,
             &pipe,
             &node.cameras(),
+            &node_settings.tracker,
             frames,
             |k, nf| {
                 for g in visible_ground_truth(&renderer, &roi, rig, &nf.points, k) {
@@ -285,7 +297,7 @@ pub fn eval_delay(
 ) -> Result<Vec<DelayCell>, ScenarioError> {
     let mut cells = Vec::new();
     for (s, name) in eval.scenarios.iter().enumerate() {
-        let run = run_local(site, name, eval.frames, eval.seed)?;
+        let run = run_local(site, name, eval.frames, eval.seed, &eval.node)?;
         cells.extend(delay_cells(name, &run, eval));
         progress(s + 1, eval.scenarios.len());
     }
@@ -418,6 +430,7 @@ mod tests {
             seed,
             gate_m: corridor_perception::metrics::DEFAULT_GATE_M,
             fusion: FusionConfig::default(),
+            node: NodeSettings::default(),
         }
     }
 
@@ -487,7 +500,7 @@ mod diagnose {
     fn fused_error_by_sources() {
         let site = Site::hospital_hall();
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "four-people".into());
-        let run = run_local(&site, &name, 300, 1).unwrap();
+        let run = run_local(&site, &name, 300, 1, &NodeSettings::default()).unwrap();
         for subset in [vec![0usize], vec![1], vec![0, 1]] {
             let mut fuser = Fuser::new(FusionConfig::default());
             let mut acc = MotAccumulator::new(0.5).unwrap();
@@ -551,7 +564,7 @@ mod diagnose_fp {
     fn fused_fp() {
         let site = Site::hospital_hall();
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "three-people-bed".into());
-        let run = run_local(&site, &name, 300, 1).unwrap();
+        let run = run_local(&site, &name, 300, 1, &NodeSettings::default()).unwrap();
         let mut fuser = Fuser::new(FusionConfig::default());
         let mut tally: std::collections::BTreeMap<String, usize> = Default::default();
         let mut tp: std::collections::BTreeMap<String, usize> = Default::default();
@@ -609,7 +622,7 @@ mod diagnose_ids {
             .ok()
             .and_then(|v| v.parse().ok())
             .unwrap_or(1);
-        let run = run_local(&site, &name, 300, seed).unwrap();
+        let run = run_local(&site, &name, 300, seed, &NodeSettings::default()).unwrap();
         // DIAG_FRAMES=a-b: print truth, fused world and the newest list of
         // each node at those frames.
         let frames = std::env::var("DIAG_FRAMES").ok().and_then(|v| {
@@ -752,7 +765,7 @@ mod diagnose_delayed_fp {
         let site = Site::hospital_hall();
         let name = std::env::var("DIAG_SCENARIO").unwrap_or_else(|_| "nine-people".into());
         let seed = crate::eval::diag_seed();
-        let run = run_local(&site, &name, 300, seed).unwrap();
+        let run = run_local(&site, &name, 300, seed, &NodeSettings::default()).unwrap();
         let delay_ms = crate::eval::diag_delay_ms();
         let mut rng = delay_rng(seed, &name, delay_ms, 8.0);
         let arrivals = arrivals(&run, LatencyModel::from_ms(delay_ms, 8.0), &mut rng);

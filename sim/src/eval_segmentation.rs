@@ -103,6 +103,7 @@ pub fn eval_segmentation(
     scenarios: &[String],
     frames: u64,
     seed: u64,
+    local: &corridor_perception::pipeline::LocalConfig,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<SegmentationRow>, ScenarioError> {
     let mut rows = Vec::new();
@@ -113,8 +114,9 @@ pub fn eval_segmentation(
         let renderer = Renderer::new(scene, RenderOptions::default());
         for (n, node) in site.nodes.iter().enumerate() {
             let rig = renderer.rig(n);
-            let roi = learn_roi(site, rig, 10, seed).expect("site walls bound the grid");
-            let methods = table2_methods();
+            let roi = learn_roi(site, rig, crate::eval::ROI_LEARN_FRAMES, seed)
+                .expect("site walls bound the grid");
+            let methods = table2_methods(local);
             let pipes: Vec<LocalPipeline> = methods
                 .iter()
                 .map(|(_, config)| LocalPipeline {
@@ -212,8 +214,15 @@ mod tests {
     #[test]
     fn the_candidate_stage_joins_what_the_clustering_cut() {
         let site = Site::hospital_hall();
-        let rows = eval_segmentation(&site, &["three-people-bed".into()], 8, 1, |_, _| {})
-            .expect("a known scenario");
+        let rows = eval_segmentation(
+            &site,
+            &["three-people-bed".into()],
+            8,
+            1,
+            &Default::default(),
+            |_, _| {},
+        )
+        .expect("a known scenario");
         assert_eq!(rows.len(), 2 * 3 * STAGES.len());
         for r in &rows {
             assert!((0.0..=1.0).contains(&r.precision), "{r:?}");
@@ -239,6 +248,16 @@ mod tests {
             dbscan1_raw.iter().all(|r| r.detections_per_object > 1.2),
             "{dbscan1_raw:?}"
         );
-        assert!(eval_segmentation(&site, &["nowhere".into()], 1, 1, |_, _| {}).is_err());
+        assert!(
+            eval_segmentation(
+                &site,
+                &["nowhere".into()],
+                1,
+                1,
+                &Default::default(),
+                |_, _| {}
+            )
+            .is_err()
+        );
     }
 }
