@@ -8,79 +8,12 @@
 
 use std::hint::black_box;
 
-use corridor_perception::fusion::{Fuser, FusionConfig, NodeList, NodeObject};
-use corridor_perception::tracking::{N, TrackClass};
+use corridor_perception::fusion::{Fuser, FusionConfig};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 
-const OBJECTS_PER_NODE: usize = 30;
-
-/// A tiny deterministic generator (the bench needs no quality).
-struct Lcg(u64);
-
-impl Lcg {
-    fn unit(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
-fn lists(nodes: usize, seed: u64) -> Vec<NodeList> {
-    let mut rng = Lcg(seed);
-    let spacing_m = 8.0;
-    let people: Vec<(f64, f64)> = (0..nodes * 20)
-        .map(|_| {
-            (
-                rng.unit() * spacing_m * nodes as f64,
-                rng.unit() * 6.0 - 3.0,
-            )
-        })
-        .collect();
-    (0..nodes)
-        .map(|n| {
-            let x0 = spacing_m * (n as f64 + 0.5);
-            let mut near: Vec<usize> = (0..people.len()).collect();
-            near.sort_by(|&a, &b| {
-                (people[a].0 - x0)
-                    .abs()
-                    .total_cmp(&(people[b].0 - x0).abs())
-            });
-            let age_ns = 100_000_000 + (rng.unit() * 1e8) as i64;
-            let objects = near[..OBJECTS_PER_NODE]
-                .iter()
-                .map(|&i| {
-                    let mut p = [[0.0; N]; N];
-                    for (d, v) in [0.003, 0.003, 0.05, 0.04, 0.05].into_iter().enumerate() {
-                        p[d][d] = v;
-                    }
-                    NodeObject {
-                        local_id: i as u64,
-                        class: TrackClass::Person,
-                        state: [
-                            people[i].0 + (rng.unit() - 0.5) * 0.06,
-                            people[i].1 + (rng.unit() - 0.5) * 0.06,
-                            rng.unit() * 6.0 - 3.0,
-                            1.0,
-                            0.0,
-                        ],
-                        covariance: p,
-                        existence_probability: 0.9,
-                        length_m: 0.4,
-                        width_m: 0.5,
-                        height_m: 1.7,
-                    }
-                })
-                .collect();
-            NodeList {
-                node: n as u32,
-                capture_ns: 1_000_000_000 - age_ns,
-                objects,
-            }
-        })
-        .collect()
-}
+#[path = "common/fusion_workload.rs"]
+mod workload;
+use workload::{OBJECTS_PER_NODE, lists};
 
 fn fusion_cycle(c: &mut Criterion) {
     let mut group = c.benchmark_group("fusion-cycle");

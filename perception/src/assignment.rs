@@ -193,14 +193,16 @@ pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
     out
 }
 
-/// One independent part of a sparse problem: its rows, its columns, and its
-/// pairs in local numbering.
-type SparsePart = (Vec<usize>, Vec<usize>, Vec<(usize, usize, f64)>);
-
 /// [`solve`] for a problem given by its allowed pairs `(row, col, cost)` (all
 /// others forbidden): never builds the `rows × cols` matrix, only one per
-/// independent part. Non-finite costs count as forbidden; a pair listed twice
-/// keeps its lower cost.
+/// independent part with several rows and several columns. Non-finite costs
+/// count as forbidden; a pair listed twice keeps its lower cost.
+///
+/// The pairs are sorted by part with a counting sort (keeping their order),
+/// so a part allocates nothing unless it needs a matrix; a part of one row
+/// or one column (most, where gating leaves each object one or two
+/// candidates) is answered directly as [`solve`] would: its cheapest pair,
+/// the first column (row) in order of appearance among equals.
 #[must_use]
 pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> Vec<Pair> {
     let allowed: Vec<(usize, usize, f64)> = pairs
@@ -222,41 +224,91 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
             parent[a.max(b)] = a.min(b);
         }
     }
-    // each part: its rows and columns, numbered locally
-    let mut local = vec![usize::MAX; rows + cols];
-    let mut parts: Vec<SparsePart> = Vec::new();
-    let mut part_of_root = std::collections::HashMap::new();
-    for &(r, c, cost) in &allowed {
-        let k = *part_of_root.entry(root(&mut parent, r)).or_insert_with(|| {
-            parts.push((Vec::new(), Vec::new(), Vec::new()));
-            parts.len() - 1
-        });
-        let part = &mut parts[k];
-        if local[r] == usize::MAX {
-            local[r] = part.0.len();
-            part.0.push(r);
+    // parts numbered in order of their first pair; pairs grouped by part
+    // (a stable counting sort)
+    let mut part_of_root = vec![usize::MAX; rows + cols];
+    let mut part_of_pair = Vec::with_capacity(allowed.len());
+    let mut start = vec![0_usize];
+    for &(r, _, _) in &allowed {
+        let root = root(&mut parent, r);
+        if part_of_root[root] == usize::MAX {
+            part_of_root[root] = start.len() - 1;
+            start.push(0);
         }
-        if local[rows + c] == usize::MAX {
-            local[rows + c] = part.1.len();
-            part.1.push(c);
-        }
-        part.2.push((local[r], local[rows + c], cost));
+        part_of_pair.push(part_of_root[root]);
+        start[part_of_root[root] + 1] += 1;
     }
+    for k in 1..start.len() {
+        start[k] += start[k - 1];
+    }
+    let mut by_part = vec![0_usize; allowed.len()];
+    let mut fill = start.clone();
+    for (i, &k) in part_of_pair.iter().enumerate() {
+        by_part[fill[k]] = i;
+        fill[k] += 1;
+    }
+    // each part: its rows and columns numbered locally, in order of
+    // appearance
+    let mut local = vec![usize::MAX; rows + cols];
+    let (mut part_rows, mut part_cols) = (Vec::new(), Vec::new());
     let mut out = Vec::new();
-    for (part_rows, part_cols, edges) in parts {
-        let mut sub = CostMatrix::forbidden(part_rows.len(), part_cols.len());
-        for (r, c, cost) in edges {
-            // forbidden (∞) or dearer than this listing
-            if sub.get(r, c).is_infinite() || cost < sub.get(r, c) {
-                sub.set(r, c, cost);
+    for k in 0..start.len() - 1 {
+        let part = &by_part[start[k]..start[k + 1]];
+        part_rows.clear();
+        part_cols.clear();
+        for &i in part {
+            let (r, c, _) = allowed[i];
+            if local[r] == usize::MAX {
+                local[r] = part_rows.len();
+                part_rows.push(r);
+            }
+            if local[rows + c] == usize::MAX {
+                local[rows + c] = part_cols.len();
+                part_cols.push(c);
             }
         }
-        for p in solve(&sub) {
+        if part_rows.len() == 1 || part_cols.len() == 1 {
+            // one pair at most: the cheapest, then the first in row-major
+            // local order (what `solve` picks from the part's matrix)
+            let key = |&(r, c, cost): &(usize, usize, f64)| (cost, local[r], local[rows + c]);
+            let best = part
+                .iter()
+                .map(|&i| allowed[i])
+                .min_by(|a, b| {
+                    let (ka, kb) = (key(a), key(b));
+                    ka.0.total_cmp(&kb.0)
+                        .then(ka.1.cmp(&kb.1))
+                        .then(ka.2.cmp(&kb.2))
+                })
+                .expect("a part has a pair");
             out.push(Pair {
-                row: part_rows[p.row],
-                col: part_cols[p.col],
-                cost: p.cost,
+                row: best.0,
+                col: best.1,
+                cost: best.2,
             });
+        } else {
+            let mut sub = CostMatrix::forbidden(part_rows.len(), part_cols.len());
+            for &i in part {
+                let (r, c, cost) = allowed[i];
+                let (r, c) = (local[r], local[rows + c]);
+                // forbidden (∞) or dearer than this listing
+                if sub.get(r, c).is_infinite() || cost < sub.get(r, c) {
+                    sub.set(r, c, cost);
+                }
+            }
+            for p in solve(&sub) {
+                out.push(Pair {
+                    row: part_rows[p.row],
+                    col: part_cols[p.col],
+                    cost: p.cost,
+                });
+            }
+        }
+        for &r in &part_rows {
+            local[r] = usize::MAX;
+        }
+        for &c in &part_cols {
+            local[rows + c] = usize::MAX;
         }
     }
     out.sort_by_key(|p| p.row);
@@ -546,6 +598,91 @@ mod tests {
         assert!(solve_or_miss(&CostMatrix::from_row_major(1, 1, vec![13.0]), 12.0).is_empty());
     }
 
+    /// One independent part of a sparse problem: its rows, its columns, and its
+    /// pairs in local numbering.
+    type SparsePart = (Vec<usize>, Vec<usize>, Vec<(usize, usize, f64)>);
+
+    /// The previous `solve_sparse` (a hash map of parts, a matrix and a
+    /// `solve` for each), kept as the reference the counting-sort version
+    /// must agree with pair for pair, ties included.
+    fn solve_sparse_reference(
+        rows: usize,
+        cols: usize,
+        pairs: &[(usize, usize, f64)],
+    ) -> Vec<Pair> {
+        let allowed: Vec<(usize, usize, f64)> = pairs
+            .iter()
+            .copied()
+            .filter(|&(r, c, cost)| r < rows && c < cols && cost.is_finite())
+            .collect();
+        let mut parent: Vec<usize> = (0..rows + cols).collect();
+        fn root(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                parent[i] = parent[parent[i]];
+                i = parent[i];
+            }
+            i
+        }
+        for &(r, c, _) in &allowed {
+            let (a, b) = (root(&mut parent, r), root(&mut parent, rows + c));
+            if a != b {
+                parent[a.max(b)] = a.min(b);
+            }
+        }
+        // each part: its rows and columns, numbered locally
+        let mut local = vec![usize::MAX; rows + cols];
+        let mut parts: Vec<SparsePart> = Vec::new();
+        let mut part_of_root = std::collections::HashMap::new();
+        for &(r, c, cost) in &allowed {
+            let k = *part_of_root.entry(root(&mut parent, r)).or_insert_with(|| {
+                parts.push((Vec::new(), Vec::new(), Vec::new()));
+                parts.len() - 1
+            });
+            let part = &mut parts[k];
+            if local[r] == usize::MAX {
+                local[r] = part.0.len();
+                part.0.push(r);
+            }
+            if local[rows + c] == usize::MAX {
+                local[rows + c] = part.1.len();
+                part.1.push(c);
+            }
+            part.2.push((local[r], local[rows + c], cost));
+        }
+        let mut out = Vec::new();
+        for (part_rows, part_cols, edges) in parts {
+            let mut sub = CostMatrix::forbidden(part_rows.len(), part_cols.len());
+            for (r, c, cost) in edges {
+                // forbidden (∞) or dearer than this listing
+                if sub.get(r, c).is_infinite() || cost < sub.get(r, c) {
+                    sub.set(r, c, cost);
+                }
+            }
+            for p in solve(&sub) {
+                out.push(Pair {
+                    row: part_rows[p.row],
+                    col: part_cols[p.col],
+                    cost: p.cost,
+                });
+            }
+        }
+        out.sort_by_key(|p| p.row);
+        out
+    }
+
+    /// Allowed pairs with duplicates, forbidden costs and many ties.
+    fn sparse_pairs() -> impl Strategy<Value = (usize, usize, Vec<(usize, usize, f64)>)> {
+        (1_usize..7, 1_usize..7).prop_flat_map(|(r, c)| {
+            let cost = prop_oneof![
+                4 => (-2_i32..4).prop_map(f64::from),
+                1 => Just(f64::INFINITY),
+                1 => Just(f64::NAN)
+            ];
+            let pairs = prop::collection::vec((0..r + 1, 0..c + 1, cost), 0..24);
+            (Just(r), Just(c), pairs)
+        })
+    }
+
     proptest! {
         #[test]
         fn or_miss_is_optimal_against_brute_force(c in matrix(), miss in -2.0_f64..12.0) {
@@ -560,6 +697,16 @@ mod tests {
                 prop_assert!(p.cost.is_finite() && p.cost < miss);
                 prop_assert!(rows.insert(p.row) && cols.insert(p.col));
             }
+        }
+
+        #[test]
+        fn sparse_by_counting_sort_picks_the_pairs_the_previous_code_picked(
+            (rows, cols, pairs) in sparse_pairs()
+        ) {
+            prop_assert_eq!(
+                solve_sparse(rows, cols, &pairs),
+                solve_sparse_reference(rows, cols, &pairs)
+            );
         }
 
         #[test]

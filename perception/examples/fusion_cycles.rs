@@ -1,0 +1,45 @@
+//! A fixed number of fusion cycles on the fusion bench's workload, for
+//! counts that do not depend on how busy the machine is:
+//!
+//! ```sh
+//! cargo build --release -p corridor-perception --example fusion_cycles
+//! valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/fusion_cycles 64 100
+//! valgrind --tool=callgrind --callgrind-out-file=/dev/null target/release/examples/fusion_cycles 64 0
+//! ```
+//!
+//! (the difference of the two "Collected" counts over 100 is one cycle's
+//! instructions). Arguments: nodes, cycles; prints the wall time per cycle.
+
+use std::hint::black_box;
+
+use corridor_perception::fusion::{Fuser, FusionConfig};
+
+#[path = "../benches/common/fusion_workload.rs"]
+mod workload;
+
+fn main() {
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse().expect("usage: fusion_cycles NODES CYCLES"))
+        .collect();
+    let [nodes, cycles] = args[..] else {
+        panic!("usage: fusion_cycles NODES CYCLES");
+    };
+    let mut fuser = Fuser::new(FusionConfig::default());
+    for l in workload::lists(nodes, 7) {
+        fuser.offer(l);
+    }
+    // warm: global tracks exist, as in steady state (as the bench)
+    fuser.fuse(1_000_000_000);
+    let mut t = 1_000_000_000;
+    let start = std::time::Instant::now();
+    for _ in 0..cycles {
+        t += 1_000;
+        black_box(fuser.fuse(t));
+    }
+    let per_cycle_us = start.elapsed().as_secs_f64() * 1e6 / cycles.max(1) as f64;
+    println!(
+        "{nodes} nodes x {} objects: {per_cycle_us:.1} us per cycle",
+        workload::OBJECTS_PER_NODE
+    );
+}
