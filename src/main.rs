@@ -407,8 +407,9 @@ struct PerceptionArgs {
     /// A setting of the simulated nodes, as a key of a node TOML's
     /// `[perception]` table would give it (repeatable), e.g.
     /// `--perception local.support_radius_m=0.25 --perception
-    /// tracker.report_min_returns=11`. With --node-config, each node's own
-    /// `[perception]` table is used instead.
+    /// tracker.report_min_returns=11` (`eval segmentation` stops before
+    /// tracking: only `local.*` keys matter there). With --node-config, each
+    /// node's own `[perception]` table is used instead.
     #[arg(long = "perception", value_name = "KEY=VALUE")]
     settings: Vec<String>,
 }
@@ -427,7 +428,6 @@ struct SegmentationArgs {
     /// them and the JSON holds each seed's rows too.
     #[arg(long, value_delimiter = ',', default_value = "1")]
     seed: Vec<u64>,
-    /// (Before tracking: only the `local.*` keys matter here.)
     #[command(flatten)]
     perception: PerceptionArgs,
     /// Also write the rows as JSON.
