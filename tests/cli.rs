@@ -262,6 +262,17 @@ fn server_refuses_a_bad_configuration_with_the_key_named() {
     );
 }
 
+/// Runs `corridor args…` and asserts that it fails with `says` in its
+/// stderr.
+fn assert_refused(args: &[&str], says: &str) {
+    let out = corridor().args(args).output().expect("runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains(says),
+        "{args:?}: {err}"
+    );
+}
+
 /// `corridor eval delay` on four-people at 150 ms with `extra` arguments:
 /// (stdout, the JSON written).
 fn eval_delay(extra: &[&str]) -> (String, serde_json::Value) {
@@ -338,8 +349,8 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
     }
     // 40 frames at 150 ms: compensation's gain in Avg. DE is far beyond noise
     assert_eq!(comparisons[2]["verdict"], "better", "{}", v["comparisons"]);
-    let out = corridor()
-        .args([
+    assert_refused(
+        &[
             "eval",
             "delay",
             "--frames",
@@ -347,13 +358,8 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
             "-q",
             "--block-frames",
             "0",
-        ])
-        .output()
-        .expect("runs");
-    assert!(
-        !out.status.success()
-            && String::from_utf8_lossy(&out.stderr).contains("--block-frames must be at least 1"),
-        "{out:?}"
+        ],
+        "--block-frames must be at least 1",
     );
 }
 
@@ -394,12 +400,10 @@ fn eval_delay_takes_fusion_settings_and_refuses_bad_ones() {
         ("no_such_key=1", "no_such_key"),
         ("view_gate_m", "KEY=VALUE"),
     ] {
-        let out = corridor()
-            .args(["eval", "delay", "--frames", "5", "-q", "--fusion", bad])
-            .output()
-            .expect("runs");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success() && err.contains(says), "{bad}: {err}");
+        assert_refused(
+            &["eval", "delay", "--frames", "5", "-q", "--fusion", bad],
+            says,
+        );
     }
 }
 
@@ -480,31 +484,27 @@ fn evals_take_the_simulated_nodes_settings_and_refuse_bad_ones() {
             "set the clustering",
         ),
     ] {
-        let out = corridor()
-            .args(["eval", "local", "--frames", "2", "-q", "--perception", bad])
-            .output()
-            .expect("runs");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success() && err.contains(says), "{bad}: {err}");
+        assert_refused(
+            &["eval", "local", "--frames", "2", "-q", "--perception", bad],
+            says,
+        );
     }
     // a recording's nodes run their own [perception] tables
-    let out = corridor()
-        .args([
-            "eval",
-            "delay",
-            "-q",
-            "--node-config",
-            "a.toml",
-            "--labels",
-            "l.csv",
-        ])
-        .args(silent)
-        .output()
-        .expect("runs");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && err.contains("each node's [perception] table"),
-        "{err}"
+    assert_refused(
+        &[
+            &[
+                "eval",
+                "delay",
+                "-q",
+                "--node-config",
+                "a.toml",
+                "--labels",
+                "l.csv",
+            ][..],
+            &silent,
+        ]
+        .concat(),
+        "each node's [perception] table",
     );
 }
 

@@ -225,7 +225,7 @@ impl FusionConfig {
     #[must_use]
     pub fn predict(&self, state: &State, cov: &Cov, dt_s: f64, class: TrackClass) -> (State, Cov) {
         let model = self.model(class);
-        let person = matches!(class, TrackClass::Person | TrackClass::Unknown);
+        let person = std::ptr::eq(model, &self.person);
         let dt_s = match self.person_velocity_memory_s {
             // the expected displacement of an OU velocity over |dt|, signed
             Some(tau_s) if person => tau_s * (1.0 - (-dt_s.abs() / tau_s).exp()) * dt_s.signum(),

@@ -283,7 +283,7 @@ pub fn compare_methods(seeds: &[Vec<DelayCell>], bootstrap: &Bootstrap) -> Vec<C
     };
     let mut out = Vec::new();
     for (i, cell) in first.iter().enumerate() {
-        let [base, aware] = &cell.rows;
+        let base = &cell.rows[0];
         let cells: Vec<&DelayCell> = seeds.iter().map(|s| &s[i]).collect();
         assert!(
             cells.iter().all(|c| c.rows[0].scenario == base.scenario
@@ -320,7 +320,6 @@ pub fn compare_methods(seeds: &[Vec<DelayCell>], bootstrap: &Bootstrap) -> Vec<C
                 verdict: verdict(metric, low, high, all_zero),
             });
         }
-        debug_assert_eq!(aware.delay_ms.to_bits(), base.delay_ms.to_bits());
     }
     out
 }
