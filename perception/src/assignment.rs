@@ -210,6 +210,9 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
         .copied()
         .filter(|&(r, c, cost)| r < rows && c < cols && cost.is_finite())
         .collect();
+    if allowed.is_empty() {
+        return Vec::new();
+    }
     let mut parent: Vec<usize> = (0..rows + cols).collect();
     fn root(parent: &mut [usize], mut i: usize) -> usize {
         while parent[i] != i {
@@ -296,7 +299,9 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
                     sub.set(r, c, cost);
                 }
             }
-            for p in solve(&sub) {
+            // connected, with two rows and two columns at least: what
+            // `solve` would do with it
+            for p in solve_dense(&sub) {
                 out.push(Pair {
                     row: part_rows[p.row],
                     col: part_cols[p.col],
@@ -334,11 +339,16 @@ pub fn solve_sparse_or_miss(
     pairs: &[(usize, usize, f64)],
     miss_cost: f64,
 ) -> Vec<Pair> {
-    let mut with_miss: Vec<(usize, usize, f64)> = pairs
-        .iter()
-        .copied()
-        .filter(|&(r, c, cost)| r < rows && c < cols && cost < miss_cost)
-        .collect();
+    let mut with_miss: Vec<(usize, usize, f64)> = Vec::with_capacity(pairs.len() + rows);
+    with_miss.extend(
+        pairs
+            .iter()
+            .copied()
+            .filter(|&(r, c, cost)| r < rows && c < cols && cost < miss_cost),
+    );
+    if with_miss.is_empty() {
+        return Vec::new();
+    }
     let mut has_pair = vec![false; rows];
     for &(r, _, _) in &with_miss {
         has_pair[r] = true;
@@ -658,7 +668,9 @@ mod tests {
                     sub.set(r, c, cost);
                 }
             }
-            for p in solve(&sub) {
+            // connected, with two rows and two columns at least: what
+            // `solve` would do with it
+            for p in solve_dense(&sub) {
                 out.push(Pair {
                     row: part_rows[p.row],
                     col: part_cols[p.col],

@@ -363,8 +363,13 @@ struct GlobalTrack {
 pub struct Fuser {
     pub config: FusionConfig,
     latest: HashMap<NodeKey, NodeList>,
-    tracks: Vec<GlobalTrack>,
+    /// Global tracks besides the world's (each world object is one, seen at
+    /// `world_ns`): those unseen for at most `coast_s`.
+    coasting: Vec<GlobalTrack>,
+    world_ns: i64,
     by_source: HashMap<(NodeKey, u64), u64>,
+    /// The previous cycle's `by_source`, emptied: its table is reused.
+    by_source_spare: HashMap<(NodeKey, u64), u64>,
     next_id: u64,
     world: Vec<WorldObject>,
     /// Objects dropped on offer for non-finite values.
@@ -398,8 +403,10 @@ impl Fuser {
         Self {
             config,
             latest: HashMap::default(),
-            tracks: Vec::new(),
+            coasting: Vec::new(),
+            world_ns: 0,
             by_source: HashMap::default(),
+            by_source_spare: HashMap::default(),
             next_id: 1,
             world: Vec::new(),
             dropped_objects: 0,
@@ -462,7 +469,7 @@ impl Fuser {
         let stale_ns = (cfg.stale_after_s * 1e9) as i64;
         let mut nodes: Vec<&NodeList> = self.latest.values().collect();
         nodes.sort_by_key(|l| l.node);
-        let mut items = Vec::new();
+        let mut items = Vec::with_capacity(nodes.iter().map(|l| l.objects.len()).sum());
         for list in nodes {
             if t_ns.saturating_sub(list.capture_ns) > stale_ns {
                 stats.stale_nodes += 1;
@@ -503,38 +510,46 @@ impl Fuser {
         //    gate's cost: a larger matching would trade one sure pair for two
         //    poor ones, a swap. Beds keep the votes' id (step 2): their fused
         //    centre jumps as their visible sides change.
-        let predicted: Vec<(TrackClass, State, Cov)> = self
-            .tracks
+        // The global tracks: the world's, then the coasting ones (indices of
+        // `predicted` and `track_ids`).
+        let seen = self
+            .world
             .iter()
-            .map(|t| {
-                let dt = ((t_ns - t.last_seen_ns) as f64 * 1e-9).clamp(0.0, cfg.coast_s);
-                let (x, p) = tracking::predict(&t.state, &t.covariance, dt, cfg.model(t.class));
-                (t.class, x, p)
+            .map(|o| (o.id, o.class, &o.state, &o.covariance, self.world_ns));
+        let coasting = self
+            .coasting
+            .iter()
+            .map(|t| (t.id, t.class, &t.state, &t.covariance, t.last_seen_ns));
+        let (track_ids, predicted): (Vec<u64>, Vec<(TrackClass, Position)>) = seen
+            .chain(coasting)
+            .map(|(id, class, x, p, last_seen_ns)| {
+                let dt = ((t_ns - last_seen_ns) as f64 * 1e-9).clamp(0.0, cfg.coast_s);
+                let (x, p) = tracking::predict(x, p, dt, cfg.model(class));
+                (id, (class, Position::of(&x, &p)))
             })
-            .collect();
-        let positions: Vec<(f64, f64)> = predicted.iter().map(|(_, x, _)| (x[0], x[1])).collect();
+            .unzip();
+        let positions: Vec<(f64, f64)> =
+            predicted.iter().map(|(_, x)| (x.xy[0], x.xy[1])).collect();
         let grid = FloorGrid::new(&positions, cfg.gate_m.max(cfg.bed_gate_m));
-        let mut edges: Vec<(usize, usize, f64)> = Vec::new();
+        let mut edges: Vec<(usize, usize, f64)> = Vec::with_capacity(groups.len() * 4);
         for (g, group) in groups.iter().enumerate() {
             if group.class == TrackClass::Bed {
                 continue;
             }
             grid.for_each_near(group.state[0], group.state[1], |ti| {
-                let (class, x, p) = &predicted[ti];
+                let (class, x) = &predicted[ti];
                 if !compatible(group.class, *class) || *class == TrackClass::Bed {
                     return;
                 }
                 let Some(d2) = gated_distance(
-                    &group.state,
-                    &group.covariance,
+                    &Position::of(&group.state, &group.covariance),
                     x,
-                    p,
                     cfg.gate_m(group.class, *class),
                     &cfg,
                 ) else {
                     return;
                 };
-                let id = self.tracks[ti].id;
+                let id = track_ids[ti];
                 let votes = group
                     .sources
                     .iter()
@@ -547,9 +562,9 @@ impl Fuser {
         let mut id_of: Vec<Option<u64>> = vec![None; groups.len()];
         let mut taken: HashSet<u64> = HashSet::default();
         for p in
-            assignment::solve_sparse_or_miss(groups.len(), self.tracks.len(), &edges, cfg.gate_chi2)
+            assignment::solve_sparse_or_miss(groups.len(), track_ids.len(), &edges, cfg.gate_chi2)
         {
-            let id = self.tracks[p.col].id;
+            let id = track_ids[p.col];
             id_of[p.row] = Some(id);
             taken.insert(id);
         }
@@ -591,33 +606,32 @@ impl Fuser {
                 continue;
             }
             grid.for_each_near(group.state[0], group.state[1], |ti| {
-                let (class, x, _) = &predicted[ti];
+                let (class, x) = &predicted[ti];
                 if !compatible(group.class, *class)
                     || *class == TrackClass::Bed
-                    || taken.contains(&self.tracks[ti].id)
+                    || taken.contains(&track_ids[ti])
                 {
                     return;
                 }
                 // a pair beyond the gate costs more than a miss: dropped
-                let d = (x[0] - group.state[0]).hypot(x[1] - group.state[1]);
+                let d = (x.xy[0] - group.state[0]).hypot(x.xy[1] - group.state[1]);
                 reacquire.push((g, ti, d));
             });
         }
-        for p in assignment::solve_sparse_or_miss(
-            groups.len(),
-            self.tracks.len(),
-            &reacquire,
-            cfg.gate_m,
-        ) {
-            let id = self.tracks[p.col].id;
+        for p in
+            assignment::solve_sparse_or_miss(groups.len(), track_ids.len(), &reacquire, cfg.gate_m)
+        {
+            let id = track_ids[p.col];
             id_of[p.row] = Some(id);
             taken.insert(id);
         }
-        // 3. New ids for the rest; the world and the tracks are rebuilt.
+        // 3. New ids for the rest; the world is rebuilt, and the tracks
+        //    left without a group coast.
         let first_seen: HashMap<u64, i64> = self
-            .tracks
+            .world
             .iter()
-            .map(|t| (t.id, t.first_seen_ns))
+            .map(|o| (o.id, o.first_seen_ns))
+            .chain(self.coasting.iter().map(|t| (t.id, t.first_seen_ns)))
             .collect();
         let mut world = Vec::with_capacity(groups.len());
         for (group, id) in groups.into_iter().zip(id_of) {
@@ -639,29 +653,35 @@ impl Fuser {
                 first_seen_ns: first_seen.get(&id).copied().unwrap_or(t_ns),
             });
         }
-        world.sort_by_key(|o| o.id);
+        world.sort_unstable_by_key(|o| o.id); // ids are distinct
+        // The tracks left without a group coast (the last world's first,
+        // then those coasting already) while seen within `coast_s`.
         let coast_ns = (cfg.coast_s * 1e9) as i64;
-        let coasting: HashSet<u64> = self
-            .tracks
+        let keeps =
+            |id: u64, last_seen_ns: i64| !taken.contains(&id) && t_ns - last_seen_ns <= coast_ns;
+        let world_ns = self.world_ns;
+        let mut still: Vec<GlobalTrack> = self
+            .world
             .iter()
-            .filter(|t| !taken.contains(&t.id) && t_ns - t.last_seen_ns <= coast_ns)
-            .map(|t| t.id)
-            .collect();
-        let mut tracks: Vec<GlobalTrack> = world
-            .iter()
+            .filter(|o| keeps(o.id, world_ns))
             .map(|o| GlobalTrack {
                 id: o.id,
                 class: o.class,
                 state: o.state,
                 covariance: o.covariance,
                 first_seen_ns: o.first_seen_ns,
-                last_seen_ns: t_ns,
+                last_seen_ns: world_ns,
             })
             .collect();
-        tracks.extend(self.tracks.drain(..).filter(|t| coasting.contains(&t.id)));
+        still.extend(
+            self.coasting
+                .drain(..)
+                .filter(|t| keeps(t.id, t.last_seen_ns)),
+        );
+        let coasting: HashSet<u64> = still.iter().map(|t| t.id).collect();
         // Node tracks of the world, plus those of coasting tracks (a node
         // that sees a person again under the same local id gets the old id).
-        let mut by_source: HashMap<(NodeKey, u64), u64> = HashMap::default();
+        let mut by_source = std::mem::take(&mut self.by_source_spare);
         by_source.reserve(world.len() * 2);
         for (s, id) in self.by_source.drain() {
             if coasting.contains(&id) {
@@ -673,9 +693,10 @@ impl Fuser {
                 by_source.insert(s, o.id);
             }
         }
-        self.by_source = by_source;
-        self.tracks = tracks;
+        self.by_source_spare = std::mem::replace(&mut self.by_source, by_source);
+        self.coasting = still;
         self.world = world;
+        self.world_ns = t_ns;
     }
 }
 
@@ -686,15 +707,26 @@ fn floor_position(mut p: Cov, min_sd_m: f64) -> Cov {
     p
 }
 
+/// A position and its covariance: what gating reads of an estimate.
+#[derive(Debug, Clone, Copy)]
+struct Position {
+    xy: [f64; 2],
+    cov: [[f64; 2]; 2],
+}
+
+impl Position {
+    fn of(x: &State, p: &Cov) -> Self {
+        Self {
+            xy: [x[0], x[1]],
+            cov: [[p[0][0], p[0][1]], [p[1][0], p[1][1]]],
+        }
+    }
+}
+
 /// Squared Mahalanobis distance of two positions if inside the gates.
-fn gated_distance(
-    a: &State,
-    pa: &Cov,
-    b: &State,
-    pb: &Cov,
-    gate_m: f64,
-    cfg: &FusionConfig,
-) -> Option<f64> {
+fn gated_distance(a: &Position, b: &Position, gate_m: f64, cfg: &FusionConfig) -> Option<f64> {
+    let (pa, pb) = (&a.cov, &b.cov);
+    let (a, b) = (&a.xy, &b.xy);
     let r = [b[0] - a[0], b[1] - a[1]];
     if r[0] * r[0] + r[1] * r[1] > gate_m * gate_m {
         return None;
@@ -830,10 +862,8 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
             let b = &items[j];
             if compatible(it.object.class, b.object.class)
                 && gated_distance(
-                    &it.state,
-                    &it.covariance,
-                    &b.state,
-                    &b.covariance,
+                    &Position::of(&it.state, &it.covariance),
+                    &Position::of(&b.state, &b.covariance),
                     cfg.view_gate_m(it.object.class, b.object.class),
                     cfg,
                 )
@@ -892,6 +922,11 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                 end += 1;
             }
             let batch = &members[k..end];
+            if groups.is_empty() {
+                groups.extend(batch.iter().map(|&i| Group::of(&items[i])));
+                k = end;
+                continue;
+            }
             let costs = CostMatrix::from_fn(groups.len(), batch.len(), |r, c| {
                 let g = &groups[r];
                 let o = &items[batch[c]];
@@ -899,10 +934,8 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                     return f64::INFINITY;
                 }
                 gated_distance(
-                    &g.state,
-                    &g.covariance,
-                    &o.state,
-                    &o.covariance,
+                    &Position::of(&g.state, &g.covariance),
+                    &Position::of(&o.state, &o.covariance),
                     cfg.view_gate_m(g.class, o.object.class),
                     cfg,
                 )
