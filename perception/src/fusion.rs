@@ -536,17 +536,13 @@ impl Fuser {
             if group.class == TrackClass::Bed {
                 continue;
             }
-            grid.for_each_near(group.state[0], group.state[1], |ti| {
+            let at = Position::of(&group.state, &group.covariance);
+            grid.for_each_near(at.xy[0], at.xy[1], |ti| {
                 let (class, x) = &predicted[ti];
                 if !compatible(group.class, *class) || *class == TrackClass::Bed {
                     return;
                 }
-                let Some(d2) = gated_distance(
-                    &Position::of(&group.state, &group.covariance),
-                    x,
-                    cfg.gate_m(group.class, *class),
-                    &cfg,
-                ) else {
+                let Some(d2) = gated_distance(&at, x, cfg.gate_m(group.class, *class), &cfg) else {
                     return;
                 };
                 let id = track_ids[ti];
@@ -912,8 +908,9 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
             }
             _ => {}
         }
-        // Items are in node order already (nodes were visited sorted).
-        let mut groups: Vec<Group> = Vec::new();
+        // Items are in node order already (nodes were visited sorted). The
+        // component's groups are `out[first..]`.
+        let first = out.len();
         let mut k = 0;
         while k < members.len() {
             let node = items[members[k]].node;
@@ -922,11 +919,12 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                 end += 1;
             }
             let batch = &members[k..end];
-            if groups.is_empty() {
-                groups.extend(batch.iter().map(|&i| Group::of(&items[i])));
+            if out.len() == first {
+                out.extend(batch.iter().map(|&i| Group::of(&items[i])));
                 k = end;
                 continue;
             }
+            let groups = &mut out[first..];
             let costs = CostMatrix::from_fn(groups.len(), batch.len(), |r, c| {
                 let g = &groups[r];
                 let o = &items[batch[c]];
@@ -948,12 +946,11 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
             }
             for (c, &i) in batch.iter().enumerate() {
                 if !used[c] {
-                    groups.push(Group::of(&items[i]));
+                    out.push(Group::of(&items[i]));
                 }
             }
             k = end;
         }
-        out.extend(groups);
     }
     out
 }
