@@ -423,12 +423,14 @@ fn solve_dense(costs: &CostMatrix) -> Vec<Pair> {
 /// `m >= n`, with finite costs. Returns, per column, its row.
 fn hungarian(n: usize, m: usize, cost: impl Fn(usize, usize) -> f64) -> Vec<Option<usize>> {
     debug_assert!(n <= m);
-    // 1-based internally; index 0 is the virtual start column.
-    let mut u = vec![0.0_f64; n + 1];
-    let mut v = vec![0.0_f64; m + 1];
-    let mut p = vec![0_usize; m + 1]; // p[j]: row matched to column j (0 = none)
-    let mut way = vec![0_usize; m + 1];
-    let mut minv = vec![0.0_f64; m + 1];
+    // 1-based internally; index 0 is the virtual start column. Three
+    // allocations, not six (a call is often a part of a few rows).
+    let mut reals = vec![0.0_f64; n + 1 + 2 * (m + 1)];
+    let (u, rest) = reals.split_at_mut(n + 1);
+    let (v, minv) = rest.split_at_mut(m + 1);
+    let mut indices = vec![0_usize; 2 * (m + 1)];
+    // p[j]: row matched to column j (0 = none)
+    let (p, way) = indices.split_at_mut(m + 1);
     let mut used = vec![false; m + 1];
     for i in 1..=n {
         p[0] = i;

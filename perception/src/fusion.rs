@@ -1300,6 +1300,47 @@ mod tests {
     }
 
     #[test]
+    fn a_global_track_coasts_through_a_gap_of_coast_s_and_not_longer() {
+        // A walker at 1 m/s, unseen for 1.5 s (two empty cycles), is found
+        // again under a new local id where the coasting track predicts him:
+        // the old id. Unseen for longer than coast_s, the track is gone.
+        let cfg = FusionConfig::default();
+        let mut f = Fuser::new(cfg);
+        f.offer(list(1, 0, vec![person(3, 0.0, 0.0, 1.0, 0.05)]));
+        f.fuse(0);
+        let id = f.world()[0].id;
+        for t in [500 * MS, 1000 * MS] {
+            f.offer(list(1, t, vec![]));
+            f.fuse(t);
+            assert!(f.world().is_empty());
+            assert_eq!(f.coasting.len(), 1, "the unseen track coasts");
+        }
+        let t = 1500 * MS;
+        f.offer(list(1, t, vec![person(7, 1.5, 0.0, 1.0, 0.05)]));
+        f.fuse(t);
+        assert_eq!(f.world().len(), 1);
+        assert_eq!(f.world()[0].id, id);
+        assert_eq!(f.world()[0].first_seen_ns, 0);
+        assert!(
+            f.coasting.is_empty(),
+            "a track is the world's or coasting, not both"
+        );
+        // unseen for 2.1 s > coast_s: dropped, and a new local id there is new
+        let last_seen = t;
+        let t = last_seen + (cfg.coast_s * 1e9) as i64 + 100 * MS;
+        f.offer(list(1, t, vec![]));
+        f.fuse(t);
+        assert!(f.coasting.is_empty());
+        let t = t + 100 * MS;
+        let x = 1.5 + (t - last_seen) as f64 * 1e-9;
+        f.offer(list(1, t, vec![person(8, x, 0.0, 1.0, 0.05)]));
+        f.fuse(t);
+        assert_eq!(f.world().len(), 1);
+        assert_ne!(f.world()[0].id, id);
+        assert_eq!(f.world()[0].first_seen_ns, t);
+    }
+
+    #[test]
     fn stale_nodes_age_out_and_older_lists_are_superseded() {
         let mut f = Fuser::new(FusionConfig::default());
         f.offer(list(1, 0, vec![person(1, 0.0, 0.0, 0.0, 0.05)]));
