@@ -408,7 +408,7 @@ struct PerceptionArgs {
     /// `[perception]` table would give it (repeatable), e.g.
     /// `--perception local.support_radius_m=0.25 --perception
     /// tracker.report_min_returns=11` (`eval segmentation` stops before
-    /// tracking: only `local.*` keys matter there). With --node-config, each
+    /// tracking and refuses `tracker.*` keys). With --node-config, each
     /// node's own `[perception]` table is used instead.
     #[arg(long = "perception", value_name = "KEY=VALUE")]
     settings: Vec<String>,
@@ -1203,6 +1203,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
             quiet,
         })) => {
+            // it stops before tracking: a tracker key would change nothing
+            if let Some(key) = perception
+                .settings
+                .iter()
+                .find(|s| s.trim_start().starts_with("tracker"))
+            {
+                anyhow::bail!(
+                    "--perception {key}: eval segmentation stops before tracking, so tracker.* \
+                     keys change nothing (eval local and eval delay take them)"
+                );
+            }
             let node = perception_settings(&perception)?;
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();

@@ -489,6 +489,19 @@ fn evals_take_the_simulated_nodes_settings_and_refuse_bad_ones() {
             says,
         );
     }
+    // segmentation stops before tracking: a tracker key would do nothing
+    assert_refused(
+        &[
+            "eval",
+            "segmentation",
+            "--frames",
+            "2",
+            "-q",
+            "--perception",
+            "tracker.report_min_returns=11",
+        ],
+        "stops before tracking",
+    );
     // a recording's nodes run their own [perception] tables
     assert_refused(
         &[
