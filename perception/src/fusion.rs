@@ -958,6 +958,10 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
 impl Group {
     fn of(it: &Item<'_>) -> Self {
         let o = it.object;
+        // room for a second node's view (neighbours share a third of their
+        // objects) without a reallocation
+        let mut sources = Vec::with_capacity(2);
+        sources.push((it.node, o.local_id));
         Self {
             class: o.class,
             state: it.state,
@@ -965,7 +969,7 @@ impl Group {
             miss_all: 1.0 - o.existence_probability.clamp(0.0, 1.0),
             dims: [o.length_m, o.width_m, o.height_m],
             members: 1,
-            sources: vec![(it.node, o.local_id)],
+            sources,
         }
     }
 
