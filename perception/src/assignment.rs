@@ -670,9 +670,7 @@ mod tests {
                     sub.set(r, c, cost);
                 }
             }
-            // connected, with two rows and two columns at least: what
-            // `solve` would do with it
-            for p in solve_dense(&sub) {
+            for p in solve(&sub) {
                 out.push(Pair {
                     row: part_rows[p.row],
                     col: part_cols[p.col],
