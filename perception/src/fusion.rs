@@ -367,9 +367,10 @@ pub struct Fuser {
     /// `world_ns`): those unseen for at most `coast_s`.
     coasting: Vec<GlobalTrack>,
     world_ns: i64,
-    by_source: HashMap<(NodeKey, u64), u64>,
+    /// The global id each node track was last part of.
+    by_source: HashMap<(NodeKey, u64), SourceId>,
     /// The previous cycle's `by_source`, emptied: its table is reused.
-    by_source_spare: HashMap<(NodeKey, u64), u64>,
+    by_source_spare: HashMap<(NodeKey, u64), SourceId>,
     next_id: u64,
     world: Vec<WorldObject>,
     /// Objects dropped on offer for non-finite values.
@@ -383,6 +384,19 @@ struct Item<'a> {
     object: &'a NodeObject,
     state: State,
     covariance: Cov,
+    /// The global id this node track has been part of for at least
+    /// [`ESTABLISHED_S`], if any.
+    prior_id: Option<u64>,
+}
+
+/// The global id a node track was last part of ([`Fuser::by_source`]).
+#[derive(Debug, Clone, Copy)]
+struct SourceId {
+    id: u64,
+    /// When the node track was last part of it.
+    seen_ns: i64,
+    /// Since when, without a break.
+    since_ns: i64,
 }
 
 /// Objects being fused into one.
@@ -395,6 +409,8 @@ struct Group {
     dims: [f64; 3],
     members: usize,
     sources: Vec<(NodeKey, u64)>,
+    /// The first member's [`Item::prior_id`] that has one.
+    prior_id: Option<u64>,
 }
 
 impl Fuser {
@@ -467,6 +483,7 @@ impl Fuser {
         let cfg = self.config;
         let mut stats = CycleStats::default();
         let stale_ns = (cfg.stale_after_s * 1e9) as i64;
+        let established_ns = (ESTABLISHED_S * 1e9) as i64;
         let mut nodes: Vec<&NodeList> = self.latest.values().collect();
         nodes.sort_by_key(|l| l.node);
         let mut items = Vec::with_capacity(nodes.iter().map(|l| l.objects.len()).sum());
@@ -488,6 +505,11 @@ impl Fuser {
                     object: o,
                     state,
                     covariance: floor_position(covariance, cfg.min_sd_m(o.class)),
+                    prior_id: self
+                        .by_source
+                        .get(&(list.node, o.local_id))
+                        .filter(|e| t_ns - e.since_ns >= established_ns)
+                        .map(|e| e.id),
                 });
             }
         }
@@ -549,7 +571,7 @@ impl Fuser {
                 let votes = group
                     .sources
                     .iter()
-                    .filter(|s| self.by_source.get(s) == Some(&id))
+                    .filter(|s| self.by_source.get(s).is_some_and(|e| e.id == id))
                     .count();
                 let bonus = VOTE_BONUS * votes as f64 / group.sources.len().max(1) as f64;
                 edges.push((g, ti, d2 - bonus));
@@ -573,7 +595,7 @@ impl Fuser {
             }
             let start = claims.len();
             for s in &group.sources {
-                if let Some(&id) = self.by_source.get(s) {
+                if let Some(&SourceId { id, .. }) = self.by_source.get(s) {
                     match claims[start..].iter_mut().find(|c| c.1 == id) {
                         Some(c) => c.0 += 1,
                         None => claims.push((1, id, g)),
@@ -675,18 +697,33 @@ impl Fuser {
                 .filter(|t| keeps(t.id, t.last_seen_ns)),
         );
         let coasting: HashSet<u64> = still.iter().map(|t| t.id).collect();
-        // Node tracks of the world, plus those of coasting tracks (a node
-        // that sees a person again under the same local id gets the old id).
+        // Node tracks of the world, plus those that were part of an id still
+        // in the world or coasting within `coast_s` (a node that sees a
+        // person again under the same local id gets the old id, and its view
+        // is not joined with another object's: `history_cost`).
         let mut by_source = std::mem::take(&mut self.by_source_spare);
         by_source.reserve(world.len() * 2);
-        for (s, id) in self.by_source.drain() {
-            if coasting.contains(&id) {
-                by_source.insert(s, id);
+        for (s, e) in self.by_source.drain() {
+            // an old id lives on in this cycle's world (taken) or coasts
+            let alive = taken.contains(&e.id) || coasting.contains(&e.id);
+            if alive && t_ns - e.seen_ns <= coast_ns {
+                by_source.insert(s, e);
             }
         }
         for o in &world {
             for &s in &o.sources {
-                by_source.insert(s, o.id);
+                let now = SourceId {
+                    id: o.id,
+                    seen_ns: t_ns,
+                    since_ns: t_ns,
+                };
+                by_source
+                    .entry(s)
+                    .and_modify(|e| {
+                        let since_ns = if e.id == o.id { e.since_ns } else { t_ns };
+                        *e = SourceId { since_ns, ..now };
+                    })
+                    .or_insert(now);
             }
         }
         self.by_source_spare = std::mem::replace(&mut self.by_source, by_source);
@@ -739,6 +776,34 @@ fn gated_distance(a: &Position, b: &Position, gate_m: f64, cfg: &FusionConfig) -
         (r[0] * (s[1][1] * r[0] - s[0][1] * r[1]) + r[1] * (s[0][0] * r[1] - s[1][0] * r[0])) / det;
     (d2 <= cfg.gate_chi2).then_some(d2)
 }
+
+/// What joining two nodes' views costs on top of their squared Mahalanobis
+/// distance, by the global ids their node tracks have been part of for at
+/// least [`ESTABLISHED_S`] ([`Item::prior_id`]): views of two different
+/// world objects join only well inside the gate (two people walking side by
+/// side, each node losing sight of a different one, are not one person
+/// halfway between them, while two views of one person, some 0.3 m apart,
+/// still are); views of one object keep together a little more readily; a
+/// node track without an established id (one a node started on a ghost or on
+/// two people at once) is judged by its position alone.
+fn history_cost(a: Option<u64>, b: Option<u64>) -> f64 {
+    match (a, b) {
+        (Some(a), Some(b)) if a == b => -SAME_OBJECT_BONUS,
+        (Some(_), Some(_)) => OTHER_OBJECT_COST,
+        _ => 0.0,
+    }
+}
+
+/// [`history_cost`] of views of two different world objects: with
+/// `gate_chi2` 13.8 they join only within a squared Mahalanobis distance of
+/// 3.8 (BENCHMARKS, Table III, "Association memory").
+const OTHER_OBJECT_COST: f64 = 10.0;
+/// [`history_cost`] of views of one world object (a bonus).
+const SAME_OBJECT_BONUS: f64 = 2.0;
+/// How long a node track must have been part of one global id, without a
+/// break, before [`history_cost`] trusts that id, seconds: a track a node
+/// started on a ghost or a merged blob is judged by its position.
+const ESTABLISHED_S: f64 = 1.0;
 
 /// How much a unanimous vote of a group's node tracks for a track's id
 /// lowers that pair's cost (a squared Mahalanobis distance, gated at
@@ -863,7 +928,7 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                     cfg.view_gate_m(it.object.class, b.object.class),
                     cfg,
                 )
-                .is_some()
+                .is_some_and(|d2| d2 + history_cost(it.prior_id, b.prior_id) <= cfg.gate_chi2)
             {
                 let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
                 if ri != rj {
@@ -937,7 +1002,9 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                     cfg.view_gate_m(g.class, o.object.class),
                     cfg,
                 )
-                .unwrap_or(f64::INFINITY)
+                .map_or(f64::INFINITY, |d2| {
+                    d2 + history_cost(g.prior_id, o.prior_id)
+                })
             });
             let mut used = vec![false; batch.len()];
             for p in assignment::solve_or_miss(&costs, cfg.gate_chi2) {
@@ -970,6 +1037,7 @@ impl Group {
             dims: [o.length_m, o.width_m, o.height_m],
             members: 1,
             sources,
+            prior_id: it.prior_id,
         }
     }
 
@@ -998,6 +1066,7 @@ impl Group {
         }
         self.members += 1;
         self.sources.push((it.node, o.local_id));
+        self.prior_id = self.prior_id.or(it.prior_id);
     }
 }
 
@@ -1265,6 +1334,56 @@ mod tests {
             ids.insert(f.world()[0].id);
         }
         assert_eq!(ids.len(), 1, "{ids:?}");
+    }
+
+    #[test]
+    fn two_people_side_by_side_stay_two_when_each_node_loses_a_different_one() {
+        // Two people walk 0.67 m apart, both nodes see both for 2 s; then
+        // node 1 loses the one at y = 0.67 and node 2 the one at y = 0: the
+        // two views left are inside every gate (sd 0.2 m: d² ≈ 5.6 < 13.8),
+        // but they were parts of two different world objects.
+        let views = |k: i64, which: &[(u64, f64)]| {
+            let x = 0.1 * k as f64;
+            which
+                .iter()
+                .map(|&(local, y)| person(local, x, y, 1.0, 0.2))
+                .collect::<Vec<_>>()
+        };
+        let mut f = Fuser::new(FusionConfig::default());
+        let mut before = Vec::new();
+        for k in 0..26_i64 {
+            let t = k * 100 * MS;
+            // (local id, y) of what each node reports
+            let both = k < 20;
+            let one = if both {
+                &[(11, 0.0), (12, 0.67)][..]
+            } else {
+                &[(11, 0.0)]
+            };
+            let two = if both {
+                &[(21, 0.02), (22, 0.69)][..]
+            } else {
+                &[(22, 0.69)]
+            };
+            f.offer(list(1, t, views(k, one)));
+            f.offer(list(2, t, views(k, two)));
+            f.fuse(t);
+            let ids: Vec<u64> = f.world().iter().map(|o| o.id).collect();
+            assert_eq!(ids.len(), 2, "k = {k}: {:?}", f.world());
+            if k == 19 {
+                before = ids;
+            } else if k > 19 {
+                assert_eq!(ids, before, "k = {k}: each person keeps their id");
+                let y_of = |id| f.world().iter().find(|o| o.id == id).unwrap().state[1];
+                assert!(y_of(before[0]).abs() < 0.1 || y_of(before[1]).abs() < 0.1);
+            }
+        }
+        // Without that history the same two views are one object.
+        let mut fresh = Fuser::new(FusionConfig::default());
+        fresh.offer(list(1, 0, views(20, &[(11, 0.0)])));
+        fresh.offer(list(2, 0, views(20, &[(22, 0.69)])));
+        fresh.fuse(0);
+        assert_eq!(fresh.world().len(), 1, "the gates alone join them");
     }
 
     #[test]
