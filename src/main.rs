@@ -1207,7 +1207,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Some(key) = perception
                 .settings
                 .iter()
-                .find(|s| s.trim_start().starts_with("tracker"))
+                .find(|s| s.trim_start().starts_with("tracker."))
             {
                 anyhow::bail!(
                     "--perception {key}: eval segmentation stops before tracking, so tracker.* \

@@ -1350,7 +1350,9 @@ mod tests {
                 .collect::<Vec<_>>()
         };
         let mut f = Fuser::new(FusionConfig::default());
-        let mut before = Vec::new();
+        let y_of = |f: &Fuser, id: u64| f.world().iter().find(|o| o.id == id).map(|o| o.state[1]);
+        // the ids of the person at y = 0 and of the one at y = 0.68
+        let mut ids_of = (0, 0);
         for k in 0..26_i64 {
             let t = k * 100 * MS;
             // (local id, y) of what each node reports
@@ -1368,14 +1370,27 @@ mod tests {
             f.offer(list(1, t, views(k, one)));
             f.offer(list(2, t, views(k, two)));
             f.fuse(t);
-            let ids: Vec<u64> = f.world().iter().map(|o| o.id).collect();
-            assert_eq!(ids.len(), 2, "k = {k}: {:?}", f.world());
+            assert_eq!(f.world().len(), 2, "k = {k}: {:?}", f.world());
             if k == 19 {
-                before = ids;
+                let (a, b) = (&f.world()[0], &f.world()[1]);
+                ids_of = if a.state[1] < b.state[1] {
+                    (a.id, b.id)
+                } else {
+                    (b.id, a.id)
+                };
             } else if k > 19 {
-                assert_eq!(ids, before, "k = {k}: each person keeps their id");
-                let y_of = |id| f.world().iter().find(|o| o.id == id).unwrap().state[1];
-                assert!(y_of(before[0]).abs() < 0.1 || y_of(before[1]).abs() < 0.1);
+                // each person keeps their id, where they are
+                let (low, high) = (y_of(&f, ids_of.0), y_of(&f, ids_of.1));
+                assert!(
+                    low.is_some_and(|y| y.abs() < 0.1),
+                    "k = {k}: {:?}",
+                    f.world()
+                );
+                assert!(
+                    high.is_some_and(|y| (y - 0.69).abs() < 0.1),
+                    "k = {k}: {:?}",
+                    f.world()
+                );
             }
         }
         // Without that history the same two views are one object.
