@@ -189,7 +189,7 @@ pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
             }
         }
     }
-    out.sort_by_key(|p| p.row);
+    out.sort_unstable_by_key(|p| p.row); // rows are distinct
     out
 }
 
@@ -199,17 +199,19 @@ pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
 /// count as forbidden; a pair listed twice keeps its lower cost.
 ///
 /// The pairs are sorted by part with a counting sort (keeping their order),
-/// so a part allocates nothing unless it needs a matrix; a part of one row
-/// or one column (most, where gating leaves each object one or two
-/// candidates) is answered directly as [`solve`] would: its cheapest pair,
-/// the first column (row) in order of appearance among equals.
+/// so a part allocates nothing (the parts that need a matrix share one, and
+/// the solver's work vectors); a part of one row or one column (most, where
+/// gating leaves each object one or two candidates) is answered directly as
+/// [`solve`] would: its cheapest pair, the first column (row) in order of
+/// appearance among equals.
 #[must_use]
 pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> Vec<Pair> {
-    let allowed: Vec<(usize, usize, f64)> = pairs
-        .iter()
-        .copied()
-        .filter(|&(r, c, cost)| r < rows && c < cols && cost.is_finite())
-        .collect();
+    solve_allowed(rows, cols, pairs.to_vec())
+}
+
+/// [`solve_sparse`] on pairs it owns (filtered in place, their order kept).
+fn solve_allowed(rows: usize, cols: usize, mut allowed: Vec<(usize, usize, f64)>) -> Vec<Pair> {
+    allowed.retain(|&(r, c, cost)| r < rows && c < cols && cost.is_finite());
     if allowed.is_empty() {
         return Vec::new();
     }
@@ -254,7 +256,13 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
     // appearance
     let mut local = vec![usize::MAX; rows + cols];
     let (mut part_rows, mut part_cols) = (Vec::new(), Vec::new());
-    let mut out = Vec::new();
+    let mut out = Vec::with_capacity(rows.min(cols));
+    // a part's matrix, solver work vectors and pairs, reused part to part
+    let (mut sub, mut ws, mut sub_out) = (
+        CostMatrix::forbidden(0, 0),
+        Workspace::default(),
+        Vec::new(),
+    );
     for k in 0..start.len() - 1 {
         let part = &by_part[start[k]..start[k + 1]];
         part_rows.clear();
@@ -290,7 +298,10 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
                 cost: best.2,
             });
         } else {
-            let mut sub = CostMatrix::forbidden(part_rows.len(), part_cols.len());
+            sub.rows = part_rows.len();
+            sub.cols = part_cols.len();
+            sub.data.clear();
+            sub.data.resize(sub.rows * sub.cols, f64::INFINITY);
             for &i in part {
                 let (r, c, cost) = allowed[i];
                 let (r, c) = (local[r], local[rows + c]);
@@ -301,7 +312,9 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
             }
             // connected, with two rows and two columns at least: what
             // `solve` would do with it
-            for p in solve_dense(&sub) {
+            sub_out.clear();
+            solve_dense_into(&sub, &mut ws, &mut sub_out);
+            for p in &sub_out {
                 out.push(Pair {
                     row: part_rows[p.row],
                     col: part_cols[p.col],
@@ -316,7 +329,7 @@ pub fn solve_sparse(rows: usize, cols: usize, pairs: &[(usize, usize, f64)]) -> 
             local[rows + c] = usize::MAX;
         }
     }
-    out.sort_by_key(|p| p.row);
+    out.sort_unstable_by_key(|p| p.row); // rows are distinct
     out
 }
 
@@ -339,47 +352,75 @@ pub fn solve_sparse_or_miss(
     pairs: &[(usize, usize, f64)],
     miss_cost: f64,
 ) -> Vec<Pair> {
-    let mut with_miss: Vec<(usize, usize, f64)> = Vec::with_capacity(pairs.len() + rows);
-    with_miss.extend(
-        pairs
-            .iter()
-            .copied()
-            .filter(|&(r, c, cost)| r < rows && c < cols && cost < miss_cost),
-    );
-    if with_miss.is_empty() {
-        return Vec::new();
-    }
-    let mut has_pair = vec![false; rows];
-    for &(r, _, _) in &with_miss {
-        has_pair[r] = true;
-    }
-    for (r, _) in has_pair.iter().enumerate().filter(|(_, h)| **h) {
-        with_miss.push((r, cols + r, miss_cost));
-    }
-    let mut out = solve_sparse(rows, cols + rows, &with_miss);
-    out.retain(|p| p.col < cols);
-    out
+    let mut with_miss = Vec::with_capacity(pairs.len() + rows);
+    with_miss.extend_from_slice(pairs);
+    solve_allowed_or_miss(rows, cols, with_miss, miss_cost)
 }
 
 /// [`solve_sparse_or_miss`] for a dense matrix (non-finite costs forbidden).
 #[must_use]
 pub fn solve_or_miss(costs: &CostMatrix, miss_cost: f64) -> Vec<Pair> {
-    let pairs: Vec<(usize, usize, f64)> = (0..costs.rows)
-        .flat_map(|r| (0..costs.cols).map(move |c| (r, c)))
-        .map(|(r, c)| (r, c, costs.get(r, c)))
-        .filter(|p| p.2.is_finite())
-        .collect();
-    solve_sparse_or_miss(costs.rows, costs.cols, &pairs, miss_cost)
+    let mut pairs = Vec::with_capacity(costs.data.len() + costs.rows);
+    for r in 0..costs.rows {
+        for c in 0..costs.cols {
+            let cost = costs.get(r, c);
+            if cost.is_finite() {
+                pairs.push((r, c, cost));
+            }
+        }
+    }
+    solve_allowed_or_miss(costs.rows, costs.cols, pairs, miss_cost)
+}
+
+/// [`solve_sparse_or_miss`] on pairs it owns (filtered in place, their
+/// order kept, the miss columns appended).
+fn solve_allowed_or_miss(
+    rows: usize,
+    cols: usize,
+    mut pairs: Vec<(usize, usize, f64)>,
+    miss_cost: f64,
+) -> Vec<Pair> {
+    pairs.retain(|&(r, c, cost)| r < rows && c < cols && cost < miss_cost);
+    if pairs.is_empty() {
+        return Vec::new();
+    }
+    let mut has_pair = vec![false; rows];
+    for &(r, _, _) in &pairs {
+        has_pair[r] = true;
+    }
+    for (r, _) in has_pair.iter().enumerate().filter(|(_, h)| **h) {
+        pairs.push((r, cols + r, miss_cost));
+    }
+    let mut out = solve_allowed(rows, cols + rows, pairs);
+    out.retain(|p| p.col < cols);
+    out
 }
 
 /// [`solve`] on the whole matrix at once.
 fn solve_dense(costs: &CostMatrix) -> Vec<Pair> {
+    let mut out = Vec::new();
+    solve_dense_into(costs, &mut Workspace::default(), &mut out);
+    out.sort_unstable_by_key(|p| p.row); // rows are distinct
+    out
+}
+
+/// The Hungarian method's work vectors, kept across the parts of one
+/// problem (a cycle of the center solves some hundreds of small ones).
+#[derive(Debug, Default)]
+struct Workspace {
+    reals: Vec<f64>,
+    indices: Vec<usize>,
+    used: Vec<bool>,
+}
+
+/// [`solve_dense`], the pairs appended to `out` in column order.
+fn solve_dense_into(costs: &CostMatrix, ws: &mut Workspace, out: &mut Vec<Pair>) {
     let (rows, cols) = (costs.rows, costs.cols);
     if rows == 0 || cols == 0 {
-        return Vec::new();
+        return;
     }
     if !costs.data.iter().any(|c| c.is_finite()) {
-        return Vec::new();
+        return;
     }
     let max_abs = costs
         .data
@@ -405,33 +446,41 @@ fn solve_dense(costs: &CostMatrix) -> Vec<Pair> {
         };
         if c.is_finite() { c } else { forbidden_cost }
     };
-    let row_of_col = hungarian(n, m, cost);
-    let mut out = Vec::with_capacity(n);
-    for (j, i) in row_of_col.iter().enumerate() {
-        let Some(i) = *i else { continue };
+    let row_of_col = hungarian(n, m, cost, ws);
+    for (j, &i) in row_of_col.iter().enumerate() {
+        // 0: no row (rows count from 1)
+        let Some(i) = i.checked_sub(1) else { continue };
         let (row, col) = if transposed { (j, i) } else { (i, j) };
         let c = costs.get(row, col);
         if c.is_finite() {
             out.push(Pair { row, col, cost: c });
         }
     }
-    out.sort_by_key(|p| p.row);
-    out
 }
 
 /// Min-cost assignment of every one of `n` rows to distinct columns among
-/// `m >= n`, with finite costs. Returns, per column, its row.
-fn hungarian(n: usize, m: usize, cost: impl Fn(usize, usize) -> f64) -> Vec<Option<usize>> {
+/// `m >= n`, with finite costs. Returns, per column, its row counted from 1
+/// (0: none).
+fn hungarian(
+    n: usize,
+    m: usize,
+    cost: impl Fn(usize, usize) -> f64,
+    ws: &mut Workspace,
+) -> &[usize] {
     debug_assert!(n <= m);
-    // 1-based internally; index 0 is the virtual start column. Three
-    // allocations, not six (a call is often a part of a few rows).
-    let mut reals = vec![0.0_f64; n + 1 + 2 * (m + 1)];
-    let (u, rest) = reals.split_at_mut(n + 1);
+    // 1-based internally; index 0 is the virtual start column. Six work
+    // vectors in three, reused from part to part.
+    ws.reals.clear();
+    ws.reals.resize(n + 1 + 2 * (m + 1), 0.0);
+    let (u, rest) = ws.reals.split_at_mut(n + 1);
     let (v, minv) = rest.split_at_mut(m + 1);
-    let mut indices = vec![0_usize; 2 * (m + 1)];
+    ws.indices.clear();
+    ws.indices.resize(2 * (m + 1), 0);
     // p[j]: row matched to column j (0 = none)
-    let (p, way) = indices.split_at_mut(m + 1);
-    let mut used = vec![false; m + 1];
+    let (p, way) = ws.indices.split_at_mut(m + 1);
+    ws.used.clear();
+    ws.used.resize(m + 1, false);
+    let used = &mut ws.used;
     for i in 1..=n {
         p[0] = i;
         let mut j0 = 0_usize;
@@ -480,9 +529,7 @@ fn hungarian(n: usize, m: usize, cost: impl Fn(usize, usize) -> f64) -> Vec<Opti
             }
         }
     }
-    (1..=m)
-        .map(|j| if p[j] == 0 { None } else { Some(p[j] - 1) })
-        .collect()
+    &p[1..]
 }
 
 #[cfg(test)]

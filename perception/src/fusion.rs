@@ -375,13 +375,41 @@ pub struct Fuser {
     world: Vec<WorldObject>,
     /// Objects dropped on offer for non-finite values.
     pub dropped_objects: u64,
+    /// Buffers a cycle fills and empties, kept for the next.
+    scratch: Scratch,
+}
+
+/// The per-cycle buffers of [`Fuser::fuse`], empty between cycles: kept so
+/// that a cycle does not allocate (and the allocator does not hand back to
+/// the kernel, to fault in again next cycle) its largest vectors, some
+/// hundreds of kB each at 64 nodes.
+#[derive(Debug, Default)]
+struct Scratch {
+    items: Vec<Item>,
+    groups: Vec<Group>,
+    /// The world before last, emptied.
+    world: Vec<WorldObject>,
+    /// Its objects' source lists, emptied: a new group takes one (no more
+    /// are kept than the last world has objects).
+    sources: Vec<Vec<(NodeKey, u64)>>,
+}
+
+impl Clone for Scratch {
+    /// Empty: a clone has its own buffers.
+    fn clone(&self) -> Self {
+        Self::default()
+    }
 }
 
 /// A node object predicted to the fusion instant, ready to associate.
 #[derive(Debug, Clone)]
-struct Item<'a> {
+struct Item {
     node: NodeKey,
-    object: &'a NodeObject,
+    local_id: u64,
+    class: TrackClass,
+    existence_probability: f64,
+    /// Length, width, height, m.
+    dims_m: [f64; 3],
     state: State,
     covariance: Cov,
     /// The global id this node track has been part of for at least
@@ -426,6 +454,7 @@ impl Fuser {
             next_id: 1,
             world: Vec::new(),
             dropped_objects: 0,
+            scratch: Scratch::default(),
         }
     }
 
@@ -486,7 +515,9 @@ impl Fuser {
         let established_ns = (ESTABLISHED_S * 1e9) as i64;
         let mut nodes: Vec<&NodeList> = self.latest.values().collect();
         nodes.sort_by_key(|l| l.node);
-        let mut items = Vec::with_capacity(nodes.iter().map(|l| l.objects.len()).sum());
+        let mut items = std::mem::take(&mut self.scratch.items);
+        items.clear();
+        items.reserve(nodes.iter().map(|l| l.objects.len()).sum());
         for list in nodes {
             if t_ns.saturating_sub(list.capture_ns) > stale_ns {
                 stats.stale_nodes += 1;
@@ -502,7 +533,10 @@ impl Fuser {
                 let (state, covariance) = cfg.predict(&o.state, &o.covariance, dt_s, o.class);
                 items.push(Item {
                     node: list.node,
-                    object: o,
+                    local_id: o.local_id,
+                    class: o.class,
+                    existence_probability: o.existence_probability,
+                    dims_m: [o.length_m, o.width_m, o.height_m],
                     state,
                     covariance: floor_position(covariance, cfg.min_sd_m(o.class)),
                     prior_id: self
@@ -514,15 +548,19 @@ impl Fuser {
             }
         }
         stats.objects_in = items.len();
-        let mut groups = associate(&items, &cfg);
-        drop(items);
+        let mut groups = std::mem::take(&mut self.scratch.groups);
+        associate(&items, &cfg, &mut groups, &mut self.scratch.sources);
+        items.clear();
+        self.scratch.items = items;
         groups.retain(|g| 1.0 - g.miss_all >= cfg.min_existence_probability);
-        self.assign_ids(groups, t_ns);
+        self.assign_ids(&mut groups, t_ns);
+        groups.clear();
+        self.scratch.groups = groups;
         stats.objects_out = self.world.len();
         stats
     }
 
-    fn assign_ids(&mut self, groups: Vec<Group>, t_ns: i64) {
+    fn assign_ids(&mut self, groups: &mut Vec<Group>, t_ns: i64) {
         let cfg = self.config;
         // 1. People to recently seen tracks by position (predicted to now,
         //    gated), each vote of a group's node tracks for a track's id
@@ -546,8 +584,8 @@ impl Fuser {
             .chain(coasting)
             .map(|(id, class, x, p, last_seen_ns)| {
                 let dt = ((t_ns - last_seen_ns) as f64 * 1e-9).clamp(0.0, cfg.coast_s);
-                let (x, p) = tracking::predict(x, p, dt, cfg.model(class));
-                (id, (class, Position::of(&x, &p)))
+                let (xy, cov) = tracking::predict_position(x, p, dt, cfg.model(class));
+                (id, (class, Position { xy, cov }))
             })
             .unzip();
         let positions: Vec<(f64, f64)> =
@@ -651,8 +689,10 @@ impl Fuser {
             .map(|o| (o.id, o.first_seen_ns))
             .chain(self.coasting.iter().map(|t| (t.id, t.first_seen_ns)))
             .collect();
-        let mut world = Vec::with_capacity(groups.len());
-        for (group, id) in groups.into_iter().zip(id_of) {
+        let mut world = std::mem::take(&mut self.scratch.world);
+        world.clear();
+        world.reserve(groups.len());
+        for (group, id) in groups.drain(..).zip(id_of) {
             let id = id.unwrap_or_else(|| {
                 let id = self.next_id;
                 self.next_id += 1;
@@ -728,7 +768,15 @@ impl Fuser {
         }
         self.by_source_spare = std::mem::replace(&mut self.by_source, by_source);
         self.coasting = still;
-        self.world = world;
+        self.scratch.world = std::mem::replace(&mut self.world, world);
+        // as many as the next cycle will want, about: no more
+        let spare = &mut self.scratch.sources;
+        spare.extend(self.scratch.world.drain(..).map(|o| {
+            let mut sources = o.sources;
+            sources.clear();
+            sources
+        }));
+        spare.truncate(self.world.len());
         self.world_ns = t_ns;
     }
 }
@@ -900,7 +948,12 @@ impl FloorGrid {
 /// Groups the items: pairs within the gates (different nodes) form connected
 /// components; inside one, nodes join in key order, each by Hungarian
 /// assignment to the groups built so far.
-fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
+fn associate(
+    items: &[Item],
+    cfg: &FusionConfig,
+    out: &mut Vec<Group>,
+    sources: &mut Vec<Vec<(NodeKey, u64)>>,
+) {
     let n = items.len();
     // Candidate pairs through a dense floor grid with cells at least the
     // Euclidean gate (grown if the items spread far), filled by counting
@@ -921,11 +974,11 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
                 return;
             }
             let b = &items[j];
-            if compatible(it.object.class, b.object.class)
+            if compatible(it.class, b.class)
                 && gated_distance(
                     &Position::of(&it.state, &it.covariance),
                     &Position::of(&b.state, &b.covariance),
-                    cfg.view_gate_m(it.object.class, b.object.class),
+                    cfg.view_gate_m(it.class, b.class),
                     cfg,
                 )
                 .is_some_and(|d2| d2 + history_cost(it.prior_id, b.prior_id) <= cfg.gate_chi2)
@@ -952,7 +1005,8 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
         by_root[fill[r]] = i;
         fill[r] += 1;
     }
-    let mut out = Vec::with_capacity(n);
+    out.clear();
+    out.reserve(n);
     for root in 0..n {
         let members = &by_root[start[root]..start[root + 1]];
         if members.is_empty() {
@@ -960,13 +1014,13 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
         }
         match members[..] {
             [only] => {
-                out.push(Group::of(&items[only]));
+                out.push(Group::of(&items[only], sources));
                 continue;
             }
             // two items of different nodes, linked through the gates: the
             // 1 × 1 assignment below would join them
             [a, b] if items[a].node != items[b].node => {
-                let mut g = Group::of(&items[a]);
+                let mut g = Group::of(&items[a], sources);
                 g.absorb(&items[b]);
                 out.push(g);
                 continue;
@@ -985,7 +1039,7 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
             }
             let batch = &members[k..end];
             if out.len() == first {
-                out.extend(batch.iter().map(|&i| Group::of(&items[i])));
+                out.extend(batch.iter().map(|&i| Group::of(&items[i], sources)));
                 k = end;
                 continue;
             }
@@ -993,13 +1047,13 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
             let costs = CostMatrix::from_fn(groups.len(), batch.len(), |r, c| {
                 let g = &groups[r];
                 let o = &items[batch[c]];
-                if !compatible(g.class, o.object.class) {
+                if !compatible(g.class, o.class) {
                     return f64::INFINITY;
                 }
                 gated_distance(
                     &Position::of(&g.state, &g.covariance),
                     &Position::of(&o.state, &o.covariance),
-                    cfg.view_gate_m(g.class, o.object.class),
+                    cfg.view_gate_m(g.class, o.class),
                     cfg,
                 )
                 .map_or(f64::INFINITY, |d2| {
@@ -1013,36 +1067,35 @@ fn associate(items: &[Item<'_>], cfg: &FusionConfig) -> Vec<Group> {
             }
             for (c, &i) in batch.iter().enumerate() {
                 if !used[c] {
-                    out.push(Group::of(&items[i]));
+                    out.push(Group::of(&items[i], sources));
                 }
             }
             k = end;
         }
     }
-    out
 }
 
 impl Group {
-    fn of(it: &Item<'_>) -> Self {
-        let o = it.object;
+    /// A group of one item, its source list taken from `spare` (emptied
+    /// lists of an earlier world) if there is one.
+    fn of(it: &Item, spare: &mut Vec<Vec<(NodeKey, u64)>>) -> Self {
         // room for a second node's view (neighbours share a third of their
         // objects) without a reallocation
-        let mut sources = Vec::with_capacity(2);
-        sources.push((it.node, o.local_id));
+        let mut sources = spare.pop().unwrap_or_else(|| Vec::with_capacity(2));
+        sources.push((it.node, it.local_id));
         Self {
-            class: o.class,
+            class: it.class,
             state: it.state,
             covariance: it.covariance,
-            miss_all: 1.0 - o.existence_probability.clamp(0.0, 1.0),
-            dims: [o.length_m, o.width_m, o.height_m],
+            miss_all: 1.0 - it.existence_probability.clamp(0.0, 1.0),
+            dims: it.dims_m,
             members: 1,
             sources,
             prior_id: it.prior_id,
         }
     }
 
-    fn absorb(&mut self, it: &Item<'_>) {
-        let o = it.object;
+    fn absorb(&mut self, it: &Item) {
         let mut b = it.state;
         b[2] = self.state[2] + wrap_angle(b[2] - self.state[2]);
         if let Some((x, p)) =
@@ -1053,19 +1106,15 @@ impl Group {
             self.covariance = p;
         }
         if self.class == TrackClass::Unknown {
-            self.class = o.class;
+            self.class = it.class;
         }
-        self.miss_all *= 1.0 - o.existence_probability.clamp(0.0, 1.0);
+        self.miss_all *= 1.0 - it.existence_probability.clamp(0.0, 1.0);
         let m = self.members as f64;
-        for (d, v) in self
-            .dims
-            .iter_mut()
-            .zip([o.length_m, o.width_m, o.height_m])
-        {
+        for (d, v) in self.dims.iter_mut().zip(it.dims_m) {
             *d = (*d * m + v) / (m + 1.0);
         }
         self.members += 1;
-        self.sources.push((it.node, o.local_id));
+        self.sources.push((it.node, it.local_id));
         self.prior_id = self.prior_id.or(it.prior_id);
     }
 }
@@ -1170,6 +1219,32 @@ mod tests {
             node,
             capture_ns,
             objects,
+        }
+    }
+
+    #[test]
+    fn a_cycle_gives_what_a_fresh_copy_gives_whatever_its_buffers_held() {
+        // The crowd grows and shrinks from cycle to cycle, so the kept
+        // buffers (scratch) hold more or fewer old objects than a cycle
+        // needs; a clone starts with none. Both must fuse the same world.
+        let mut f = Fuser::new(FusionConfig::default());
+        for k in 0..40_i64 {
+            let t = k * 100 * MS;
+            let n = 1 + (k * 7 % 12) as u64;
+            let at = |i: u64| (i as f64 * 1.5, 0.2 * (k as f64 * 0.1).sin());
+            let seen_by_0 = (0..n).map(|i| person(i, at(i).0, at(i).1, 1.0, 0.1));
+            let seen_by_1 = (0..n)
+                .filter(|i| i % 3 != 0)
+                .map(|i| person(100 + i, at(i).0 + 0.05, at(i).1, 1.0, 0.1));
+            f.offer(list(0, t - 20 * MS, seen_by_0.collect()));
+            f.offer(list(1, t - 30 * MS, seen_by_1.collect()));
+            let mut fresh = f.clone();
+            assert!(fresh.scratch.world.capacity() == 0 && fresh.scratch.sources.is_empty());
+            assert_eq!(f.fuse(t), fresh.fuse(t), "cycle {k}");
+            assert_eq!(f.world(), fresh.world(), "cycle {k}");
+            assert_eq!(f.world().len() as u64, n, "cycle {k}");
+            assert!(f.scratch.sources.len() <= f.world().len());
+            assert!(f.scratch.items.is_empty() && f.scratch.groups.is_empty());
         }
     }
 

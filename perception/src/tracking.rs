@@ -365,6 +365,62 @@ pub fn predict(state: &State, cov: &Cov, dt_s: f64, model: &ClassModel) -> (Stat
     (next, symmetrize(p))
 }
 
+/// The position and its 2 × 2 covariance of [`predict`]'s result, the same
+/// numbers bit for bit, at a fifth of the work: what gating reads of a
+/// prediction (the center predicts every global track each cycle to gate
+/// the new groups against it).
+#[must_use]
+pub fn predict_position(
+    state: &State,
+    cov: &Cov,
+    dt_s: f64,
+    model: &ClassModel,
+) -> ([f64; 2], [[f64; 2]; 2]) {
+    let [x, y, yaw, v, _] = *state;
+    let (s, c) = yaw.sin_cos();
+    let xy = [x + v * c * dt_s, y + v * s * dt_s];
+    // rows 0 and 1 of F P, then of F P Fᵀ, in `predict`'s order of operations
+    let (f02, f03, f12, f13) = (-v * s * dt_s, c * dt_s, v * c * dt_s, s * dt_s);
+    let f = [[f02, f03], [f12, f13]];
+    let mut rows = [[0.0; 4]; 2];
+    for (i, row) in rows.iter_mut().enumerate() {
+        for (j, r) in row.iter_mut().enumerate() {
+            *r = cov[i][j] + (f[i][0] * cov[2][j] + f[i][1] * cov[3][j]);
+        }
+    }
+    let mut p = [[0.0; 2]; 2];
+    for (i, row) in rows.iter().enumerate() {
+        let (c2, c3) = (row[2], row[3]);
+        p[i] = [
+            row[0] + (f02 * c2 + f03 * c3),
+            row[1] + (f12 * c2 + f13 * c3),
+        ];
+    }
+    let h = 0.5 * dt_s * dt_s;
+    let g = [[h * c, 0.0], [h * s, 0.0]];
+    let qa = model.accel_sd_mps2.powi(2);
+    let qw = if model.turns {
+        model.yaw_accel_sd_radps2.powi(2)
+    } else {
+        0.0
+    };
+    for i in 0..2 {
+        for j in 0..2 {
+            p[i][j] += g[i][0] * qa * g[j][0] + g[i][1] * qw * g[j][1];
+        }
+    }
+    if !model.turns {
+        let lat = [-h * s, h * c];
+        for i in 0..2 {
+            for j in 0..2 {
+                p[i][j] += lat[i] * qa * lat[j];
+            }
+        }
+    }
+    let off = 0.5 * (p[0][1] + p[1][0]);
+    (xy, [[p[0][0], off], [off, p[1][1]]])
+}
+
 /// The same motion with a non-negative speed: `(yaw, -v)` and `(yaw + π, v)`
 /// describe one movement, and estimates from different filters must agree on
 /// the form before they are compared or fused.
@@ -1122,6 +1178,29 @@ mod tests {
                         prop_assert!((q0[i][j] - dense[i][j]).abs() < 1e-12, "{i},{j}");
                         prop_assert!(q[i][j].is_finite());
                     }
+                }
+            }
+        }
+
+        #[test]
+        fn position_prediction_is_the_full_predictions_position_block_bit_for_bit(
+            x in -50.0..50.0_f64, v in -3.0..3.0_f64, w in -2.0..2.0_f64, yaw in -7.0..7.0_f64,
+            dt in -1.0..2.0_f64, c in -0.2..0.2_f64, d in 0.01..2.0_f64
+        ) {
+            let mut p = identity();
+            for i in 0..N {
+                for j in 0..N {
+                    p[i][j] = if i == j { d * (1.0 + i as f64) } else { c * (i + 2 * j) as f64 };
+                }
+            }
+            let p = symmetrize(p);
+            let state = [x, -x * 0.3, yaw, v, w];
+            for model in [ClassModel::person(), ClassModel::bed()] {
+                let (s, q) = predict(&state, &p, dt, &model);
+                let (xy, pos) = predict_position(&state, &p, dt, &model);
+                prop_assert_eq!(xy.map(f64::to_bits), [s[0], s[1]].map(f64::to_bits));
+                for i in 0..2 {
+                    prop_assert_eq!(pos[i].map(f64::to_bits), [q[i][0], q[i][1]].map(f64::to_bits));
                 }
             }
         }
