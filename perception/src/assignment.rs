@@ -155,6 +155,8 @@ pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
         .collect();
     members.sort_unstable();
     let mut out = Vec::new();
+    // the parts' solver work vectors and pairs, reused part to part
+    let (mut ws, mut sub_out) = (Workspace::default(), Vec::new());
     let mut at = 0;
     while at < members.len() {
         let mut end = at;
@@ -179,7 +181,9 @@ pub fn solve(costs: &CostMatrix) -> Vec<Pair> {
                 let sub = CostMatrix::from_fn(part_rows.len(), part_cols.len(), |i, j| {
                     costs.get(part_rows[i].1, part_cols[j].1 - rows)
                 });
-                for p in solve_dense(&sub) {
+                sub_out.clear();
+                solve_dense_into(&sub, &mut ws, &mut sub_out);
+                for p in &sub_out {
                     out.push(Pair {
                         row: part_rows[p.row].1,
                         col: part_cols[p.col].1 - rows,

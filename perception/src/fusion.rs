@@ -379,9 +379,10 @@ pub struct Fuser {
     scratch: Scratch,
 }
 
-/// The per-cycle buffers of [`Fuser::fuse`], empty between cycles: kept so
-/// that a cycle does not allocate (and the allocator does not hand back to
-/// the kernel, to fault in again next cycle) its largest vectors, some
+/// The per-cycle buffers of [`Fuser::fuse`], holding nothing a cycle reads
+/// between cycles (the vectors are empty; `sources` holds empty lists): kept
+/// so that a cycle does not allocate (and the allocator does not hand back
+/// to the kernel, to fault in again next cycle) its largest vectors, some
 /// hundreds of kB each at 64 nodes.
 #[derive(Debug, Default)]
 struct Scratch {
@@ -769,7 +770,7 @@ impl Fuser {
         self.by_source_spare = std::mem::replace(&mut self.by_source, by_source);
         self.coasting = still;
         self.scratch.world = std::mem::replace(&mut self.world, world);
-        // as many as the next cycle will want, about: no more
+        // about as many lists as the next cycle's groups will take, no more
         let spare = &mut self.scratch.sources;
         spare.extend(self.scratch.world.drain(..).map(|o| {
             let mut sources = o.sources;
