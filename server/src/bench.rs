@@ -14,11 +14,16 @@ use crate::store::{OccupancyRow, Sample, Store};
 pub struct ServerBench {
     pub samples: u64,
     pub samples_per_s: f64,
-    /// Rows of one zone over 24 h at 1 Hz, and the time of one query over
-    /// all of it in 1-minute buckets (median of 5).
+    /// Rows of one zone over 24 h at 1 Hz, how fast they were stored (in
+    /// batches of 10 000), and the time of one query over all of it in
+    /// 1-minute buckets (median of 9).
     pub occupancy_rows: u64,
+    pub occupancy_rows_per_s: f64,
     pub occupancy_query_24h_ms: f64,
-    /// The same query over a range that is not whole minutes (raw rows).
+    /// One commit of one sample for each of 16 zones, mean.
+    pub occupancy_commit_us: f64,
+    /// The same query over a range that is not whole minutes: every bucket
+    /// cuts two minutes, so the samples themselves are folded.
     pub occupancy_query_24h_unaligned_ms: f64,
     pub ingest_lists: u64,
     pub objects_per_list: u32,
@@ -31,14 +36,16 @@ impl ServerBench {
     pub fn render(&self) -> String {
         format!(
             "storage: {} track samples in {:.0} samples/s (target >= 200000)\n\
-             occupancy: 24 h query over {} rows, 1-min buckets: {:.1} ms (target < 50 ms); \
-             not minute-aligned (raw rows): {:.1} ms\n\
+             occupancy: {} rows stored in {:.0} rows/s; 24 h query, 1-min buckets: {:.1} ms \
+             (target < 50 ms); not minute-aligned: {:.1} ms; a commit of 16 zones' samples: {:.0} µs\n\
              ingest: {} lists x {} objects over gRPC: {:.0} lists/s = {:.0} objects/s\n",
             self.samples,
             self.samples_per_s,
             self.occupancy_rows,
+            self.occupancy_rows_per_s,
             self.occupancy_query_24h_ms,
             self.occupancy_query_24h_unaligned_ms,
+            self.occupancy_commit_us,
             self.ingest_lists,
             self.objects_per_list,
             self.ingest_lists_per_s,
@@ -104,10 +111,12 @@ pub async fn run(
             counts: ClassCounts([0, (s % 7) as u32, (s % 3) as u32, 0]),
         })
         .collect();
+    let start = Instant::now();
     for chunk in rows.chunks(10_000) {
         w.occupancy(chunk.to_vec());
     }
     w.flush().await.map_err(err)?;
+    let occupancy_rows_per_s = day_s as f64 / start.elapsed().as_secs_f64();
     let mut medians = Vec::new();
     for shift_ns in [0, 500_000_000] {
         let mut times = Vec::new();
@@ -126,6 +135,23 @@ pub async fn run(
         times.sort_by(f64::total_cmp);
         medians.push(times[times.len() / 2]);
     }
+    // 2b. At a server's pace: a sample for each of 16 zones per commit (the
+    //     writer commits every second), over 10 minutes of stamps.
+    let (zones, commits) = (16_i64, 600_i64);
+    let start = Instant::now();
+    for c in 0..commits {
+        w.occupancy(
+            (0..zones)
+                .map(|z| OccupancyRow {
+                    zone_id: format!("zone-{z}"),
+                    stamp_unix_ns: t0_ns + c * 1_000_000_000,
+                    counts: ClassCounts([0, ((c + z) % 5) as u32, (z % 2) as u32, 0]),
+                })
+                .collect(),
+        );
+        w.flush().await.map_err(err)?;
+    }
+    let occupancy_commit_us = start.elapsed().as_secs_f64() * 1e6 / commits as f64;
     store.close().await;
 
     // 3. Ingest over gRPC: one node streams lists as fast as the server acks.
@@ -146,7 +172,9 @@ pub async fn run(
         samples,
         samples_per_s,
         occupancy_rows: day_s as u64,
+        occupancy_rows_per_s,
         occupancy_query_24h_ms: medians[0],
+        occupancy_commit_us,
         occupancy_query_24h_unaligned_ms: medians[1],
         ingest_lists,
         objects_per_list,

@@ -23,6 +23,7 @@ pub mod ingest;
 pub mod load;
 pub mod metrics;
 pub mod occupancy;
+pub mod occupancy_minute;
 pub mod registry;
 pub mod services;
 pub mod store;

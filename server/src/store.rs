@@ -13,6 +13,7 @@ use sqlx::{QueryBuilder, Sqlite, SqlitePool};
 use tokio::sync::{mpsc, oneshot};
 
 use crate::occupancy::ClassCounts;
+use crate::occupancy_minute::{self as minute, MINUTE_NS, MinuteError, OccupancySample, Rollup};
 
 /// The migrations, embedded so that the binary needs no files beside it.
 const MIGRATIONS: &[(i64, &str, &str)] = &[
@@ -27,10 +28,16 @@ const MIGRATIONS: &[(i64, &str, &str)] = &[
         "recent chunks",
         include_str!("../../migrations/0003_recent_chunks.sql"),
     ),
+    (
+        4,
+        "occupancy minutes",
+        include_str!("../../migrations/0004_occupancy_minutes.sql"),
+    ),
 ];
 
+/// The migrations above (tests take the first few, to make an old database).
 #[derive(Debug)]
-struct Embedded;
+struct Embedded(&'static [(i64, &'static str, &'static str)]);
 
 impl MigrationSource<'static> for Embedded {
     fn resolve(
@@ -41,8 +48,9 @@ impl MigrationSource<'static> for Embedded {
                 + Send,
         >,
     > {
-        Box::pin(async {
-            Ok(MIGRATIONS
+        Box::pin(async move {
+            Ok(self
+                .0
                 .iter()
                 .map(|(v, d, sql)| {
                     Migration::new(
@@ -81,6 +89,11 @@ pub enum StoreError {
     Chunk {
         track_id: u64,
         source: crate::chunk::ChunkError,
+    },
+    #[error("stored occupancy of zone `{zone_id}`: {source}")]
+    Occupancy {
+        zone_id: String,
+        source: MinuteError,
     },
 }
 
@@ -369,7 +382,7 @@ impl Store {
             .connect_with(write_options)
             .await
             .map_err(open_err)?;
-        Migrator::new(Embedded)
+        Migrator::new(Embedded(MIGRATIONS))
             .await
             .map_err(|source| StoreError::Migrate {
                 path: path.to_path_buf(),
@@ -560,7 +573,7 @@ impl Store {
     /// of each class and of the total.
     ///
     /// # Errors
-    /// On a database error.
+    /// On a database error, or stored samples that cannot be read.
     pub async fn occupancy_buckets(
         &self,
         zone_id: &str,
@@ -568,125 +581,176 @@ impl Store {
         to_ns: i64,
         bucket_ns: i64,
     ) -> Result<Vec<OccupancyBucket>, StoreError> {
+        let bucket_ns = bucket_ns.max(1);
         let whole_minutes = from_ns.rem_euclid(MINUTE_NS) == 0
             && to_ns.rem_euclid(MINUTE_NS) == 0
             && bucket_ns % MINUTE_NS == 0;
+        // (bucket index, statistics), in bucket order
+        let mut out: Vec<(i64, Rollup)> = Vec::new();
         if whole_minutes {
-            // Minute rows in key order, folded into buckets here (cheaper
-            // than SQLite's GROUP BY sorter for a day's 1440 rows).
+            // Every bucket is whole minutes: the minutes' rollups, folded
+            // into buckets here (cheaper than SQLite's GROUP BY sorter).
             // One row back: sqlx hands SQLite rows over one at a time (~15
             // µs each), so the day's 1440 minute rows come as one JSON array.
             let (json,): (String,) = sqlx::query_as(
                 "SELECT json_group_array(json_array(minute_unix_ns, samples, \
                  unknown_min, unknown_sum, unknown_max, person_min, person_sum, person_max, \
                  bed_min, bed_sum, bed_max, robot_min, robot_sum, robot_max, \
-                 total_min, total_sum, total_max)) FROM (SELECT * FROM occupancy_1m \
-                 WHERE zone_id = ?1 AND minute_unix_ns >= ?2 AND minute_unix_ns < ?3 \
-                 ORDER BY minute_unix_ns)",
+                 total_min, total_sum, total_max)) FROM occupancy_1m \
+                 WHERE zone_id = ?1 AND minute_unix_ns >= ?2 AND minute_unix_ns < ?3",
             )
             .bind(zone_id)
             .bind(from_ns)
             .bind(to_ns)
             .fetch_one(&self.read)
             .await?;
-            let parsed: Vec<[i64; 17]> =
+            let mut parsed: Vec<[i64; 17]> =
                 serde_json::from_str(&json).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
-            let rows = parsed.into_iter().map(|v| {
-                let mut stats = [[0_i64; 3]; 5];
-                for (k, s) in stats.iter_mut().enumerate() {
+            // (in key order as SQLite reads them; an ORDER BY in the
+            // aggregate would sort them all again)
+            if !parsed.is_sorted_by_key(|v| v[0]) {
+                parsed.sort_unstable_by_key(|v| v[0]);
+            }
+            for v in parsed {
+                let mut rollup = Rollup {
+                    samples: v[1],
+                    ..Rollup::default()
+                };
+                for (k, s) in rollup.stats.iter_mut().enumerate() {
                     s.copy_from_slice(&v[2 + 3 * k..5 + 3 * k]);
                 }
-                MinuteRow {
-                    minute: v[0],
-                    rollup: Rollup {
-                        samples: v[1],
-                        stats,
-                    },
-                }
-            });
-            let mut out: Vec<(i64, Rollup)> = Vec::new();
-            for r in rows {
-                let bucket = (r.minute - from_ns) / bucket_ns;
+                let bucket = (v[0] - from_ns) / bucket_ns;
                 if out.last().is_none_or(|(b, _)| *b != bucket) {
                     out.push((bucket, Rollup::default()));
                 }
                 if let Some((_, acc)) = out.last_mut() {
-                    acc.merge(&r.rollup);
+                    acc.merge(&rollup);
                 }
             }
-            return Ok(out
-                .into_iter()
-                .map(|(b, r)| {
-                    let n = r.samples.max(1) as f64;
-                    let stat = |s: [i64; 3]| (s[0] as u32, s[1] as f64 / n, s[2] as u32);
-                    OccupancyBucket {
-                        start_unix_ns: from_ns + b * bucket_ns,
-                        samples: r.samples as u32,
-                        per_class: [
-                            stat(r.stats[0]),
-                            stat(r.stats[1]),
-                            stat(r.stats[2]),
-                            stat(r.stats[3]),
-                        ],
-                        total: stat(r.stats[4]),
-                    }
-                })
-                .collect());
+        } else {
+            // Buckets cut minutes: the samples of every minute the range
+            // touches (one row per minute, as hex text in one row back).
+            let samples = self
+                .occupancy_samples(zone_id, minute::minute_of(from_ns), to_ns)
+                .await?;
+            for (stamp, counts) in samples {
+                if stamp < from_ns || stamp >= to_ns {
+                    continue;
+                }
+                // (i128: a range may span more than i64 nanoseconds)
+                let bucket =
+                    ((i128::from(stamp) - i128::from(from_ns)) / i128::from(bucket_ns)) as i64;
+                if out.last().is_none_or(|(b, _)| *b != bucket) {
+                    out.push((bucket, Rollup::default()));
+                }
+                if let Some((_, acc)) = out.last_mut() {
+                    acc.add(counts);
+                }
+            }
         }
-        let (json,): (String,) = sqlx::query_as(
-            "SELECT json_group_array(json_array(b, n, u0, u1, u2, p0, p1, p2, b0, b1, b2, r0, r1, r2, t0, t1, t2)) \
-             FROM (SELECT (stamp_unix_ns - ?1) / ?2 AS b, COUNT(*) AS n, \
-             MIN(unknown) AS u0, AVG(unknown) AS u1, MAX(unknown) AS u2, \
-             MIN(person) AS p0, AVG(person) AS p1, MAX(person) AS p2, \
-             MIN(bed) AS b0, AVG(bed) AS b1, MAX(bed) AS b2, \
-             MIN(robot) AS r0, AVG(robot) AS r1, MAX(robot) AS r2, \
-             MIN(unknown + person + bed + robot) AS t0, AVG(unknown + person + bed + robot) AS t1, \
-             MAX(unknown + person + bed + robot) AS t2 \
-             FROM occupancy WHERE zone_id = ?3 AND stamp_unix_ns >= ?1 AND stamp_unix_ns < ?4 \
-             GROUP BY b ORDER BY b)",
-        )
-        .bind(from_ns)
-        .bind(bucket_ns)
-        .bind(zone_id)
-        .bind(to_ns)
-        .fetch_one(&self.read)
-        .await?;
-        let rows: Vec<[f64; 17]> =
-            serde_json::from_str(&json).map_err(|e| sqlx::Error::Decode(Box::new(e)))?;
-        let stat = |v: &[f64; 17], i: usize| (v[i] as u32, v[i + 1], v[i + 2] as u32);
-        Ok(rows
-            .iter()
-            .map(|v| OccupancyBucket {
-                start_unix_ns: from_ns + v[0] as i64 * bucket_ns,
-                samples: v[1] as u32,
-                per_class: [stat(v, 2), stat(v, 5), stat(v, 8), stat(v, 11)],
-                total: stat(v, 14),
+        Ok(out
+            .into_iter()
+            .map(|(b, r)| {
+                let n = r.samples.max(1) as f64;
+                let stat = |s: [i64; 3]| (s[0] as u32, s[1] as f64 / n, s[2] as u32);
+                OccupancyBucket {
+                    // (at or before a sample's stamp: no overflow)
+                    start_unix_ns: (i128::from(from_ns) + i128::from(b) * i128::from(bucket_ns))
+                        as i64,
+                    samples: r.samples as u32,
+                    per_class: [
+                        stat(r.stats[0]),
+                        stat(r.stats[1]),
+                        stat(r.stats[2]),
+                        stat(r.stats[3]),
+                    ],
+                    total: stat(r.stats[4]),
+                }
             })
             .collect())
     }
 
-    /// The newest occupancy row of a zone at or before `at_ns`.
+    /// The stored samples of a zone's minute rows that start in
+    /// `[from_minute_ns, to_ns)`, in stamp order.
+    async fn occupancy_samples(
+        &self,
+        zone_id: &str,
+        from_minute_ns: i64,
+        to_ns: i64,
+    ) -> Result<Vec<OccupancySample>, StoreError> {
+        // A day of rows per query (4 MB of text at 1 Hz, 400 MB at 100 Hz:
+        // under SQLite's 1 GB limit on a value), each query going on after
+        // the last row of the one before.
+        const ROWS_PER_QUERY: i64 = 1440;
+        let bad = |source| StoreError::Occupancy {
+            zone_id: zone_id.to_owned(),
+            source,
+        };
+        let mut out = Vec::new();
+        let mut from = from_minute_ns;
+        loop {
+            let (text, last, rows): (Option<String>, Option<i64>, i64) = sqlx::query_as(
+                "SELECT group_concat(hex(data), ''), MAX(minute_unix_ns), COUNT(*) FROM \
+                 (SELECT data, minute_unix_ns FROM occupancy_samples \
+                 WHERE zone_id = ?1 AND minute_unix_ns >= ?2 AND minute_unix_ns < ?3 \
+                 ORDER BY minute_unix_ns LIMIT ?4)",
+            )
+            .bind(zone_id)
+            .bind(from)
+            .bind(to_ns)
+            .bind(ROWS_PER_QUERY)
+            .fetch_one(&self.read)
+            .await?;
+            let data = minute::from_hex(text.as_deref().unwrap_or_default()).map_err(bad)?;
+            minute::decode_into(&data, &mut out).map_err(bad)?;
+            match last {
+                Some(last) if rows == ROWS_PER_QUERY && last < i64::MAX => from = last + 1,
+                _ => break,
+            }
+        }
+        // (rows come in key order as SQLite reads them; an ORDER BY in the
+        // aggregate would sort a day's 4 MB of text again)
+        if !out.is_sorted_by_key(|s| s.0) {
+            out.sort_unstable_by_key(|s| s.0);
+        }
+        Ok(out)
+    }
+
+    /// The newest occupancy sample of a zone at or before `at_ns`.
     ///
     /// # Errors
-    /// On a database error.
+    /// On a database error, or stored samples that cannot be read.
     pub async fn occupancy_at(
         &self,
         zone_id: &str,
         at_ns: i64,
     ) -> Result<Option<OccupancyRow>, StoreError> {
-        let row: Option<(i64, i64, i64, i64, i64)> = sqlx::query_as(
-            "SELECT stamp_unix_ns, unknown, person, bed, robot FROM occupancy \
-             WHERE zone_id = ? AND stamp_unix_ns <= ? ORDER BY stamp_unix_ns DESC LIMIT 1",
+        // The minute of `at_ns` may hold only later samples; every earlier
+        // row holds only earlier ones, so the newest two rows are enough.
+        let rows: Vec<(Vec<u8>,)> = sqlx::query_as(
+            "SELECT data FROM occupancy_samples WHERE zone_id = ? AND minute_unix_ns <= ? \
+             ORDER BY minute_unix_ns DESC LIMIT 2",
         )
         .bind(zone_id)
         .bind(at_ns)
-        .fetch_optional(&self.read)
+        .fetch_all(&self.read)
         .await?;
-        Ok(row.map(|(t, u, p, b, r)| OccupancyRow {
-            zone_id: zone_id.to_owned(),
-            stamp_unix_ns: t,
-            counts: ClassCounts([u as u32, p as u32, b as u32, r as u32]),
-        }))
+        let mut samples = Vec::new();
+        for (data,) in &rows {
+            samples.clear();
+            minute::decode_into(data, &mut samples).map_err(|source| StoreError::Occupancy {
+                zone_id: zone_id.to_owned(),
+                source,
+            })?;
+            if let Some(&(stamp, counts)) = samples.iter().rev().find(|s| s.0 <= at_ns) {
+                return Ok(Some(OccupancyRow {
+                    zone_id: zone_id.to_owned(),
+                    stamp_unix_ns: stamp,
+                    counts,
+                }));
+            }
+        }
+        Ok(None)
     }
 
     /// Stores the configured zones (replacing rows of the same id).
@@ -735,7 +799,7 @@ impl Store {
         let (a, b, c): (i64, i64, i64) = sqlx::query_as(
             "SELECT (SELECT COUNT(*) FROM tracks), (SELECT COALESCE(SUM(samples), 0) FROM track_chunks) \
              + (SELECT COALESCE(SUM(samples), 0) FROM recent_chunks), \
-             (SELECT COUNT(*) FROM occupancy)",
+             (SELECT COALESCE(SUM(samples), 0) FROM occupancy_1m)",
         )
         .fetch_one(&self.read)
         .await?;
@@ -1002,53 +1066,7 @@ async fn write_batch(
     }
     let rows = recent_chunk_rows(samples.iter().map(|(_, s)| *s));
     insert_chunk_rows(&mut tx, Tier::Recent, &rows).await?;
-    for chunk in insert_chunks(&occupancy) {
-        let mut q = QueryBuilder::<Sqlite>::new(
-            "INSERT OR IGNORE INTO occupancy (zone_id, stamp_unix_ns, unknown, person, bed, robot) ",
-        );
-        q.push_values(chunk, |mut b, r| {
-            b.push_bind(r.zone_id.as_str()).push_bind(r.stamp_unix_ns);
-            for c in r.counts.0 {
-                b.push_bind(i64::from(c));
-            }
-        });
-        q.build().execute(&mut *tx).await?;
-    }
-    // Per-minute rollups of what was just inserted.
-    let mut minutes: std::collections::BTreeMap<(&str, i64), Rollup> =
-        std::collections::BTreeMap::new();
-    for r in &occupancy {
-        minutes
-            .entry((
-                r.zone_id.as_str(),
-                r.stamp_unix_ns.div_euclid(MINUTE_NS) * MINUTE_NS,
-            ))
-            .or_default()
-            .add(r.counts);
-    }
-    let minutes: Vec<_> = minutes.into_iter().collect();
-    for chunk in insert_chunks(&minutes) {
-        let mut q = QueryBuilder::<Sqlite>::new(
-            "INSERT INTO occupancy_1m (zone_id, minute_unix_ns, samples, \
-             unknown_min, unknown_sum, unknown_max, person_min, person_sum, person_max, \
-             bed_min, bed_sum, bed_max, robot_min, robot_sum, robot_max, \
-             total_min, total_sum, total_max) ",
-        );
-        q.push_values(chunk, |mut b, ((zone, minute), r)| {
-            b.push_bind(*zone).push_bind(*minute).push_bind(r.samples);
-            for s in r.stats {
-                b.push_bind(s[0]).push_bind(s[1]).push_bind(s[2]);
-            }
-        });
-        q.push(" ON CONFLICT(zone_id, minute_unix_ns) DO UPDATE SET samples = samples + excluded.samples");
-        for c in ["unknown", "person", "bed", "robot", "total"] {
-            q.push(format!(
-                ", {c}_min = MIN({c}_min, excluded.{c}_min), {c}_sum = {c}_sum + excluded.{c}_sum, \
-                 {c}_max = MAX({c}_max, excluded.{c}_max)"
-            ));
-        }
-        q.build().execute(&mut *tx).await?;
-    }
+    write_occupancy(&mut tx, &occupancy).await?;
     for node in nodes {
         let WriteMsg::Node {
             id,
@@ -1080,8 +1098,6 @@ async fn write_batch(
     track_rows.committed(&tracks, newest_ns);
     Ok(())
 }
-
-const MINUTE_NS: i64 = 60_000_000_000;
 
 /// A chunk row: track id (or recent bucket), first and last stamp, sample
 /// count, packed data.
@@ -1346,48 +1362,78 @@ async fn convert_revision_1_samples(pool: &SqlitePool) -> Result<(), sqlx::Error
     Ok(())
 }
 
-/// One minute's occupancy statistics: min / sum / max of each class and the
-/// total.
-#[derive(Debug, Clone, Copy)]
-struct Rollup {
-    samples: i64,
-    stats: [[i64; 3]; 5],
-}
-
-impl Default for Rollup {
-    fn default() -> Self {
-        Self {
-            samples: 0,
-            stats: [[i64::MAX, 0, i64::MIN]; 5],
-        }
+/// Merges occupancy rows into their minutes, rewriting each touched minute's
+/// samples and rollup whole, in a few multi-row statements.
+async fn write_occupancy(
+    tx: &mut sqlx::Transaction<'_, Sqlite>,
+    occupancy: &[OccupancyRow],
+) -> Result<(), sqlx::Error> {
+    let mut minutes: std::collections::BTreeMap<(&str, i64), Vec<OccupancySample>> =
+        std::collections::BTreeMap::new();
+    for r in occupancy {
+        minutes
+            .entry((r.zone_id.as_str(), minute::minute_of(r.stamp_unix_ns)))
+            .or_default()
+            .push((r.stamp_unix_ns, r.counts));
     }
-}
-
-struct MinuteRow {
-    minute: i64,
-    rollup: Rollup,
-}
-
-impl Rollup {
-    fn merge(&mut self, other: &Self) {
-        self.samples += other.samples;
-        for (s, o) in self.stats.iter_mut().zip(&other.stats) {
-            s[0] = s[0].min(o[0]);
-            s[1] += o[1];
-            s[2] = s[2].max(o[2]);
+    let mut rows: Vec<(&str, i64, Rollup, Vec<u8>)> = Vec::with_capacity(minutes.len());
+    let mut stored: Vec<OccupancySample> = Vec::new();
+    for ((zone, start), new) in minutes {
+        // (one row per zone and minute a commit touches: a few a second)
+        let row: Option<(Vec<u8>,)> = sqlx::query_as(
+            "SELECT data FROM occupancy_samples WHERE zone_id = ? AND minute_unix_ns = ?",
+        )
+        .bind(zone)
+        .bind(start)
+        .fetch_optional(&mut **tx)
+        .await?;
+        stored.clear();
+        if let Some((data,)) = row
+            && let Err(e) = minute::decode_into(&data, &mut stored)
+        {
+            // Unreadable either way; the new samples are not lost with it.
+            tracing::error!(
+                "stored occupancy of zone `{zone}` at minute {start} ns: {e}; the row is rewritten from the new samples"
+            );
         }
-    }
-
-    fn add(&mut self, c: ClassCounts) {
-        self.samples += 1;
-        let values = [c.0[0], c.0[1], c.0[2], c.0[3], c.total()];
-        for (s, v) in self.stats.iter_mut().zip(values) {
-            let v = i64::from(v);
-            s[0] = s[0].min(v);
-            s[1] += v;
-            s[2] = s[2].max(v);
+        let merged = minute::merge(&stored, new);
+        if merged.len() == stored.len() {
+            continue; // every stamp was stored already
         }
+        rows.push((zone, start, Rollup::of(&merged), minute::encode(&merged)));
     }
+    for chunk in insert_chunks(&rows) {
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT INTO occupancy_1m (zone_id, minute_unix_ns, samples, \
+             unknown_min, unknown_sum, unknown_max, person_min, person_sum, person_max, \
+             bed_min, bed_sum, bed_max, robot_min, robot_sum, robot_max, \
+             total_min, total_sum, total_max) ",
+        );
+        q.push_values(chunk, |mut b, (zone, start, r, _)| {
+            b.push_bind(*zone).push_bind(*start).push_bind(r.samples);
+            for s in r.stats {
+                b.push_bind(s[0]).push_bind(s[1]).push_bind(s[2]);
+            }
+        });
+        q.push(" ON CONFLICT(zone_id, minute_unix_ns) DO UPDATE SET samples = excluded.samples");
+        for c in ["unknown", "person", "bed", "robot", "total"] {
+            q.push(format!(
+                ", {c}_min = excluded.{c}_min, {c}_sum = excluded.{c}_sum, {c}_max = excluded.{c}_max"
+            ));
+        }
+        q.build().execute(&mut **tx).await?;
+        let mut q = QueryBuilder::<Sqlite>::new(
+            "INSERT INTO occupancy_samples (zone_id, minute_unix_ns, data) ",
+        );
+        q.push_values(chunk, |mut b, (zone, start, _, data)| {
+            b.push_bind(*zone)
+                .push_bind(*start)
+                .push_bind(data.as_slice());
+        });
+        q.push(" ON CONFLICT(zone_id, minute_unix_ns) DO UPDATE SET data = excluded.data");
+        q.build().execute(&mut **tx).await?;
+    }
+    Ok(())
 }
 
 async fn prune_before(pool: &SqlitePool, before_ns: i64) -> Result<(), sqlx::Error> {
@@ -1416,15 +1462,18 @@ async fn prune_before(pool: &SqlitePool, before_ns: i64) -> Result<(), sqlx::Err
     .bind(before_ns)
     .execute(&mut *tx)
     .await?;
+    // A minute goes once its last instant is old; the samples through their
+    // primary key (a scan would read every blob), the small rollups after.
+    let minute_before = before_ns.saturating_sub(MINUTE_NS);
     sqlx::query(
-        "DELETE FROM occupancy WHERE zone_id IN (SELECT id FROM zones UNION SELECT DISTINCT zone_id FROM occupancy_1m) \
-         AND stamp_unix_ns < ?",
+        "DELETE FROM occupancy_samples WHERE zone_id IN (SELECT DISTINCT zone_id FROM occupancy_1m) \
+         AND minute_unix_ns <= ?",
     )
-    .bind(before_ns)
+    .bind(minute_before)
     .execute(&mut *tx)
     .await?;
-    sqlx::query("DELETE FROM occupancy_1m WHERE minute_unix_ns < ?")
-        .bind(before_ns - MINUTE_NS)
+    sqlx::query("DELETE FROM occupancy_1m WHERE minute_unix_ns <= ?")
+        .bind(minute_before)
         .execute(&mut *tx)
         .await?;
     tx.commit().await
@@ -1495,7 +1544,7 @@ mod tests {
                 .stamp_unix_ns,
             50
         );
-        // Whole-minute queries read the rollup; they agree with the raw rows.
+        // Whole-minute queries read the rollups; they agree with the samples.
         let base = 600 * MINUTE_NS;
         let rows: Vec<OccupancyRow> = (0..300)
             .map(|k| OccupancyRow {
@@ -1517,15 +1566,15 @@ mod tests {
             .await
             .unwrap();
         assert_eq!((rolled.len(), raw.len()), (3, 3));
-        for (a, b) in rolled.iter().zip(&raw) {
-            assert_eq!(a.samples, b.samples);
-            assert_eq!((a.total.0, a.total.2), (b.total.0, b.total.2));
-            assert!((a.total.1 - b.total.1).abs() < 1e-9);
-            for (x, y) in a.per_class.iter().zip(&b.per_class) {
-                assert_eq!((x.0, x.2), (y.0, y.2));
-                assert!((x.1 - y.1).abs() < 1e-9);
-            }
-        }
+        // (the same buckets, each starting 1 ns later)
+        let shifted: Vec<OccupancyBucket> = raw
+            .iter()
+            .map(|b| OccupancyBucket {
+                start_unix_ns: b.start_unix_ns - 1,
+                ..b.clone()
+            })
+            .collect();
+        assert_same_buckets(&rolled, &shifted);
         store.close().await;
 
         let again = Store::open(&path, century).await.unwrap();
@@ -1829,6 +1878,274 @@ mod tests {
         store.close().await;
     }
 
+    /// Occupancy statistics of `samples` in `bucket_ns` slices of `[from, to)`,
+    /// computed the obvious way.
+    fn buckets_of(
+        samples: &std::collections::BTreeMap<i64, ClassCounts>,
+        from: i64,
+        to: i64,
+        bucket_ns: i64,
+    ) -> Vec<OccupancyBucket> {
+        let mut by_bucket: std::collections::BTreeMap<i64, Vec<ClassCounts>> =
+            std::collections::BTreeMap::new();
+        for (&t, &c) in samples.range(from..to) {
+            by_bucket.entry((t - from) / bucket_ns).or_default().push(c);
+        }
+        by_bucket
+            .into_iter()
+            .map(|(b, cs)| {
+                let stat = |f: &dyn Fn(&ClassCounts) -> u32| {
+                    let v: Vec<u32> = cs.iter().map(f).collect();
+                    let mean = v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len() as f64;
+                    (*v.iter().min().unwrap(), mean, *v.iter().max().unwrap())
+                };
+                OccupancyBucket {
+                    start_unix_ns: from + b * bucket_ns,
+                    samples: cs.len() as u32,
+                    per_class: [
+                        stat(&|c| c.0[0]),
+                        stat(&|c| c.0[1]),
+                        stat(&|c| c.0[2]),
+                        stat(&|c| c.0[3]),
+                    ],
+                    total: stat(&|c| c.total()),
+                }
+            })
+            .collect()
+    }
+
+    /// The same buckets, means to rounding.
+    fn assert_same_buckets(got: &[OccupancyBucket], expected: &[OccupancyBucket]) {
+        assert_eq!(got.len(), expected.len());
+        for (a, b) in got.iter().zip(expected) {
+            assert_eq!((a.start_unix_ns, a.samples), (b.start_unix_ns, b.samples));
+            for (x, y) in a
+                .per_class
+                .iter()
+                .chain([&a.total])
+                .zip(b.per_class.iter().chain([&b.total]))
+            {
+                assert_eq!((x.0, x.2), (y.0, y.2), "{a:?} {b:?}");
+                assert!((x.1 - y.1).abs() < 1e-9, "{a:?} {b:?}");
+            }
+        }
+    }
+
+    #[tokio::test]
+    async fn occupancy_over_any_range_is_what_the_samples_say_whatever_order_they_came_in() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let store = Store::open(&path, century).await.unwrap();
+        let w = store.writer();
+        let base = 1_000 * MINUTE_NS;
+        let s = 1_000_000_000_i64;
+        let counts = |k: i64| ClassCounts([(k % 2) as u32, (k % 7) as u32, (k % 3) as u32, 1]);
+        let row = |t: i64, c: ClassCounts| OccupancyRow {
+            zone_id: "hall".into(),
+            stamp_unix_ns: t,
+            counts: c,
+        };
+        // What a server sends: one sample a second, a commit at a time, for
+        // 5 minutes, then what a clock stepped back writes (earlier stamps,
+        // some already stored), a repeated stamp inside a batch, and a
+        // zone beside it.
+        let mut want = std::collections::BTreeMap::new();
+        for commit in 0..30_i64 {
+            let rows: Vec<OccupancyRow> = (0..10)
+                .map(|k| {
+                    let t = base + (commit * 10 + k) * s + 250_000_000;
+                    want.insert(t, counts(t / s));
+                    row(t, counts(t / s))
+                })
+                .collect();
+            w.occupancy(rows);
+            w.occupancy(vec![OccupancyRow {
+                zone_id: "ward".into(),
+                ..row(base + commit * s, counts(99))
+            }]);
+            w.flush().await.unwrap();
+        }
+        let stepped: Vec<OccupancyRow> = (0..90)
+            .map(|k| {
+                row(
+                    base + 20 * s + k * 2 * s + (k % 2) * 250_000_000,
+                    counts(1000 + k),
+                )
+            })
+            .chain([row(base + 5 * s, counts(77)), row(base + 5 * s, counts(78))])
+            .collect();
+        for r in &stepped {
+            want.entry(r.stamp_unix_ns).or_insert(r.counts);
+        }
+        w.occupancy(stepped);
+        w.flush().await.unwrap();
+        assert_eq!(want[&(base + 5 * s)], counts(77));
+        assert_eq!(store.counts().await.unwrap().2, want.len() as u64 + 30);
+        // Ranges and buckets on and off whole minutes, and a bucket wider
+        // than the range.
+        for (from, to, bucket) in [
+            (base, base + 5 * MINUTE_NS, MINUTE_NS),
+            (base, base + 6 * MINUTE_NS, 2 * MINUTE_NS),
+            (base + 1, base + 5 * MINUTE_NS + 1, MINUTE_NS),
+            (base - MINUTE_NS + 17 * s, base + 4 * MINUTE_NS, 7 * s),
+            (base + 59 * s, base + 61 * s, s),
+            (base + 30 * s, base + 31 * s, 3_600 * s),
+            (base + 7 * MINUTE_NS, base + 8 * MINUTE_NS + 5, s),
+        ] {
+            let got = store
+                .occupancy_buckets("hall", from, to, bucket)
+                .await
+                .unwrap();
+            assert_same_buckets(&got, &buckets_of(&want, from, to, bucket));
+        }
+        // The newest sample at or before an instant, across a minute's start.
+        for at in [
+            base - 1,
+            base + 250_000_000,
+            base + MINUTE_NS,
+            base + MINUTE_NS + 250_000_000 - 1,
+            base + 2 * MINUTE_NS + 500_000_000,
+            // (its minute holds only later samples)
+            base + 4 * MINUTE_NS + 100_000_000,
+            base + 99 * MINUTE_NS,
+        ] {
+            let got = store.occupancy_at("hall", at).await.unwrap();
+            let expected = want.range(..=at).next_back();
+            assert_eq!(
+                got.map(|r| (r.stamp_unix_ns, r.counts)),
+                expected.map(|(&t, &c)| (t, c)),
+                "at {at}"
+            );
+        }
+        store.close().await;
+    }
+
+    #[tokio::test]
+    async fn a_range_of_more_minutes_than_one_query_reads_loses_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let store = Store::open(&path, century).await.unwrap();
+        let w = store.writer();
+        let base = 1_000 * MINUTE_NS;
+        // Two samples a minute for 3000 minutes: three queries' worth of rows.
+        let mut want = std::collections::BTreeMap::new();
+        let rows: Vec<OccupancyRow> = (0..6000_i64)
+            .map(|k| {
+                let t = base + k * MINUTE_NS / 2 + 7;
+                want.insert(t, ClassCounts([0, (k % 5) as u32, 0, 0]));
+                OccupancyRow {
+                    zone_id: "hall".into(),
+                    stamp_unix_ns: t,
+                    counts: want[&t],
+                }
+            })
+            .collect();
+        w.occupancy(rows);
+        w.flush().await.unwrap();
+        let (from, to, bucket) = (base + 3, base + 3000 * MINUTE_NS, 7 * MINUTE_NS);
+        let got = store
+            .occupancy_buckets("hall", from, to, bucket)
+            .await
+            .unwrap();
+        assert_same_buckets(&got, &buckets_of(&want, from, to, bucket));
+        assert_eq!(got.iter().map(|b| b.samples).sum::<u32>(), 6000);
+        store.close().await;
+    }
+
+    #[tokio::test]
+    async fn occupancy_of_a_revision_3_database_moves_into_its_minutes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let base = 1_000 * MINUTE_NS;
+        let s = 1_000_000_000_i64;
+        // A database as revision 3 left it: a row per sample, and rollups
+        // that counted a sample twice (its writer rolled up what INSERT OR
+        // IGNORE had dropped).
+        {
+            let pool = SqlitePool::connect_with(options(&path)).await.unwrap();
+            Migrator::new(Embedded(&MIGRATIONS[..3]))
+                .await
+                .unwrap()
+                .run(&pool)
+                .await
+                .unwrap();
+            for k in 0..150_i64 {
+                sqlx::query("INSERT INTO occupancy VALUES (?, ?, ?, ?, ?, ?)")
+                    .bind(if k % 3 == 0 { "ward" } else { "hall" })
+                    .bind(base + k * s)
+                    .bind(k % 2)
+                    .bind(k % 7)
+                    .bind(k % 3)
+                    .bind(4_000_000_000_i64 * (k % 2))
+                    .execute(&pool)
+                    .await
+                    .unwrap();
+            }
+            sqlx::query(
+                "INSERT INTO occupancy_1m VALUES ('hall', ?, 999, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)",
+            )
+            .bind(base)
+            .execute(&pool)
+            .await
+            .unwrap();
+            pool.close().await;
+        }
+        let store = Store::open(&path, century).await.unwrap();
+        let mut want = std::collections::BTreeMap::new();
+        for k in (0..150_i64).filter(|k| k % 3 != 0) {
+            want.insert(
+                base + k * s,
+                ClassCounts([
+                    (k % 2) as u32,
+                    (k % 7) as u32,
+                    (k % 3) as u32,
+                    4_000_000_000 * (k % 2) as u32,
+                ]),
+            );
+        }
+        assert_eq!(store.counts().await.unwrap().2, 150);
+        for (from, to, bucket) in [
+            (base, base + 3 * MINUTE_NS, MINUTE_NS),
+            (base + 1, base + 3 * MINUTE_NS, 13 * s),
+        ] {
+            let got = store
+                .occupancy_buckets("hall", from, to, bucket)
+                .await
+                .unwrap();
+            assert_same_buckets(&got, &buckets_of(&want, from, to, bucket));
+        }
+        let at = store.occupancy_at("ward", base + 100 * s).await.unwrap();
+        assert_eq!(at.map(|r| r.stamp_unix_ns), Some(base + 99 * s));
+        let (tables,): (i64,) =
+            sqlx::query_as("SELECT COUNT(*) FROM sqlite_master WHERE name = 'occupancy'")
+                .fetch_one(&store.read)
+                .await
+                .unwrap();
+        assert_eq!(tables, 0);
+        // New samples join the converted minutes.
+        let w = store.writer();
+        w.occupancy(vec![OccupancyRow {
+            zone_id: "hall".into(),
+            stamp_unix_ns: base + 150 * s,
+            counts: ClassCounts([0, 9, 0, 0]),
+        }]);
+        w.flush().await.unwrap();
+        let b = store
+            .occupancy_buckets(
+                "hall",
+                base + 2 * MINUTE_NS,
+                base + 3 * MINUTE_NS,
+                MINUTE_NS,
+            )
+            .await
+            .unwrap();
+        assert_eq!((b[0].samples, b[0].per_class[1].2), (21, 9));
+        store.close().await;
+    }
+
     #[tokio::test]
     async fn retention_removes_old_rows_at_open() {
         let dir = tempfile::tempdir().unwrap();
@@ -1838,12 +2155,23 @@ mod tests {
         let w = store.writer();
         let old = now - 2 * 3_600_000_000_000;
         w.samples("ground", vec![sample(1, old), sample(2, now)]);
+        // Occupancy goes a minute at a time, once all of the minute is old.
+        w.occupancy(
+            [old, now - 3_600_000_000_000 - MINUTE_NS, now]
+                .into_iter()
+                .map(|t| OccupancyRow {
+                    zone_id: "hall".into(),
+                    stamp_unix_ns: t,
+                    counts: ClassCounts([0, 1, 0, 0]),
+                })
+                .collect(),
+        );
         w.flush().await.unwrap();
         store.close().await;
         let store = Store::open(&path, Duration::from_secs(3600)).await.unwrap();
         // the sweep runs as the writer starts
         store.writer().flush().await.unwrap();
-        assert_eq!(store.counts().await.unwrap(), (1, 1, 0));
+        assert_eq!(store.counts().await.unwrap(), (1, 1, 1));
         store.close().await;
     }
 
