@@ -670,6 +670,48 @@ fn bench_pipeline_times_every_stage() {
 }
 
 #[test]
+fn bench_server_measures_storage_occupancy_and_ingest() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("server.json");
+    let out = corridor()
+        .args([
+            "bench",
+            "server",
+            "--samples",
+            "600",
+            "--lists",
+            "20",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("not minute-aligned"), "{text}");
+    let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(b["samples"], 600, "{b}");
+    assert_eq!(b["occupancy_rows"], 86_400, "{b}");
+    for key in [
+        "samples_per_s",
+        "occupancy_rows_per_s",
+        "occupancy_query_24h_ms",
+        "occupancy_query_24h_unaligned_ms",
+        "ingest_lists_per_s",
+    ] {
+        assert!(b[key].as_f64().unwrap() > 0.0, "{key}: {b}");
+    }
+    let commits = b["occupancy_commit_us"].as_array().unwrap();
+    let rates: Vec<f64> = commits.iter().map(|c| c[0].as_f64().unwrap()).collect();
+    assert_eq!(rates, [1.0, 10.0, 100.0], "{b}");
+    assert!(commits.iter().all(|c| c[1].as_f64().unwrap() > 0.0), "{b}");
+}
+
+#[test]
 fn bench_load_runs_both_servers_and_reports() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("load.json");

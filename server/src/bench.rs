@@ -20,8 +20,9 @@ pub struct ServerBench {
     pub occupancy_rows: u64,
     pub occupancy_rows_per_s: f64,
     pub occupancy_query_24h_ms: f64,
-    /// One commit of one sample for each of 16 zones, mean.
-    pub occupancy_commit_us: f64,
+    /// (sampling rate Hz, mean time of a commit of one second of samples for
+    /// each of 16 zones).
+    pub occupancy_commit_us: Vec<(f64, f64)>,
     /// The same query over a range that is not whole minutes: every bucket
     /// cuts two minutes, so the samples themselves are folded.
     pub occupancy_query_24h_unaligned_ms: f64,
@@ -37,7 +38,8 @@ impl ServerBench {
         format!(
             "storage: {} track samples in {:.0} samples/s (target >= 200000)\n\
              occupancy: {} rows stored in {:.0} rows/s; 24 h query, 1-min buckets: {:.1} ms \
-             (target < 50 ms); not minute-aligned: {:.1} ms; a commit of 16 zones' samples: {:.0} µs\n\
+             (target < 50 ms); not minute-aligned: {:.1} ms\n\
+             occupancy at a server's pace, a commit of a second of 16 zones' samples: {}\n\
              ingest: {} lists x {} objects over gRPC: {:.0} lists/s = {:.0} objects/s\n",
             self.samples,
             self.samples_per_s,
@@ -45,7 +47,11 @@ impl ServerBench {
             self.occupancy_rows_per_s,
             self.occupancy_query_24h_ms,
             self.occupancy_query_24h_unaligned_ms,
-            self.occupancy_commit_us,
+            self.occupancy_commit_us
+                .iter()
+                .map(|(hz, us)| format!("{us:.0} µs at {hz} Hz"))
+                .collect::<Vec<_>>()
+                .join(", "),
             self.ingest_lists,
             self.objects_per_list,
             self.ingest_lists_per_s,
@@ -135,23 +141,33 @@ pub async fn run(
         times.sort_by(f64::total_cmp);
         medians.push(times[times.len() / 2]);
     }
-    // 2b. At a server's pace: a sample for each of 16 zones per commit (the
-    //     writer commits every second), over 10 minutes of stamps.
-    let (zones, commits) = (16_i64, 600_i64);
-    let start = Instant::now();
-    for c in 0..commits {
-        w.occupancy(
-            (0..zones)
-                .map(|z| OccupancyRow {
-                    zone_id: format!("zone-{z}"),
-                    stamp_unix_ns: t0_ns + c * 1_000_000_000,
-                    counts: ClassCounts([0, ((c + z) % 5) as u32, (z % 2) as u32, 0]),
-                })
-                .collect(),
-        );
-        w.flush().await.map_err(err)?;
+    // 2b. At a server's pace: each commit (the writer commits every second)
+    //     brings a second of samples for each of 16 zones, for 2 minutes of
+    //     stamps, at the default 1 Hz and at 10 and 100 Hz
+    //     (`storage.occupancy_period_s` 0.1 and 0.01).
+    let (zones, commits) = (16_i64, 120_i64);
+    let mut occupancy_commit_us = Vec::new();
+    for rate_hz in [1_i64, 10, 100] {
+        let start = Instant::now();
+        for c in 0..commits {
+            w.occupancy(
+                (0..zones)
+                    .flat_map(|z| {
+                        (0..rate_hz).map(move |k| OccupancyRow {
+                            zone_id: format!("zone-{rate_hz}-{z}"),
+                            stamp_unix_ns: t0_ns + c * 1_000_000_000 + k * 1_000_000_000 / rate_hz,
+                            counts: ClassCounts([0, ((c + z + k) % 5) as u32, (z % 2) as u32, 0]),
+                        })
+                    })
+                    .collect(),
+            );
+            w.flush().await.map_err(err)?;
+        }
+        occupancy_commit_us.push((
+            rate_hz as f64,
+            start.elapsed().as_secs_f64() * 1e6 / commits as f64,
+        ));
     }
-    let occupancy_commit_us = start.elapsed().as_secs_f64() * 1e6 / commits as f64;
     store.close().await;
 
     // 3. Ingest over gRPC: one node streams lists as fast as the server acks.
