@@ -26,10 +26,11 @@ pub enum MinuteError {
     Hex { at: usize },
 }
 
-/// The start of the minute that holds `stamp_unix_ns`.
+/// The start of the minute that holds `stamp_unix_ns` (`i64::MIN` for the
+/// partial minute at the start of the i64 range, whose start is below it).
 #[must_use]
 pub fn minute_of(stamp_unix_ns: i64) -> i64 {
-    stamp_unix_ns.div_euclid(MINUTE_NS) * MINUTE_NS
+    stamp_unix_ns.saturating_sub(stamp_unix_ns.rem_euclid(MINUTE_NS))
 }
 
 /// Packs samples (already in stamp order) as stored.
@@ -202,6 +203,8 @@ mod tests {
         assert_eq!(minute_of(MINUTE_NS - 1), 0);
         assert_eq!(minute_of(MINUTE_NS), MINUTE_NS);
         assert_eq!(minute_of(-1), -MINUTE_NS);
+        assert_eq!(minute_of(i64::MIN + 1), i64::MIN);
+        assert_eq!(minute_of(i64::MAX), i64::MAX - i64::MAX % MINUTE_NS);
     }
 
     #[test]

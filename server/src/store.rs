@@ -619,7 +619,8 @@ impl Store {
                 for (k, s) in rollup.stats.iter_mut().enumerate() {
                     s.copy_from_slice(&v[2 + 3 * k..5 + 3 * k]);
                 }
-                let bucket = (v[0] - from_ns) / bucket_ns;
+                let bucket =
+                    ((i128::from(v[0]) - i128::from(from_ns)) / i128::from(bucket_ns)) as i64;
                 if out.last().is_none_or(|(b, _)| *b != bucket) {
                     out.push((bucket, Rollup::default()));
                 }
@@ -791,7 +792,8 @@ impl Store {
         Ok(())
     }
 
-    /// Row counts (tracks, samples, occupancy), for diagnostics and tests.
+    /// How many tracks, track samples and occupancy samples are stored, for
+    /// diagnostics and tests.
     ///
     /// # Errors
     /// On a database error.
@@ -2017,6 +2019,59 @@ mod tests {
                 expected.map(|(&t, &c)| (t, c)),
                 "at {at}"
             );
+        }
+        store.close().await;
+    }
+
+    #[tokio::test]
+    async fn ranges_at_the_ends_of_time_neither_panic_nor_lose_samples() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.db");
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let store = Store::open(&path, century).await.unwrap();
+        let w = store.writer();
+        let t = 1_000 * MINUTE_NS + 5;
+        w.occupancy(vec![OccupancyRow {
+            zone_id: "hall".into(),
+            stamp_unix_ns: t,
+            counts: ClassCounts([0, 2, 0, 0]),
+        }]);
+        w.flush().await.unwrap();
+        let whole_minutes_from = i64::MIN - i64::MIN % MINUTE_NS;
+        for (from, to, bucket) in [
+            (i64::MIN, i64::MAX, i64::MAX),
+            (i64::MIN + 1, i64::MAX, i64::MAX / 2),
+            (whole_minutes_from, 0, MINUTE_NS * (i64::MAX / MINUTE_NS)),
+            (
+                whole_minutes_from,
+                i64::MAX - i64::MAX % MINUTE_NS,
+                MINUTE_NS,
+            ),
+        ] {
+            let b = store
+                .occupancy_buckets("hall", from, to, bucket)
+                .await
+                .unwrap();
+            let want: Vec<u32> = if (from..to).contains(&t) {
+                vec![1]
+            } else {
+                vec![]
+            };
+            assert_eq!(
+                b.iter().map(|b| b.samples).collect::<Vec<_>>(),
+                want,
+                "{from} {to}"
+            );
+            for b in &b {
+                assert!(
+                    b.start_unix_ns <= t
+                        && (i128::from(t) - i128::from(b.start_unix_ns)) < i128::from(bucket)
+                );
+            }
+        }
+        for (at, want) in [(i64::MIN, None), (i64::MAX, Some(t))] {
+            let got = store.occupancy_at("hall", at).await.unwrap();
+            assert_eq!(got.map(|r| r.stamp_unix_ns), want);
         }
         store.close().await;
     }
