@@ -7,6 +7,7 @@ use corridor_proto::v1;
 
 use crate::config::ServerConfig;
 use crate::occupancy::ClassCounts;
+use crate::occupancy_minute::MINUTE_NS;
 use crate::store::{OccupancyRow, Sample, Store};
 
 /// The measured numbers.
@@ -109,7 +110,7 @@ pub async fn run(
     // 2. 24 h of occupancy at 1 Hz, then the query (a dashboard's day view:
     //    whole minutes), and once more shifted off the minute.
     let day_s = 86_400_i64;
-    let t0_ns = t0_ns - t0_ns.rem_euclid(60_000_000_000);
+    let t0_ns = crate::occupancy_minute::minute_of(t0_ns);
     let rows: Vec<OccupancyRow> = (0..day_s)
         .map(|s| OccupancyRow {
             zone_id: "hall".into(),
@@ -130,7 +131,7 @@ pub async fn run(
             let q = Instant::now();
             let from = t0_ns + shift_ns;
             let b = store
-                .occupancy_buckets("hall", from, from + day_s * 1_000_000_000, 60_000_000_000)
+                .occupancy_buckets("hall", from, from + day_s * 1_000_000_000, MINUTE_NS)
                 .await
                 .map_err(err)?;
             times.push(q.elapsed().as_secs_f64() * 1e3);

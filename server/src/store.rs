@@ -1880,6 +1880,17 @@ mod tests {
         store.close().await;
     }
 
+    /// A store on a fresh file in a temporary folder (kept while the folder
+    /// lives), with a retention that keeps stamps near 1970.
+    async fn scratch_store() -> (tempfile::TempDir, Store) {
+        let dir = tempfile::tempdir().unwrap();
+        let century = Duration::from_secs(100 * 365 * 86_400);
+        let store = Store::open(&dir.path().join("corridor.db"), century)
+            .await
+            .unwrap();
+        (dir, store)
+    }
+
     /// Occupancy statistics of `samples` in `bucket_ns` slices of `[from, to)`,
     /// computed the obvious way.
     fn buckets_of(
@@ -1935,10 +1946,7 @@ mod tests {
 
     #[tokio::test]
     async fn occupancy_over_any_range_is_what_the_samples_say_whatever_order_they_came_in() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("corridor.db");
-        let century = Duration::from_secs(100 * 365 * 86_400);
-        let store = Store::open(&path, century).await.unwrap();
+        let (_dir, store) = scratch_store().await;
         let w = store.writer();
         let base = 1_000 * MINUTE_NS;
         let s = 1_000_000_000_i64;
@@ -2025,10 +2033,7 @@ mod tests {
 
     #[tokio::test]
     async fn ranges_at_the_ends_of_time_neither_panic_nor_lose_samples() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("corridor.db");
-        let century = Duration::from_secs(100 * 365 * 86_400);
-        let store = Store::open(&path, century).await.unwrap();
+        let (_dir, store) = scratch_store().await;
         let w = store.writer();
         let t = 1_000 * MINUTE_NS + 5;
         w.occupancy(vec![OccupancyRow {
@@ -2078,10 +2083,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_range_of_more_minutes_than_one_query_reads_loses_none() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("corridor.db");
-        let century = Duration::from_secs(100 * 365 * 86_400);
-        let store = Store::open(&path, century).await.unwrap();
+        let (_dir, store) = scratch_store().await;
         let w = store.writer();
         let base = 1_000 * MINUTE_NS;
         // Two samples a minute for 3000 minutes: three queries' worth of rows.
