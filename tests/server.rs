@@ -1186,3 +1186,55 @@ async fn a_node_that_stops_sending_ages_out() {
     assert_eq!(state(ch.clone()).await, v1::NodeState::Connected as i32);
     server.shutdown().await.unwrap();
 }
+
+/// A node that reports one body twice (a second track 0.15 m behind the
+/// first, as a fragment of a body gives) serves one object, and `/metrics`
+/// counts the duplicate left out; a person 0.6 m away in the same list is
+/// a second object.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_nodes_two_tracks_of_one_body_are_one_object_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    stream_at_10_hz(ch.clone(), |seq| {
+        let mut list = walker(1.0, node_now(), seq);
+        let body = list.objects[0].clone();
+        let moved = |id: u64, dx_m: f64, dy_m: f64| {
+            let mut o = body.clone();
+            o.id = id;
+            let s = o.state.as_mut().unwrap();
+            s.x_m += dx_m;
+            s.y_m += dy_m;
+            o
+        };
+        list.objects.push(moved(18, -0.15, 0.0));
+        list.objects.push(moved(19, 0.0, 0.6));
+        list
+    })
+    .await;
+    let shared = server.shared.clone();
+    let duplicates = move || {
+        corridor_server::metrics::render(&shared)
+            .lines()
+            .find_map(|l| l.strip_prefix("corridor_fusion_duplicate_objects_total "))
+            .and_then(|v| v.parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    wait_until("a duplicate counted", Duration::from_secs(10), || {
+        duplicates() >= 3
+    })
+    .await;
+    let world = snapshot(&ch).await;
+    let mut ys: Vec<f64> = world
+        .objects
+        .iter()
+        .map(|o| o.state.unwrap_or_default().y_m)
+        .collect();
+    ys.sort_by(f64::total_cmp);
+    assert_eq!(ys.len(), 2, "{world:?}");
+    assert!(
+        (ys[0] - 1.0).abs() < 0.05 && (ys[1] - 1.6).abs() < 0.05,
+        "{ys:?}"
+    );
+    server.shutdown().await.unwrap();
+}

@@ -426,6 +426,11 @@ fn metrics(api: &Api, dir: &Path) {
         .find(|s| s[0] == "corridor_fusion_cycle_seconds_count")
         .unwrap();
     assert!(count[2].as_f64().unwrap() > 10.0, "{count}");
+    assert_eq!(m["corridor_fusion_duplicate_objects"]["type"], "counter");
+    let duplicates = samples("corridor_fusion_duplicate_objects")[0][2]
+        .as_f64()
+        .unwrap();
+    assert!(duplicates >= 0.0, "{duplicates}");
     // access_by_role ran first: its refusals are counted.
     let refused = |reason: &str| {
         samples("corridor_client_refusals")

@@ -8,7 +8,9 @@
 //! ```
 //!
 //! (the difference of the two "Collected" counts over 100 is one cycle's
-//! instructions). Arguments: nodes, cycles; prints the wall time per cycle.
+//! instructions). Arguments: nodes, cycles, and optionally the fusion's
+//! `min_separation_m` (0 turns the duplicate check off); prints the wall
+//! time per cycle.
 
 use std::hint::black_box;
 
@@ -18,14 +20,24 @@ use corridor_perception::fusion::{Fuser, FusionConfig};
 mod workload;
 
 fn main() {
-    let args: Vec<usize> = std::env::args()
+    const USAGE: &str = "usage: fusion_cycles NODES CYCLES [MIN_SEPARATION_M]";
+    let args: Vec<f64> = std::env::args()
         .skip(1)
-        .map(|a| a.parse().expect("usage: fusion_cycles NODES CYCLES"))
+        .map(|a| a.parse().expect(USAGE))
         .collect();
-    let [nodes, cycles] = args[..] else {
-        panic!("usage: fusion_cycles NODES CYCLES");
+    let (nodes, cycles, min_separation_m) = match args[..] {
+        [n, c] => (
+            n as usize,
+            c as usize,
+            FusionConfig::default().min_separation_m,
+        ),
+        [n, c, m] => (n as usize, c as usize, m),
+        _ => panic!("{USAGE}"),
     };
-    let mut fuser = Fuser::new(FusionConfig::default());
+    let mut fuser = Fuser::new(FusionConfig {
+        min_separation_m,
+        ..FusionConfig::default()
+    });
     for l in workload::lists(nodes, 7) {
         fuser.offer(l);
     }

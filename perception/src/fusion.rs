@@ -5,6 +5,9 @@
 //! A [`Fuser`] keeps the newest list of every node; [`Fuser::fuse`] builds the
 //! world at one instant:
 //!
+//! 0. two objects of one list closer than two bodies can stand are one body
+//!    ([`FusionConfig::min_separation_m`]): the node's duplicate track is
+//!    left out;
 //! 1. every object of every fresh list is **predicted from its capture time
 //!    to the fusion instant** with its class motion model (CTRV for people,
 //!    constant velocity for beds and robots), covariance included
@@ -168,6 +171,16 @@ pub struct FusionConfig {
     /// Fused objects less likely than this to exist are left out of the
     /// world (a track one node has been coasting on for frames, alone).
     pub min_existence_probability: f64,
+    /// Two objects of one node's list, of compatible classes, whose centres
+    /// are closer than this are one body, metres: no two bodies stand that
+    /// close (people keep 0.45 m and more), so one is the node's duplicate
+    /// track (a fragment of the body, or a track left behind when the
+    /// person turned) and is left out, the node track the center has known
+    /// longest kept ([`CycleStats::duplicates`]). Only within one list, at
+    /// its capture instant: two nodes' views, each predicted over its own
+    /// delay, do come this close for two people. 0 keeps every object.
+    /// BENCHMARKS, Table III, "One body, one track".
+    pub min_separation_m: f64,
     /// How long a person's velocity is remembered when the center predicts
     /// (a list over its age, a snapshot to the caller's time), seconds: with
     /// `Some(τ)` the velocity is taken to decorrelate with this time
@@ -205,6 +218,7 @@ impl Default for FusionConfig {
             // Hides what one node alone has coasted on for two frames
             // (three-people-bed precision 0.69 -> 0.80 at no recall cost).
             min_existence_probability: 0.8,
+            min_separation_m: 0.3,
             person_velocity_memory_s: None,
         }
     }
@@ -261,6 +275,12 @@ impl FusionConfig {
         {
             return Err(format!(
                 "fusion.person_velocity_memory_s must be a finite number > 0 (leave it out for plain CTRV), not {tau_s}"
+            ));
+        }
+        if !(self.min_separation_m.is_finite() && self.min_separation_m >= 0.0) {
+            return Err(format!(
+                "fusion.min_separation_m must be a finite number >= 0 (0 keeps every object), not {}",
+                self.min_separation_m
             ));
         }
         if !(0.0..=1.0).contains(&self.min_existence_probability) {
@@ -346,6 +366,9 @@ pub struct CycleStats {
     /// Node objects in, world objects out.
     pub objects_in: usize,
     pub objects_out: usize,
+    /// Node objects left out as another's duplicate in the same list
+    /// ([`FusionConfig::min_separation_m`]); not in `objects_in`.
+    pub duplicates: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -393,6 +416,9 @@ struct Scratch {
     /// Its objects' source lists, emptied: a new group takes one (no more
     /// are kept than the last world has objects).
     sources: Vec<Vec<(NodeKey, u64)>>,
+    /// [`mark_duplicates`]' marks and order for one list.
+    duplicate: Vec<bool>,
+    by_x: Vec<(f64, usize)>,
 }
 
 impl Clone for Scratch {
@@ -530,7 +556,26 @@ impl Fuser {
                     .clamp(-cfg.max_prediction_s, cfg.max_prediction_s),
                 Compensation::Baseline => 0.0,
             };
-            for o in &list.objects {
+            let by_source = &self.by_source;
+            let duplicate = &mut self.scratch.duplicate;
+            stats.duplicates += mark_duplicates(
+                &list.objects,
+                cfg.min_separation_m,
+                // the node track the center has known longest first
+                |o| {
+                    by_source
+                        .get(&(list.node, o.local_id))
+                        .map_or(i64::MAX, |e| e.since_ns)
+                },
+                &mut self.scratch.by_x,
+                duplicate,
+            );
+            for (o, _) in list
+                .objects
+                .iter()
+                .zip(duplicate.iter())
+                .filter(|(_, d)| !**d)
+            {
                 let (state, covariance) = cfg.predict(&o.state, &o.covariance, dt_s, o.class);
                 items.push(Item {
                     node: list.node,
@@ -944,6 +989,61 @@ impl FloorGrid {
             }
         }
     }
+}
+
+/// Marks in `duplicate` (one flag per object) each object of one node's list
+/// whose centre lies within `min_separation_m` of a kept object of a
+/// compatible class ([`FusionConfig::min_separation_m`]), the objects taken
+/// in order of `since` (smaller first: known longer), then of existence
+/// probability (higher first), then of local id; returns how many. A sweep
+/// along x finds the close pairs; a list without one (nearly all) costs a
+/// sort of its objects.
+fn mark_duplicates(
+    objects: &[NodeObject],
+    min_separation_m: f64,
+    since: impl Fn(&NodeObject) -> i64,
+    by_x: &mut Vec<(f64, usize)>,
+    duplicate: &mut Vec<bool>,
+) -> usize {
+    duplicate.clear();
+    duplicate.resize(objects.len(), false);
+    if min_separation_m.is_nan() || min_separation_m <= 0.0 || objects.len() < 2 {
+        return 0;
+    }
+    let r2 = min_separation_m * min_separation_m;
+    let close = |a: &NodeObject, b: &NodeObject| {
+        compatible(a.class, b.class)
+            && (a.state[0] - b.state[0]).powi(2) + (a.state[1] - b.state[1]).powi(2) < r2
+    };
+    by_x.clear();
+    by_x.extend(objects.iter().enumerate().map(|(i, o)| (o.state[0], i)));
+    by_x.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    let any_close = by_x.iter().enumerate().any(|(k, &(x, i))| {
+        by_x[k + 1..]
+            .iter()
+            .take_while(|&&(xj, _)| xj - x < min_separation_m)
+            .any(|&(_, j)| close(&objects[i], &objects[j]))
+    });
+    if !any_close {
+        return 0;
+    }
+    // rare: non-maximum suppression over the whole list
+    by_x.sort_by(|&(_, i), &(_, j)| {
+        let (a, b) = (&objects[i], &objects[j]);
+        since(a)
+            .cmp(&since(b))
+            .then(b.existence_probability.total_cmp(&a.existence_probability))
+            .then(a.local_id.cmp(&b.local_id))
+    });
+    let mut count = 0;
+    for (k, &(_, i)) in by_x.iter().enumerate() {
+        let dup = by_x[..k]
+            .iter()
+            .any(|&(_, j)| !duplicate[j] && close(&objects[i], &objects[j]));
+        duplicate[i] = dup;
+        count += usize::from(dup);
+    }
+    count
 }
 
 /// Groups the items: pairs within the gates (different nodes) form connected
@@ -1714,5 +1814,131 @@ mod tests {
             }
         }
         assert!(invert(&[[0.0; N]; N]).is_none());
+    }
+
+    #[test]
+    fn a_nodes_second_track_of_one_body_is_left_out_and_the_one_known_longer_kept() {
+        // Both nodes see one walker for 2 s; then node 1 starts a second
+        // track 0.2 m behind it (a fragment of the body) under a lower local
+        // id. The world keeps one object, with its id and its old node
+        // track; two people 0.5 m apart in one list stay two.
+        let run = |min_separation_m: f64| {
+            let mut f = Fuser::new(FusionConfig {
+                min_separation_m,
+                ..FusionConfig::default()
+            });
+            let mut id = 0;
+            for k in 0..30_i64 {
+                let (t, x) = (k * 100 * MS, 0.1 * k as f64);
+                let mut one = vec![person(50, x, 0.0, 1.0, 0.1)];
+                if k >= 20 {
+                    one.push(person(3, x - 0.2, 0.02, 1.0, 0.1));
+                }
+                one.push(person(51, x, 3.0, 1.0, 0.1));
+                one.push(person(52, x, 3.5, 1.0, 0.1));
+                f.offer(list(1, t, one));
+                f.offer(list(2, t, vec![person(7, x + 0.03, 0.0, 1.0, 0.1)]));
+                let stats = f.fuse(t);
+                let walker: Vec<&WorldObject> = f
+                    .world()
+                    .iter()
+                    .filter(|o| o.state[1].abs() < 1.0)
+                    .collect();
+                if k == 19 {
+                    id = walker[0].id;
+                }
+                if k >= 20 && min_separation_m > 0.0 {
+                    assert_eq!(stats.duplicates, 1, "k = {k}");
+                    assert_eq!(stats.objects_in, 4, "k = {k}");
+                    assert_eq!(walker.len(), 1, "k = {k}: {walker:?}");
+                    assert_eq!(walker[0].id, id);
+                    assert_eq!(walker[0].sources, vec![(1, 50), (2, 7)]);
+                } else {
+                    assert_eq!(stats.duplicates, 0, "k = {k}");
+                }
+                assert_eq!(
+                    f.world().iter().filter(|o| o.state[1] > 2.0).count(),
+                    2,
+                    "two people 0.5 m apart, k = {k}"
+                );
+            }
+            f.world().len()
+        };
+        assert_eq!(run(FusionConfig::default().min_separation_m), 3);
+        assert_eq!(run(0.0), 4, "0 keeps the duplicate");
+    }
+
+    #[test]
+    fn only_objects_of_compatible_classes_are_duplicates() {
+        let mut bed = person(2, 0.2, 0.0, 0.0, 0.1);
+        bed.class = TrackClass::Bed;
+        let mut unknown = person(5, 5.1, 0.0, 0.0, 0.1);
+        unknown.class = TrackClass::Unknown;
+        let objects = vec![
+            person(1, 0.0, 0.0, 0.0, 0.1),
+            bed,
+            person(4, 5.0, 0.0, 0.0, 0.1),
+            unknown,
+        ];
+        let (mut by_x, mut dup) = (Vec::new(), Vec::new());
+        let n = mark_duplicates(&objects, 0.3, |_| 0, &mut by_x, &mut dup);
+        // a person beside a bed stays; an unknown on a person (the same
+        // rank but a later local id) does not
+        assert_eq!((n, dup), (1, vec![false, false, false, true]));
+        let cfg = |m: f64| FusionConfig {
+            min_separation_m: m,
+            ..FusionConfig::default()
+        };
+        assert!(cfg(0.0).validate().is_ok());
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            let e = cfg(bad).validate().unwrap_err();
+            assert!(e.contains("fusion.min_separation_m"), "{e}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Non-maximum suppression: what is kept is pairwise apart, and each
+        /// object left out is close to a kept one that ranks before it.
+        #[test]
+        fn duplicates_are_marked_as_non_maximum_suppression_would(
+            objects in proptest::collection::vec(
+                (0.0..2.0_f64, 0.0..2.0_f64, 0..3_u8, 0..4_i64, 0..3_u8),
+                0..24,
+            ),
+            r in 0.0..0.6_f64,
+        ) {
+            let class = [TrackClass::Person, TrackClass::Bed, TrackClass::Unknown];
+            let list: Vec<NodeObject> = objects
+                .iter()
+                .enumerate()
+                .map(|(i, &(x, y, c, _, e))| NodeObject {
+                    class: class[usize::from(c)],
+                    existence_probability: 0.5 + 0.1 * f64::from(e),
+                    ..person(i as u64, x, y, 0.0, 0.1)
+                })
+                .collect();
+            let since = |o: &NodeObject| objects[o.local_id as usize].3;
+            let rank = |o: &NodeObject| (since(o), -o.existence_probability, o.local_id);
+            let (mut by_x, mut dup) = (Vec::new(), Vec::new());
+            let n = mark_duplicates(&list, r, since, &mut by_x, &mut dup);
+            proptest::prop_assert_eq!(dup.len(), list.len());
+            proptest::prop_assert_eq!(n, dup.iter().filter(|d| **d).count());
+            let close = |a: &NodeObject, b: &NodeObject| {
+                compatible(a.class, b.class)
+                    && (a.state[0] - b.state[0]).hypot(a.state[1] - b.state[1]) < r
+            };
+            for (i, a) in list.iter().enumerate() {
+                if dup[i] {
+                    let covered = list.iter().enumerate().any(|(j, b)| {
+                        !dup[j] && close(a, b) && rank(b).partial_cmp(&rank(a)).unwrap().is_lt()
+                    });
+                    proptest::prop_assert!(covered, "object {} left out alone", i);
+                } else {
+                    for (j, b) in list.iter().enumerate() {
+                        proptest::prop_assert!(j == i || dup[j] || !close(a, b));
+                    }
+                }
+            }
+        }
     }
 }

@@ -16,6 +16,7 @@
 //! compensation = "delay-aware"     # or "baseline" (the paper's)
 //! stale_after_s = 1.0              # lists older than this are not fused
 //! # person_velocity_memory_s = 3.0 # a person's velocity decorrelates over this when predicted (default: plain CTRV)
+//! min_separation_m = 0.3           # a node's two tracks closer than this are one body: one is left out (0: off)
 //!
 //! [storage]
 //! retention_days = 7.0
@@ -588,6 +589,7 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
                 .contains("no area")
         );
         assert!(e("[fusion]\ngate_m = -1.0").contains("fusion.gate_m"));
+        assert!(e("[fusion]\nmin_separation_m = -0.3").contains("fusion.min_separation_m"));
         assert!(
             e("[fusion]\nperson_velocity_memory_s = 0.0")
                 .contains("fusion.person_velocity_memory_s")

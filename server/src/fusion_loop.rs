@@ -96,9 +96,10 @@ impl FusionLoop {
                     cycle += 1;
                     let now = crate::now_unix_ns();
                     let started = std::time::Instant::now();
-                    self.fuser.fuse(now);
+                    let stats = self.fuser.fuse(now);
                     let fuse_ns = i64::try_from(started.elapsed().as_nanos()).unwrap_or(i64::MAX);
                     self.metrics.observe(fuse_ns);
+                    self.metrics.add_duplicates(stats.duplicates);
                     let objects = self.fuser.world().to_vec();
                     let captures: HashMap<u32, i64> = self.fuser.nodes().collect();
                     let stale_ns = (self.fuser.config.stale_after_s * 1e9) as i64;

@@ -20,6 +20,8 @@ pub struct FusionMetrics {
     buckets: [AtomicU64; FUSION_BUCKETS_S.len() + 1],
     sum_ns: AtomicU64,
     count: AtomicU64,
+    /// Node objects left out as duplicates in their own list.
+    duplicates: AtomicU64,
 }
 
 impl FusionMetrics {
@@ -33,6 +35,12 @@ impl FusionMetrics {
         self.buckets[slot].fetch_add(1, Relaxed);
         self.sum_ns.fetch_add(cycle_ns.max(0) as u64, Relaxed);
         self.count.fetch_add(1, Relaxed);
+    }
+
+    /// Adds a cycle's node objects left out as duplicates
+    /// (`fusion.min_separation_m`).
+    pub fn add_duplicates(&self, n: usize) {
+        self.duplicates.fetch_add(n as u64, Relaxed);
     }
 
     /// Cycles recorded.
@@ -234,6 +242,17 @@ pub fn render(shared: &Shared) -> String {
         f.sum_ns.load(Relaxed) as f64 * 1e-9
     );
     let _ = writeln!(out, "corridor_fusion_cycle_seconds_count {cumulative}");
+    header(
+        &mut out,
+        "corridor_fusion_duplicate_objects_total",
+        "counter",
+        "Node objects left out of fusion: within fusion.min_separation_m of another object of the same list (a node's duplicate track of one body).",
+    );
+    let _ = writeln!(
+        out,
+        "corridor_fusion_duplicate_objects_total {}",
+        f.duplicates.load(Relaxed)
+    );
     header(
         &mut out,
         "corridor_world_objects",

@@ -2,14 +2,18 @@
 //! and `examples/fusion_cycles.rs` (a fixed number of cycles, for
 //! instruction counts under callgrind): nodes 8 m apart along a corridor,
 //! each tracking the 30 people nearest to it, so neighbouring nodes share
-//! about a third of their objects; lists are 100–200 ms old, each node's
-//! estimates off by a few cm.
+//! about a third of their objects, people at least 0.5 m apart; lists are
+//! 100–200 ms old, each node's estimates off by a few cm.
 
 use corridor_perception::fusion::{NodeList, NodeObject};
 use corridor_perception::tracking::{N, TrackClass};
 
 /// Objects each node tracks.
 pub(crate) const OBJECTS_PER_NODE: usize = 30;
+
+/// People's centres keep this far apart, m (the simulator's walkers keep
+/// 0.5 m).
+const MIN_GAP_M: f64 = 0.5;
 
 /// A tiny deterministic generator (the bench needs no quality).
 struct Lcg(u64);
@@ -28,14 +32,22 @@ impl Lcg {
 pub(crate) fn lists(nodes: usize, seed: u64) -> Vec<NodeList> {
     let mut rng = Lcg(seed);
     let spacing_m = 8.0;
-    let people: Vec<(f64, f64)> = (0..nodes * 20)
-        .map(|_| {
-            (
-                rng.unit() * spacing_m * nodes as f64,
-                rng.unit() * 6.0 - 3.0,
-            )
-        })
-        .collect();
+    // drawn until each keeps `MIN_GAP_M` from those before (bodies do not
+    // overlap; a node's two tracks closer than the fusion's
+    // `min_separation_m` would be one body's duplicates)
+    let mut people: Vec<(f64, f64)> = Vec::with_capacity(nodes * 20);
+    while people.len() < nodes * 20 {
+        let p = (
+            rng.unit() * spacing_m * nodes as f64,
+            rng.unit() * 6.0 - 3.0,
+        );
+        if people
+            .iter()
+            .all(|q| (p.0 - q.0).hypot(p.1 - q.1) >= MIN_GAP_M)
+        {
+            people.push(p);
+        }
+    }
     (0..nodes)
         .map(|n| {
             let x0 = spacing_m * (n as f64 + 0.5);
