@@ -1097,14 +1097,14 @@ async fn a_full_disk_loses_history_not_the_world() {
         .await
         .unwrap();
     let ch = channel(server.grpc_addr).await;
-    // a crowd of 40 fills 100 kB of samples in seconds
+    // a crowd of 40, half a metre apart, fills 100 kB of samples in seconds
     stream_at_10_hz(ch.clone(), |seq| {
         let mut list = walker(1.0 + seq as f64 * 0.1, node_now(), seq);
         list.objects = (0..40)
             .map(|i| {
                 let mut o = list.objects[0].clone();
                 o.id = i;
-                o.state.as_mut().unwrap().y_m = -4.0 + f64::from(i as u32) * 0.2;
+                o.state.as_mut().unwrap().y_m = -10.0 + f64::from(i as u32) * 0.5;
                 o
             })
             .collect();
