@@ -1,10 +1,8 @@
 //! End-to-end tests of the `corridor` binary's command line.
 
-use std::process::Command;
+mod common;
 
-fn corridor() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_corridor"))
-}
+use common::corridor;
 
 #[test]
 fn api_lists_every_service_of_the_contract() {
@@ -673,24 +671,18 @@ fn bench_pipeline_times_every_stage() {
 fn bench_server_measures_storage_occupancy_and_ingest() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("server.json");
-    let out = corridor()
-        .args([
-            "bench",
-            "server",
-            "--samples",
-            "600",
-            "--lists",
-            "20",
-            "--json",
-        ])
-        .arg(&json)
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let args = [
+        "bench",
+        "server",
+        "--samples",
+        "600",
+        "--lists",
+        "20",
+        "--json",
+    ];
+    let mut args: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+    args.push(json.as_os_str());
+    let out = common::run_ok(&args);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("not minute-aligned"), "{text}");
     let b: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();

@@ -427,10 +427,11 @@ fn metrics(api: &Api, dir: &Path) {
         .unwrap();
     assert!(count[2].as_f64().unwrap() > 10.0, "{count}");
     assert_eq!(m["corridor_fusion_duplicate_objects"]["type"], "counter");
-    let duplicates = samples("corridor_fusion_duplicate_objects")[0][2]
-        .as_f64()
-        .unwrap();
-    assert!(duplicates >= 0.0, "{duplicates}");
+    // one unlabelled sample, a count (what it counts: tests/server.rs)
+    let duplicates = samples("corridor_fusion_duplicate_objects");
+    assert_eq!(duplicates.len(), 1, "{duplicates:?}");
+    let count = duplicates[0][2].as_f64().unwrap();
+    assert!(count >= 0.0 && count.fract() == 0.0, "{duplicates:?}");
     // access_by_role ran first: its refusals are counted.
     let refused = |reason: &str| {
         samples("corridor_client_refusals")

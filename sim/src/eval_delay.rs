@@ -793,25 +793,48 @@ mod diagnose_delayed_fp {
     /// The false positives of both methods at 150 ± 8 ms, as Table III
     /// scores them: for each unmatched fused object, whether a matched one
     /// lies within 1 m (a duplicate), or the nearest truth is farther (a lag
-    /// or a ghost), and how many nodes formed it. `DIAG_SCENARIO`,
-    /// `DIAG_SEED`.
+    /// or a ghost), and how many nodes formed it; then how many lie within
+    /// 0.45 m of a matched object, and how many of one node lie 0.3–0.45 m
+    /// from another track of that node at capture (BENCHMARKS, Table III,
+    /// "One body, one track"). `DIAG_SCENARIO`, `DIAG_SEED`,
+    /// `DIAG_DELAY_MS`; `DIAG_MIN_SEPARATION_M` sets
+    /// `FusionConfig::min_separation_m` (0: the build before the rule).
     /// `cargo test -p corridor-sim --release delayed_fp -- --ignored --nocapture`
     #[test]
     #[ignore = "diagnostic printout"]
     fn delayed_fp() {
         let (run, arrivals) = diag_run();
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
+            let defaults = FusionConfig::default();
             let config = FusionConfig {
                 compensation,
-                ..FusionConfig::default()
+                min_separation_m: std::env::var("DIAG_MIN_SEPARATION_M")
+                    .ok()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(defaults.min_separation_m),
+                ..defaults
             };
             let mut tally: std::collections::BTreeMap<String, usize> = Default::default();
             let mut frames: Vec<u64> = Vec::new();
-            replay(&run, &arrivals, config, |k, _, fuser, _| {
+            let (mut near_matched_045, mut own_node_03_045) = (0, 0);
+            replay(&run, &arrivals, config, |k, _, fuser, last_list| {
                 let Some(truth) = run.truth[k].as_deref() else {
                     return;
                 };
                 let world = fuser.world();
+                // the distance from a node track to that node's nearest
+                // other track in the list fused, at capture
+                let own_node = |(n, local_id): (u32, u64)| {
+                    let list = &run.lists[n as usize][last_list[n as usize]?];
+                    let me = list.objects.iter().find(|o| o.local_id == local_id)?;
+                    Some(
+                        list.objects
+                            .iter()
+                            .filter(|o| o.local_id != local_id)
+                            .map(|o| (o.state[0] - me.state[0]).hypot(o.state[1] - me.state[1]))
+                            .fold(f64::INFINITY, f64::min),
+                    )
+                };
                 let mut matched = vec![false; world.len()];
                 for p in scored_pairs(truth, world) {
                     matched[p.col] = true;
@@ -844,9 +867,19 @@ mod diagnose_delayed_fp {
                         ))
                         .or_default() += 1;
                     frames.push(k as u64);
+                    near_matched_045 += usize::from(near_matched < 0.45);
+                    if let [source] = o.sources[..] {
+                        own_node_03_045 +=
+                            usize::from(own_node(source).is_some_and(|d| (0.3..0.45).contains(&d)));
+                    }
                 }
             });
-            println!("{compensation:?}: {tally:#?}\nframes {frames:?}");
+            println!(
+                "{compensation:?}: {tally:#?}\nframes {frames:?}\n\
+                 false positives {}, within 0.45 m of a matched object {near_matched_045}, \
+                 of one node 0.3-0.45 m from its node's other track {own_node_03_045}",
+                frames.len()
+            );
         }
     }
 
