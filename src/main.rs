@@ -174,6 +174,11 @@ struct EdgeArgs {
     /// Stop after this many frames (once they are acknowledged).
     #[arg(long)]
     frames: Option<u64>,
+    /// Check the configuration (every key, the TLS files, the ONNX model,
+    /// the source) and exit: prints what would run, or what is wrong;
+    /// connects to nothing.
+    #[arg(long)]
+    check: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -196,6 +201,11 @@ struct ServerArgs {
     /// (the paper's: lists used as received).
     #[arg(long, value_parser = ["delay-aware", "baseline"])]
     fusion: Option<String>,
+    /// Check the configuration (every key, and the TLS files) and exit:
+    /// prints what would be served, or every problem found; opens no
+    /// database and binds no port.
+    #[arg(long)]
+    check: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -368,6 +378,10 @@ enum EvalCommand {
         /// neighbouring frames are not independent).
         #[arg(long, default_value_t = corridor_sim::paired::DEFAULT_BLOCK_FRAMES)]
         block_frames: usize,
+        /// Also draw the table as an SVG: precision, recall and Avg. DE
+        /// against the delay, both methods, one colour per scenario.
+        #[arg(long)]
+        svg: Option<PathBuf>,
         #[command(flatten)]
         common: EvalArgs,
     },
@@ -575,10 +589,31 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_text(&e));
             ExitCode::FAILURE
         }
     }
+}
+
+/// What `--check` calls the configuration it read.
+fn config_name(path: Option<&std::path::Path>) -> String {
+    path.map_or("the default configuration".into(), |p| {
+        p.display().to_string()
+    })
+}
+
+/// An error and its causes, each cause once: most of the workspace's errors
+/// already say their cause (`reading corridor.toml: No such file …`), and
+/// anyhow's `{:#}` would repeat it.
+fn error_text(e: &anyhow::Error) -> String {
+    let mut out = e.to_string();
+    for cause in e.chain().skip(1) {
+        let cause = cause.to_string();
+        if !out.contains(&cause) {
+            out = format!("{out}: {cause}");
+        }
+    }
+    out
 }
 
 /// With several seeds, says that the table is their mean.
@@ -747,6 +782,14 @@ fn run_edge(args: EdgeArgs) -> anyhow::Result<()> {
     if let Some(v) = args.inject_sd_ms {
         config.uplink.inject_sd_ms = v;
     }
+    if args.check {
+        let name = config_name(args.config.as_deref());
+        println!("{name}: {}", corridor_edge_agent::check(&config)?);
+        for warning in config.warnings() {
+            println!("  warning: {warning}");
+        }
+        return Ok(());
+    }
     config.validate()?;
     init_logging();
     let runtime = tokio::runtime::Runtime::new()?;
@@ -890,10 +933,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     _ => corridor_perception::fusion::Compensation::DelayAware,
                 };
             }
-            if config.nodes.is_empty() {
-                eprintln!(
-                    "corridor server: no [[node]] in the configuration: no sensor node can connect"
-                );
+            if args.check {
+                let summary = corridor_server::check(&config)?;
+                println!("{}: {summary}", config_name(args.config.as_deref()));
+                for warning in config.warnings() {
+                    println!("  warning: {warning}");
+                }
+                return Ok(ExitCode::SUCCESS);
             }
             init_logging();
             corridor_server::run_blocking(config)?;
@@ -1244,6 +1290,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             sd_ms,
             fusion,
             block_frames,
+            svg,
             common:
                 EvalArgs {
                     scenario,
@@ -1291,6 +1338,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 bar.finish_and_clear();
                 let rows = corridor_sim::eval_delay::rows_of(&cells);
                 let comparisons = print_delay_tables(&rows, &[cells], &bootstrap);
+                write_delay_svg(svg.as_deref(), &rows)?;
                 if let Some(path) = json {
                     write_json(
                         &path,
@@ -1331,6 +1379,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let rows = corridor_sim::eval_delay::mean_delay_rows(&seed_rows);
             print_seeds_header(&seed);
             let comparisons = print_delay_tables(&rows, &runs, &bootstrap);
+            write_delay_svg(svg.as_deref(), &rows)?;
             if let Some(path) = json {
                 let mut v = seeded_json(&rows, &seed, &seed_rows);
                 v["comparisons"] = serde_json::to_value(&comparisons)?;
@@ -1339,6 +1388,18 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             ExitCode::SUCCESS
         }
     })
+}
+
+/// Writes Table III's picture to `path`, if given.
+fn write_delay_svg(
+    path: Option<&std::path::Path>,
+    rows: &[corridor_sim::eval_delay::DelayRow],
+) -> anyhow::Result<()> {
+    if let Some(path) = path {
+        std::fs::write(path, corridor_sim::plot::table3_svg(rows))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// Prints Table III (`rows`, the mean over seeds) and under it whether

@@ -681,7 +681,38 @@ bed = ["2"]
         lidar = node.lidar,
     );
     let config = dir.path().join("node.toml");
+    // `corridor edge --check` finds the bag's topics, and names one it lacks
+    let wrong = dir.path().join("wrong.toml");
+    std::fs::write(&wrong, node_toml.replace("/lidar/points", "/lidar/pointz")).unwrap();
     std::fs::write(&config, node_toml).unwrap();
+    let checked = common::run_ok(&[
+        "edge".as_ref(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        "--check".as_ref(),
+    ]);
+    let said = String::from_utf8_lossy(&checked.stdout);
+    assert!(
+        said.contains(&format!(
+            "ros1.bag (/{}/lidar/points and 1 camera(s))",
+            node.id
+        )),
+        "{said}"
+    );
+    let refused = common::corridor()
+        .args(["edge", "--check", "--config"])
+        .arg(&wrong)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success()
+            && err.contains(&format!(
+                "no sensor_msgs/PointCloud2 on /{}/lidar/pointz",
+                node.id
+            )),
+        "{err}"
+    );
     let edge = tokio::task::spawn_blocking(move || {
         common::corridor()
             .args(["edge", "--config"])

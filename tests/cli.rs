@@ -235,10 +235,105 @@ fn bench_clustering_writes_a_plot_and_timings() {
 }
 
 #[test]
-fn server_refuses_a_bad_configuration_with_the_key_named() {
+fn server_check_reads_a_configuration_and_starts_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let config = dir.path().join("corridor.toml");
+    let good = format!(
+        "[server]\ndata_dir = {data:?}\n\n[[node]]\nid = \"node-a\"\ntoken = \"a-long-secret\"\n\n\
+         [[zone]]\nid = \"hall\"\npolygon = [[0.0, 0.0], [4.0, 0.0], [4.0, 3.0]]\n"
+    );
+    std::fs::write(&config, &good).unwrap();
+    let out = common::run_ok(&[
+        "server".as_ref(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        "--check".as_ref(),
+    ]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains(
+            "corridor.toml: ok: 1 node, 1 zone, 0 walls, 0 clients; gRPC 127.0.0.1:50051"
+        ) && said.contains("fusion delay-aware at 10 Hz"),
+        "{said}"
+    );
+    assert!(
+        said.contains("  warning: no [[client]] configured"),
+        "what a start would warn of: {said}"
+    );
+    assert!(!data.exists(), "--check opens no database");
+    // the TLS files are read as a start would
+    std::fs::write(
+        &config,
+        format!("{good}\n[tls]\ncert_pem = \"/nonexistent/server.pem\"\nkey_pem = \"/nonexistent/server.key\"\n"),
+    )
+    .unwrap();
+    let out = corridor()
+        .arg("server")
+        .arg("--config")
+        .arg(&config)
+        .arg("--check")
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("tls.cert_pem /nonexistent/server.pem"),
+        "{err}"
+    );
+}
+
+#[test]
+fn edge_check_reads_a_configuration_and_connects_to_nothing() {
+    let token = ["--token".as_ref(), "a-long-secret".as_ref()];
+    let out = common::run_ok(&[&["edge".as_ref(), "--check".as_ref()], &token[..]].concat());
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains(
+            "ok: node `node-a` to http://127.0.0.1:50051; simulated `nine-people` (seed 1) at 10 Hz"
+        ),
+        "{said}"
+    );
+    assert!(!said.contains("warning"), "{said}");
+    let far = ["--server".as_ref(), "http://10.1.2.3:50051".as_ref()];
+    let out =
+        common::run_ok(&[&["edge".as_ref(), "--check".as_ref()], &token[..], &far[..]].concat());
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains("  warning: node.server http://10.1.2.3:50051 is plain http://"),
+        "{said}"
+    );
+    for (args, says) in [
+        (
+            &["--mcap", "/nonexistent/scene.mcap"][..],
+            "cannot read /nonexistent/scene.mcap",
+        ),
+        (&["--node-id", "node-z"][..], "node-z"),
+        (
+            &["--scenario", "ten-people"][..],
+            "unknown scenario `ten-people`",
+        ),
+    ] {
+        let out = corridor()
+            .args(["edge", "--check", "--token", "a-long-secret"])
+            .args(args)
+            .output()
+            .expect("runs");
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn server_refuses_a_bad_configuration_with_every_key_named() {
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("corridor.toml");
-    std::fs::write(&config, "[server]\nfusion_hz = -3.0\n").unwrap();
+    std::fs::write(
+        &config,
+        "[server]\nfusion_hz = -3.0\n[fusion]\ngate_m = -1.0\n",
+    )
+    .unwrap();
     let out = corridor()
         .arg("server")
         .arg("--config")
@@ -248,16 +343,19 @@ fn server_refuses_a_bad_configuration_with_the_key_named() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("corridor.toml") && err.contains("server.fusion_hz"),
+        err.contains("corridor.toml: 2 problems")
+            && err.contains("server.fusion_hz")
+            && err.contains("fusion.gate_m"),
         "{err}"
     );
     let missing = corridor()
         .args(["server", "--config", "/nonexistent/corridor.toml"])
         .output()
         .expect("runs");
-    assert!(
-        String::from_utf8_lossy(&missing.stderr).contains("reading /nonexistent/corridor.toml")
-    );
+    let err = String::from_utf8_lossy(&missing.stderr);
+    assert!(err.contains("reading /nonexistent/corridor.toml"), "{err}");
+    // the cause once, not again as anyhow's chain
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
 }
 
 /// Runs `corridor args…` and asserts that it fails with `says` in its
@@ -298,7 +396,17 @@ fn eval_delay(extra: &[&str]) -> (String, serde_json::Value) {
 #[test]
 #[allow(clippy::float_cmp)] // one seed: the compared values are the rows', exactly
 fn eval_delay_prints_table_iii_and_writes_json_rows() {
-    let (text, v) = eval_delay(&["--frames", "40"]);
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("delay.svg");
+    let (text, v) = eval_delay(&["--frames", "40", "--svg", svg.to_str().unwrap()]);
+    // the picture: precision, recall and Avg. DE, a line for each method
+    let picture = std::fs::read_to_string(&svg).unwrap();
+    assert!(picture.starts_with("<svg") && picture.ends_with("</svg>\n"));
+    assert_eq!(
+        picture.matches(r#"class="series""#).count(),
+        2 * 3,
+        "{picture}"
+    );
     assert!(
         text.contains("baseline") && text.contains("delay-aware"),
         "{text}"

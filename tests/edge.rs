@@ -470,6 +470,12 @@ async fn an_agent_configured_with_onnx_detects_on_every_frame() {
         },
         ..node_a(&format!("http://{}", server.grpc_addr), TOKEN)
     };
+    // `corridor edge --check` loads the model in a real session too
+    let checked = corridor_edge_agent::check(&config).unwrap();
+    assert!(
+        checked.contains("yolo640.onnx (640×640 input)"),
+        "{checked}"
+    );
     let stats = Arc::new(AgentStats::default());
     let (_stop_tx, stop_rx) = tokio::sync::watch::channel(false);
     tokio::time::timeout(

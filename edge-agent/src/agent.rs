@@ -54,6 +54,80 @@ pub struct AgentStats {
     pub last_frame_index: AtomicU64,
 }
 
+/// What `corridor edge --check` does: validates `config`, reads its TLS
+/// files, loads its ONNX model (a real ONNX Runtime session, as a start
+/// would), builds a simulated source's scene, opens a bag and finds its
+/// topics, and checks that another recording's file opens (the messages
+/// are read at start); connects to nothing and learns no ROI. Returns a
+/// one-line summary of what would run.
+///
+/// # Errors
+/// Every invalid value, or the first file, model or scene that cannot be used.
+pub fn check(config: &EdgeConfig) -> Result<String, AgentError> {
+    config.validate()?;
+    if let Some(tls) = &config.tls {
+        tls.client_config()?;
+    }
+    let detector = match &config.detector {
+        DetectorSection::Sim => "the simulator's detector model".to_owned(),
+        DetectorSection::Onnx {
+            model,
+            runtime,
+            yolo,
+        } => {
+            let (w, h) = OnnxYolo::load(runtime.as_deref(), model, yolo.clone())
+                .map_err(AgentError::Detector)?
+                .input_size();
+            format!("ONNX {} ({w}×{h} input)", model.display())
+        }
+    };
+    let readable = |path: &std::path::Path| {
+        std::fs::File::open(path)
+            .map(drop)
+            .map_err(|source| crate::config::ConfigError::Read {
+                path: path.to_path_buf(),
+                source,
+            })
+    };
+    let source = match &config.source {
+        SourceConfig::Sim(sim) => {
+            SimSource::new(sim, &config.node.id, config.trigger.rate_hz, node_now_ns())?;
+            format!("simulated `{}` (seed {})", sim.scenario, sim.seed)
+        }
+        SourceConfig::Mcap(m) => {
+            readable(&m.path)?;
+            format!("recording {}", m.path.display())
+        }
+        SourceConfig::Bag(b) => {
+            crate::bag_source::open_checked(b)?;
+            format!(
+                "bag {} ({} and {} camera(s))",
+                b.path.display(),
+                b.lidar_topic,
+                b.cameras.len()
+            )
+        }
+        SourceConfig::Lidar(l) => match (&l.pcap, &l.udp) {
+            (Some(pcap), _) => {
+                readable(pcap)?;
+                format!("{} capture {}", l.model, pcap.display())
+            }
+            (None, udp) => format!("{} packets on {}", l.model, udp.as_deref().unwrap_or("?")),
+        },
+    };
+    Ok(format!(
+        "ok: node `{}` to {}{}; {source} at {} Hz; {detector}",
+        config.node.id,
+        config.node.server,
+        if config.tls.is_some() {
+            " over TLS"
+        } else {
+            ""
+        },
+        config.trigger.rate_hz,
+    ))
+}
+
 /// Runs an agent until `shutdown` turns true (or, with `frames`, after that
 /// many frames once their lists are acknowledged).
 ///
@@ -65,6 +139,9 @@ pub async fn run(
     stats: Arc<AgentStats>,
     shutdown: watch::Receiver<bool>,
 ) -> Result<(), AgentError> {
+    for warning in config.warnings() {
+        tracing::warn!(node = %config.node.id, "{warning}");
+    }
     let period_ns = config.period_ns();
     let perception = config.perception.clone();
     let tls = config

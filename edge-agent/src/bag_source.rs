@@ -89,6 +89,52 @@ fn nearest(shots: &Shots, t_ns: i64, tolerance_ns: i64) -> Option<&(i64, Vec<Sim
         .min_by_key(|(t, _)| t.abs_diff(t_ns))
 }
 
+/// Opens the bag of `config` and checks that its topics are there: a
+/// `PointCloud2` on the LiDAR topic, each camera's info and detections
+/// (what `corridor edge --check` asks of a bag; the messages are read at
+/// start).
+///
+/// # Errors
+/// Unreadable bag, unknown LiDAR model, missing topics.
+pub fn open_checked(config: &BagConfig) -> Result<(Bag, LidarGeometry), SourceError> {
+    let err = |message: String| SourceError::Recording {
+        path: config.path.display().to_string(),
+        message,
+    };
+    let geometry = LidarGeometry::preset(&config.lidar)
+        .ok_or_else(|| err(format!("unknown LiDAR model {}", config.lidar)))?;
+    let bag = Bag::open(&config.path).map_err(|e| err(e.to_string()))?;
+    let topic_list = |ty: KnownType| {
+        bag.connections
+            .iter()
+            .filter(|c| KnownType::of(&c.msgtype) == Some(ty))
+            .map(|c| c.topic.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if !bag
+        .on_topic(&config.lidar_topic)
+        .any(|c| KnownType::of(&c.msgtype) == Some(KnownType::PointCloud2))
+    {
+        return Err(err(format!(
+            "no sensor_msgs/PointCloud2 on {} (PointCloud2 topics: {})",
+            config.lidar_topic,
+            topic_list(KnownType::PointCloud2)
+        )));
+    }
+    for cam in &config.cameras {
+        for (topic, what) in [
+            (&cam.info_topic, "camera info"),
+            (&cam.detections_topic, "detections"),
+        ] {
+            if bag.on_topic(topic).next().is_none() {
+                return Err(err(format!("no {what} topic {topic} in the bag")));
+            }
+        }
+    }
+    Ok((bag, geometry))
+}
+
 impl BagReplay {
     /// Opens the bag and starts decoding scans; `learn_frames` scans are
     /// kept for a learned ROI.
@@ -102,37 +148,7 @@ impl BagReplay {
             path: display.clone(),
             message,
         };
-        let geometry = LidarGeometry::preset(&config.lidar)
-            .ok_or_else(|| err(format!("unknown LiDAR model {}", config.lidar)))?;
-        let bag = Bag::open(&config.path).map_err(|e| err(e.to_string()))?;
-        let topic_list = |ty: KnownType| {
-            bag.connections
-                .iter()
-                .filter(|c| KnownType::of(&c.msgtype) == Some(ty))
-                .map(|c| c.topic.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        if !bag
-            .on_topic(&config.lidar_topic)
-            .any(|c| KnownType::of(&c.msgtype) == Some(KnownType::PointCloud2))
-        {
-            return Err(err(format!(
-                "no sensor_msgs/PointCloud2 on {} (PointCloud2 topics: {})",
-                config.lidar_topic,
-                topic_list(KnownType::PointCloud2)
-            )));
-        }
-        for cam in &config.cameras {
-            for (topic, what) in [
-                (&cam.info_topic, "camera info"),
-                (&cam.detections_topic, "detections"),
-            ] {
-                if bag.on_topic(topic).next().is_none() {
-                    return Err(err(format!("no {what} topic {topic} in the bag")));
-                }
-            }
-        }
+        let (bag, geometry) = open_checked(config)?;
 
         // Pass 1: everything but the scans after the first `learn_frames`.
         let mut tree = TfTree::default();

@@ -50,8 +50,22 @@ pub enum ConfigError {
     },
     #[error("{0}")]
     Parse(String),
-    #[error("`{key}`: {message}")]
-    Invalid { key: &'static str, message: String },
+    /// Every invalid value found (at least one), by key.
+    #[error("{}", corridor_perception::problems::listed(.0))]
+    Invalid(Vec<Problem>),
+}
+
+/// One invalid value of a node configuration.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    pub key: &'static str,
+    pub message: String,
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "`{}`: {}", self.key, self.message)
+    }
 }
 
 /// The whole node configuration.
@@ -450,7 +464,12 @@ impl EdgeConfig {
         })?;
         Self::parse(&text).map_err(|e| match e {
             ConfigError::Parse(m) => ConfigError::Parse(format!("{}: {m}", path.display())),
-            other => other,
+            ConfigError::Invalid(problems) => ConfigError::Parse(format!(
+                "{}: {}",
+                path.display(),
+                corridor_perception::problems::listed(&problems)
+            )),
+            other @ ConfigError::Read { .. } => other,
         })
     }
 
@@ -467,49 +486,63 @@ impl EdgeConfig {
     /// Checks values a TOML type cannot.
     ///
     /// # Errors
-    /// The first invalid value, by key.
+    /// [`ConfigError::Invalid`] with every invalid value, by key
+    /// ([`Self::problems`]), so that one edit fixes them all.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let invalid = |key, message: &str| {
-            Err(ConfigError::Invalid {
+        let problems = self.problems();
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid(problems))
+        }
+    }
+
+    /// Every invalid value, by key, in the order of the sections (none:
+    /// the configuration is valid).
+    #[must_use]
+    pub fn problems(&self) -> Vec<Problem> {
+        let mut problems = Vec::new();
+        let mut invalid = |key, message: &str| {
+            problems.push(Problem {
                 key,
                 message: message.to_owned(),
-            })
+            });
         };
         if self.node.id.is_empty() {
-            return invalid("node.id", "must not be empty");
+            invalid("node.id", "must not be empty");
         }
         if self.node.token.len() < 8 {
-            return invalid(
+            invalid(
                 "node.token",
                 "must be at least 8 characters (the server's [[node]] token)",
             );
         }
         if !(self.node.server.starts_with("http://") || self.node.server.starts_with("https://")) {
-            return invalid(
+            invalid(
                 "node.server",
                 "must be a URL such as http://127.0.0.1:50051",
             );
         }
         if let Some(tls) = &self.tls {
             if !self.node.server.starts_with("https://") {
-                return invalid("tls", "is set, but node.server is not an https:// URL");
+                invalid("tls", "is set, but node.server is not an https:// URL");
             }
             if tls.cert_pem.is_some() != tls.key_pem.is_some() {
-                return invalid("tls", "give cert_pem and key_pem together");
+                invalid("tls", "give cert_pem and key_pem together");
             }
         } else if self.node.server.starts_with("https://") {
-            return invalid(
+            invalid(
                 "tls.ca_pem",
                 "an https:// server needs the CA that signed its certificate",
             );
         }
         let t = &self.trigger;
         if !(t.rate_hz.is_finite() && t.rate_hz > 0.0 && t.rate_hz <= 100.0) {
-            return invalid("trigger.rate_hz", "must be in (0, 100]");
+            invalid("trigger.rate_hz", "must be in (0, 100]");
         }
         let u = &self.uplink;
         if u.buffer_lists == 0 {
-            return invalid("uplink.buffer_lists", "must be at least 1");
+            invalid("uplink.buffer_lists", "must be at least 1");
         }
         for (key, v) in [
             ("uplink.max_list_age_s", u.max_list_age_s),
@@ -521,29 +554,29 @@ impl EdgeConfig {
             ("uplink.clock_probe_interval_s", u.clock_probe_interval_s),
         ] {
             if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
-                return invalid(key, "must be a duration in (0, 86400] seconds");
+                invalid(key, "must be a duration in (0, 86400] seconds");
             }
         }
         if u.backoff_max_s < u.backoff_initial_s {
-            return invalid("uplink.backoff_max_s", "must be ≥ uplink.backoff_initial_s");
+            invalid("uplink.backoff_max_s", "must be ≥ uplink.backoff_initial_s");
         }
         for (key, v) in [
             ("uplink.inject_delay_ms", u.inject_delay_ms),
             ("uplink.inject_sd_ms", u.inject_sd_ms),
         ] {
             if !(v.is_finite() && (0.0..=60_000.0).contains(&v)) {
-                return invalid(key, "must be in [0, 60000] ms");
+                invalid(key, "must be in [0, 60000] ms");
             }
         }
         if let SourceConfig::Bag(bag) = &self.source {
             if bag.lidar_topic.trim().is_empty() {
-                return invalid(
+                invalid(
                     "source.lidar_topic",
                     "must name the bag's PointCloud2 topic",
                 );
             }
             if corridor_perception::geometry::LidarGeometry::preset(&bag.lidar).is_none() {
-                return invalid(
+                invalid(
                     "source.lidar",
                     &format!(
                         "unknown LiDAR model `{}` (known: {})",
@@ -555,13 +588,13 @@ impl EdgeConfig {
         }
         if let SourceConfig::Lidar(l) = &self.source {
             if l.udp.is_some() == l.pcap.is_some() {
-                return invalid(
+                invalid(
                     "source.udp",
                     "give exactly one of source.udp (live) and source.pcap (a capture)",
                 );
             }
             if corridor_sensor_io::lidar::decoder_for(&l.model).is_none() {
-                return invalid(
+                invalid(
                     "source.model",
                     &format!("no packet decoder for `{}` (known: vlp16)", l.model),
                 );
@@ -571,7 +604,7 @@ impl EdgeConfig {
                 .iter()
                 .all(|v| v.is_finite())
             {
-                return invalid("source.pose", "must be finite");
+                invalid("source.pose", "must be finite");
             }
         }
         if matches!(self.detector, DetectorSection::Onnx { .. })
@@ -580,30 +613,52 @@ impl EdgeConfig {
                 SourceConfig::Mcap(_) | SourceConfig::Bag(_) | SourceConfig::Lidar(_)
             )
         {
-            return invalid(
+            invalid(
                 "detector.kind",
                 "`onnx` needs camera images; a recording carries detections only (use `sim`)",
             );
         }
         if let Err(message) = self.perception.local.validate() {
-            return Err(ConfigError::Invalid {
-                key: "perception.local",
-                message,
-            });
+            invalid("perception.local", &message);
         }
         if let Err(message) = self.perception.tracker.validate() {
-            return Err(ConfigError::Invalid {
-                key: "perception.tracker",
-                message,
-            });
+            invalid("perception.tracker", &message);
         }
         if self.perception.roi_learn_frames == 0 && self.perception.roi_map.is_none() {
-            return invalid(
+            invalid(
                 "perception.roi_learn_frames",
                 "must be at least 1 when no perception.roi_map is given",
             );
         }
-        Ok(())
+        problems
+    }
+
+    /// What is valid but probably not meant: a server beyond this machine
+    /// over plain `http://` (the token and the lists cross the network in
+    /// plain text). Logged at start, printed by `corridor edge --check`.
+    #[must_use]
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if let Some(rest) = self.node.server.strip_prefix("http://") {
+            let host = rest
+                .parse::<tonic::transport::Uri>()
+                .ok()
+                .and_then(|u| u.host().map(str::to_owned))
+                .unwrap_or_default();
+            let ip = host.trim_start_matches('[').trim_end_matches(']');
+            let loopback = host == "localhost"
+                || ip
+                    .parse::<std::net::IpAddr>()
+                    .is_ok_and(|a| a.is_loopback());
+            if !loopback {
+                out.push(format!(
+                    "node.server {} is plain http:// beyond this machine: the token and the lists \
+                     cross the network in plain text (an https:// server and [tls], SECURITY.md)",
+                    self.node.server
+                ));
+            }
+        }
+        out
     }
 
     /// The trigger period in nanoseconds.
@@ -662,6 +717,69 @@ mod tests {
             e.to_string().contains("source.lidar") && e.to_string().contains("vlp16"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn every_mistake_is_named_at_once() {
+        let text = "[node]\ntoken = \"short\"\nserver = \"127.0.0.1:50051\"\n\
+                    [trigger]\nrate_hz = 0\n[uplink]\ninject_sd_ms = -1\n";
+        let config: EdgeConfig = toml::from_str(text).unwrap();
+        let keys: Vec<&str> = config.problems().iter().map(|p| p.key).collect();
+        assert_eq!(
+            keys,
+            [
+                "node.token",
+                "node.server",
+                "trigger.rate_hz",
+                "uplink.inject_sd_ms"
+            ]
+        );
+        let message = EdgeConfig::parse(text).unwrap_err().to_string();
+        assert!(
+            message.starts_with("4 problems:\n  - `node.token`: must be at least 8"),
+            "{message}"
+        );
+        assert_eq!(message.lines().count(), 5, "{message}");
+        // a single mistake reads as before, on one line
+        let one = EdgeConfig::parse("[node]\ntoken = \"node-a-secret\"\n[trigger]\nrate_hz = 0\n")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(one, "`trigger.rate_hz`: must be in (0, 100]");
+        // a file's problems name the file
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("node.toml");
+        std::fs::write(&path, text).unwrap();
+        let message = EdgeConfig::load(&path).unwrap_err().to_string();
+        assert!(
+            message.starts_with(&format!(
+                "{}: 4 problems:\n  - `node.token`",
+                path.display()
+            )),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn a_plain_server_beyond_this_machine_is_warned_of() {
+        let with = |server: &str| EdgeConfig {
+            node: NodeSection {
+                server: server.into(),
+                ..NodeSection::default()
+            },
+            ..EdgeConfig::default()
+        };
+        for quiet in [
+            "http://127.0.0.1:50051",
+            "http://localhost:50051",
+            "http://[::1]:50051",
+            "https://10.0.0.5:50051",
+        ] {
+            assert!(with(quiet).warnings().is_empty(), "{quiet}");
+        }
+        for loud in ["http://10.0.0.5:50051", "http://center.hospital:50051"] {
+            let w = with(loud).warnings();
+            assert!(w.len() == 1 && w[0].contains("plain text"), "{loud}: {w:?}");
+        }
     }
 
     #[test]

@@ -20,5 +20,5 @@ pub mod source;
 pub mod trigger;
 pub mod uplink;
 
-pub use agent::{AgentError, AgentStats, run};
+pub use agent::{AgentError, AgentStats, check, run};
 pub use config::EdgeConfig;

@@ -248,11 +248,24 @@ impl FusionConfig {
         tracking::predict(state, cov, dt_s, model)
     }
 
-    /// Checks the values; names the first bad one.
+    /// Checks the values.
     ///
     /// # Errors
-    /// A non-finite or non-positive gate, age or floor.
+    /// A non-finite or non-positive gate, age or floor: every bad value
+    /// ([`Self::problems`]), joined by "; ".
     pub fn validate(&self) -> Result<(), String> {
+        self.checked().into_result()
+    }
+
+    /// Every bad value, each named by its `[fusion]` key with the reason
+    /// (none: the settings are valid).
+    #[must_use]
+    pub fn problems(&self) -> Vec<String> {
+        self.checked().into_vec()
+    }
+
+    fn checked(&self) -> crate::problems::Problems {
+        let mut problems = crate::problems::Problems::new();
         for (name, v) in [
             ("gate_chi2", self.gate_chi2),
             ("gate_m", self.gate_m),
@@ -264,32 +277,28 @@ impl FusionConfig {
             ("min_position_sd_m", self.min_position_sd_m),
             ("bed_min_position_sd_m", self.bed_min_position_sd_m),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!(
-                    "fusion.{name} must be a finite number > 0, not {v}"
-                ));
-            }
+            problems.positive(&format!("fusion.{name}"), v);
         }
         if let Some(tau_s) = self.person_velocity_memory_s
             && !(tau_s.is_finite() && tau_s > 0.0)
         {
-            return Err(format!(
+            problems.push(format!(
                 "fusion.person_velocity_memory_s must be a finite number > 0 (leave it out for plain CTRV), not {tau_s}"
             ));
         }
         if !(self.min_separation_m.is_finite() && self.min_separation_m >= 0.0) {
-            return Err(format!(
+            problems.push(format!(
                 "fusion.min_separation_m must be a finite number >= 0 (0 keeps every object), not {}",
                 self.min_separation_m
             ));
         }
         if !(0.0..=1.0).contains(&self.min_existence_probability) {
-            return Err(format!(
+            problems.push(format!(
                 "fusion.min_existence_probability must be in [0, 1], not {}",
                 self.min_existence_probability
             ));
         }
-        Ok(())
+        problems
     }
 
     /// The Euclidean bound for a fused object and a global track: a bed's
@@ -1894,6 +1903,30 @@ mod tests {
             let e = cfg(bad).validate().unwrap_err();
             assert!(e.contains("fusion.min_separation_m"), "{e}");
         }
+    }
+
+    #[test]
+    fn every_bad_setting_is_named_at_once() {
+        assert!(FusionConfig::default().problems().is_empty());
+        let cfg = FusionConfig {
+            gate_m: -1.0,
+            coast_s: f64::NAN,
+            min_separation_m: -0.3,
+            min_existence_probability: 2.0,
+            ..FusionConfig::default()
+        };
+        let problems = cfg.problems();
+        let keys = [
+            "fusion.gate_m ",
+            "fusion.coast_s ",
+            "fusion.min_separation_m ",
+            "fusion.min_existence_probability ",
+        ];
+        assert_eq!(problems.len(), keys.len(), "{problems:?}");
+        for (p, key) in problems.iter().zip(keys) {
+            assert!(p.starts_with(key), "{p} names {key}");
+        }
+        assert_eq!(cfg.validate().unwrap_err(), problems.join("; "));
     }
 
     proptest::proptest! {

@@ -17,5 +17,6 @@ pub mod fusion;
 pub mod geometry;
 pub mod metrics;
 pub mod pipeline;
+pub mod problems;
 pub mod roi;
 pub mod tracking;

@@ -135,72 +135,57 @@ impl Default for LocalConfig {
 }
 
 impl LocalConfig {
-    /// Checks the values; names the first bad one (its TOML key under
-    /// `[perception.local]`).
+    /// Checks the values; names every bad one (its TOML key under
+    /// `[perception.local]`), joined by "; ".
     ///
     /// # Errors
     /// A non-finite or out-of-range length, height, distance or count.
     pub fn validate(&self) -> Result<(), String> {
-        let check = |name: &str, v: f64, ok: bool, want: &str| {
-            if v.is_finite() && ok {
-                Ok(())
-            } else {
-                Err(format!("{name} must be a finite number {want}, not {v}"))
-            }
-        };
-        let positive = |name: &str, v: f64| check(name, v, v > 0.0, "> 0");
-        let non_negative = |name: &str, v: f64| check(name, v, v >= 0.0, "≥ 0");
-        let at_least_one = |name: &str, v: usize| {
-            if v >= 1 {
-                Ok(())
-            } else {
-                Err(format!("{name} must be at least 1"))
-            }
-        };
+        let mut problems = crate::problems::Problems::new();
         match &self.cluster {
             ClusterMethod::ScanPattern(p) => {
-                positive("cluster.n_min", p.n_min)?;
-                positive("cluster.eps_custom", p.eps_custom)?;
-                positive("cluster.max_mean_distance_m", p.max_mean_distance_m)?;
-                non_negative("cluster.min_segment_gap_m", p.min_segment_gap_m)?;
-                positive("cluster.max_segment_extent_m", p.max_segment_extent_m)?;
-                at_least_one("cluster.min_cluster_points", p.min_cluster_points)?;
+                problems.positive("cluster.n_min", p.n_min);
+                problems.positive("cluster.eps_custom", p.eps_custom);
+                problems.positive("cluster.max_mean_distance_m", p.max_mean_distance_m);
+                problems.non_negative("cluster.min_segment_gap_m", p.min_segment_gap_m);
+                problems.positive("cluster.max_segment_extent_m", p.max_segment_extent_m);
+                problems.at_least_one("cluster.min_cluster_points", p.min_cluster_points);
             }
             ClusterMethod::Dbscan(p) => {
-                positive("cluster.eps_m", p.eps_m)?;
-                at_least_one("cluster.min_pts", p.min_pts)?;
+                problems.positive("cluster.eps_m", p.eps_m);
+                problems.at_least_one("cluster.min_pts", p.min_pts);
             }
         }
         let f = &self.filter;
-        at_least_one("filter.min_points", f.min_points)?;
-        non_negative("filter.min_height_m", f.min_height_m)?;
-        non_negative("filter.flat_deck_min_z_m", f.flat_deck_min_z_m)?;
-        positive("filter.max_footprint_m", f.max_footprint_m)?;
-        non_negative("surface_to_center_m", self.surface_to_center_m)?;
-        non_negative("stack_merge_m", self.stack_merge_m)?;
-        non_negative("abreast_min_separation_m", self.abreast_min_separation_m)?;
-        non_negative("support_radius_m", self.support_radius_m)?;
-        check(
+        problems.at_least_one("filter.min_points", f.min_points);
+        problems.non_negative("filter.min_height_m", f.min_height_m);
+        problems.non_negative("filter.flat_deck_min_z_m", f.flat_deck_min_z_m);
+        problems.positive("filter.max_footprint_m", f.max_footprint_m);
+        problems.non_negative("surface_to_center_m", self.surface_to_center_m);
+        problems.non_negative("stack_merge_m", self.stack_merge_m);
+        problems.non_negative("abreast_min_separation_m", self.abreast_min_separation_m);
+        problems.non_negative("support_radius_m", self.support_radius_m);
+        problems.check(
             "upper_body_min_z_m",
             self.upper_body_min_z_m,
             true,
             "of metres above the floor",
-        )?;
+        );
         let l = &self.large;
-        positive("large.min_length_m", l.min_length_m)?;
-        positive("large.max_height_m", l.max_height_m)?;
-        positive("large.width_m", l.width_m)?;
-        check(
+        problems.positive("large.min_length_m", l.min_length_m);
+        problems.positive("large.max_height_m", l.max_height_m);
+        problems.positive("large.width_m", l.width_m);
+        problems.check(
             "large.length_m",
             l.length_m,
             l.length_m >= l.width_m,
             "≥ large.width_m",
-        )?;
-        positive("large.side_min_length_m", l.side_min_length_m)?;
-        positive("large.board_min_length_m", l.board_min_length_m)?;
-        positive("large.board_max_thickness_m", l.board_max_thickness_m)?;
-        non_negative("large.absorb_margin_m", l.absorb_margin_m)?;
-        Ok(())
+        );
+        problems.positive("large.side_min_length_m", l.side_min_length_m);
+        problems.positive("large.board_min_length_m", l.board_min_length_m);
+        problems.positive("large.board_max_thickness_m", l.board_max_thickness_m);
+        problems.non_negative("large.absorb_margin_m", l.absorb_margin_m);
+        problems.into_result()
     }
 }
 
@@ -871,6 +856,19 @@ mod tests {
                 ..d
             })
             .starts_with("cluster.n_min")
+        );
+        // every bad key at once
+        let both = bad(LocalConfig {
+            cluster: ClusterMethod::ScanPattern(ScanPatternParams {
+                n_min: 0.0,
+                ..ScanPatternParams::default()
+            }),
+            stack_merge_m: -1.0,
+            ..d
+        });
+        assert!(
+            both.starts_with("cluster.n_min") && both.contains("; stack_merge_m must be"),
+            "{both}"
         );
         let mut filter = d.filter;
         filter.max_footprint_m = f64::INFINITY;

@@ -207,52 +207,39 @@ pub struct Track {
 }
 
 impl TrackerConfig {
-    /// Checks the values; names the first bad one.
+    /// Checks the values; names every bad one, joined by "; ".
     ///
     /// # Errors
     /// A non-finite or out-of-range noise, gate, speed, distance or
     /// probability, or a confirmation after 0 hits.
     pub fn validate(&self) -> Result<(), String> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{name} must be a finite number > 0, not {v}"))
-            }
-        };
-        let non_negative = |name: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{name} must be a finite number ≥ 0, not {v}"))
-            }
-        };
+        let mut p = crate::problems::Problems::new();
         for (class, m) in [("person", &self.person), ("bed", &self.bed)] {
-            non_negative(&format!("{class}.accel_sd_mps2"), m.accel_sd_mps2)?;
-            non_negative(
+            p.non_negative(&format!("{class}.accel_sd_mps2"), m.accel_sd_mps2);
+            p.non_negative(
                 &format!("{class}.yaw_accel_sd_radps2"),
                 m.yaw_accel_sd_radps2,
-            )?;
-            positive(&format!("{class}.position_sd_m"), m.position_sd_m)?;
-            positive(&format!("{class}.gate_chi2"), m.gate_chi2)?;
-            positive(&format!("{class}.gate_m"), m.gate_m)?;
-            positive(&format!("{class}.max_speed_mps"), m.max_speed_mps)?;
+            );
+            p.positive(&format!("{class}.position_sd_m"), m.position_sd_m);
+            p.positive(&format!("{class}.gate_chi2"), m.gate_chi2);
+            p.positive(&format!("{class}.gate_m"), m.gate_m);
+            p.positive(&format!("{class}.max_speed_mps"), m.max_speed_mps);
         }
         if self.confirm_hits == 0 || self.isolated_confirm_hits == 0 {
-            return Err("confirm_hits and isolated_confirm_hits must be at least 1".into());
+            p.push("confirm_hits and isolated_confirm_hits must be at least 1".into());
         }
-        non_negative("isolation_m", self.isolation_m)?;
-        non_negative("bed_piece_radius_m", self.bed_piece_radius_m)?;
-        non_negative("bed_piece_max_length_m", self.bed_piece_max_length_m)?;
-        positive("bed_piece_position_sd_m", self.bed_piece_position_sd_m)?;
-        non_negative("false_alarm_ratio", self.false_alarm_ratio)?;
+        p.non_negative("isolation_m", self.isolation_m);
+        p.non_negative("bed_piece_radius_m", self.bed_piece_radius_m);
+        p.non_negative("bed_piece_max_length_m", self.bed_piece_max_length_m);
+        p.positive("bed_piece_position_sd_m", self.bed_piece_position_sd_m);
+        p.non_negative("false_alarm_ratio", self.false_alarm_ratio);
         if !(self.detection_probability > 0.0 && self.detection_probability < 1.0) {
-            return Err(format!(
+            p.push(format!(
                 "detection_probability must be in (0, 1), not {}",
                 self.detection_probability
             ));
         }
-        Ok(())
+        p.into_result()
     }
 }
 
@@ -983,6 +970,18 @@ mod tests {
         let mut bed = d.bed;
         bed.position_sd_m = 0.0;
         assert!(bad(TrackerConfig { bed, ..d }).starts_with("bed.position_sd_m"));
+        // every bad key at once
+        assert_eq!(
+            bad(TrackerConfig {
+                person,
+                bed,
+                isolation_m: -1.0,
+                ..d
+            }),
+            "person.gate_m must be a finite number > 0, not NaN; \
+             bed.position_sd_m must be a finite number > 0, not 0; \
+             isolation_m must be a finite number ≥ 0, not -1"
+        );
         assert!(
             bad(TrackerConfig {
                 isolation_m: -1.0,

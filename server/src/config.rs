@@ -325,49 +325,67 @@ impl ServerConfig {
         level.map_or(self.server.level_name.as_str(), String::as_str)
     }
 
-    /// Checks every value; the error names the first bad one.
+    /// Checks every value.
     ///
     /// # Errors
-    /// [`ConfigError::Invalid`] with the key and the reason.
+    /// [`ConfigError::Invalid`] naming every bad value, each with its key and
+    /// the reason ([`Self::problems`]), so that one edit fixes them all.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |m: String| Err(ConfigError::Invalid(m));
+        let problems = self.problems();
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid(corridor_perception::problems::listed(
+                &problems,
+            )))
+        }
+    }
+
+    /// Every bad value, each with its key and the reason, in file order of
+    /// the sections (none: the configuration is valid).
+    #[must_use]
+    pub fn problems(&self) -> Vec<String> {
+        let mut problems = Vec::new();
+        let mut bad = |m: String| problems.push(m);
         let s = &self.server;
         if !(s.fusion_hz.is_finite() && s.fusion_hz > 0.0 && s.fusion_hz <= 1000.0) {
-            return bad(format!(
+            bad(format!(
                 "server.fusion_hz must be in (0, 1000], not {}",
                 s.fusion_hz
             ));
         }
         if s.max_objects_per_list == 0 {
-            return bad("server.max_objects_per_list must be >= 1".into());
+            bad("server.max_objects_per_list must be >= 1".into());
         }
         if s.max_message_bytes < 1024 {
-            return bad("server.max_message_bytes must be >= 1024".into());
+            bad("server.max_message_bytes must be >= 1024".into());
         }
         for (k, v) in [
             ("max_future_s", s.max_future_s),
             ("max_past_s", s.max_past_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return bad(format!("server.{k} must be a finite number > 0, not {v}"));
+                bad(format!("server.{k} must be a finite number > 0, not {v}"));
             }
         }
         if s.level_name.is_empty() {
-            return bad("server.level_name must not be empty".into());
+            bad("server.level_name must not be empty".into());
         }
-        self.fusion.validate().map_err(ConfigError::Invalid)?;
+        for m in self.fusion.problems() {
+            bad(m);
+        }
         let st = &self.storage;
         if !(st.retention_days > 0.0 && st.retention_days <= 36_500.0) {
-            return bad(format!(
+            bad(format!(
                 "storage.retention_days must be in (0, 36500], not {}",
                 st.retention_days
             ));
         }
         if st.sample_every_cycles == 0 {
-            return bad("storage.sample_every_cycles must be >= 1".into());
+            bad("storage.sample_every_cycles must be >= 1".into());
         }
         if !(st.occupancy_period_s.is_finite() && st.occupancy_period_s >= 0.01) {
-            return bad(format!(
+            bad(format!(
                 "storage.occupancy_period_s must be >= 0.01, not {}",
                 st.occupancy_period_s
             ));
@@ -385,39 +403,34 @@ impl ServerConfig {
             ),
         ] {
             if !(v.is_finite() && (0.0..=max_s).contains(&v)) {
-                return bad(format!("storage.{name} must be in [0, {max_s}], not {v}"));
+                bad(format!("storage.{name} must be in [0, {max_s}], not {v}"));
             }
         }
         if let Some(mb) = st.max_size_mb
             && !(mb.is_finite() && mb >= 0.05)
         {
-            return bad(format!("storage.max_size_mb must be >= 0.05, not {mb}"));
+            bad(format!("storage.max_size_mb must be >= 0.05, not {mb}"));
         }
         let mut ids = std::collections::HashSet::new();
         let mut tokens = std::collections::HashSet::new();
         for (i, n) in self.nodes.iter().enumerate() {
-            if n.id.is_empty() || n.id.len() > 64 || !n.id.chars().all(id_char) {
-                return bad(format!(
-                    "node[{i}].id `{}` must be 1-64 characters of [A-Za-z0-9._-]",
-                    n.id
-                ));
-            }
-            if !ids.insert(n.id.as_str()) {
-                return bad(format!("node[{i}].id `{}` appears twice", n.id));
-            }
-            let secret = check_secret(&format!("node `{}`", n.id), &n.token, &n.token_sha256)?;
-            if !tokens.insert(secret.to_hex()) {
-                return bad(format!(
-                    "node `{}`: token is shared with another node",
-                    n.id
-                ));
+            check_id(&format!("node[{i}]"), &n.id, &mut ids, &mut bad);
+            match check_secret(&format!("node `{}`", n.id), &n.token, &n.token_sha256) {
+                Ok(secret) if !tokens.insert(secret.to_hex()) => {
+                    bad(format!(
+                        "node `{}`: token is shared with another node",
+                        n.id
+                    ));
+                }
+                Ok(_) => {}
+                Err(e) => bad(e.to_string()),
             }
             let p = n.pose;
             if ![p.x_m, p.y_m, p.yaw_rad].iter().all(|v| v.is_finite()) {
-                return bad(format!("node `{}`: pose must be finite", n.id));
+                bad(format!("node `{}`: pose must be finite", n.id));
             }
             if !(n.coverage_radius_m.is_finite() && n.coverage_radius_m > 0.0) {
-                return bad(format!(
+                bad(format!(
                     "node `{}`: coverage_radius_m must be a finite number > 0, not {}",
                     n.id, n.coverage_radius_m
                 ));
@@ -425,59 +438,77 @@ impl ServerConfig {
         }
         let mut zone_ids = std::collections::HashSet::new();
         for (i, z) in self.zones.iter().enumerate() {
-            if z.id.is_empty() || z.id.len() > 64 || !z.id.chars().all(id_char) {
-                return bad(format!(
-                    "zone[{i}].id `{}` must be 1-64 characters of [A-Za-z0-9._-]",
-                    z.id
-                ));
-            }
-            if !zone_ids.insert(z.id.as_str()) {
-                return bad(format!("zone[{i}].id `{}` appears twice", z.id));
-            }
+            check_id(&format!("zone[{i}]"), &z.id, &mut zone_ids, &mut bad);
+            // (one problem per polygon: two vertices have no area either)
             if z.polygon.len() < 3 {
-                return bad(format!(
+                bad(format!(
                     "zone `{}`: polygon needs at least 3 vertices",
                     z.id
                 ));
-            }
-            if !z.polygon.iter().flatten().all(|v| v.is_finite()) {
-                return bad(format!("zone `{}`: polygon vertices must be finite", z.id));
-            }
-            if crate::occupancy::polygon_area_m2(&z.vertices()).abs() < 1e-6 {
-                return bad(format!("zone `{}`: polygon has no area", z.id));
+            } else if !z.polygon.iter().flatten().all(|v| v.is_finite()) {
+                bad(format!("zone `{}`: polygon vertices must be finite", z.id));
+            } else if crate::occupancy::polygon_area_m2(&z.vertices()).abs() < 1e-6 {
+                bad(format!("zone `{}`: polygon has no area", z.id));
             }
         }
         let mut client_ids = std::collections::HashSet::new();
         for (i, c) in self.clients.iter().enumerate() {
-            if c.id.is_empty() || c.id.len() > 64 || !c.id.chars().all(id_char) {
-                return bad(format!(
-                    "client[{i}].id `{}` must be 1-64 characters of [A-Za-z0-9._-]",
-                    c.id
-                ));
-            }
-            if !client_ids.insert(c.id.as_str()) {
-                return bad(format!("client[{i}].id `{}` appears twice", c.id));
-            }
-            let secret = check_secret(&format!("client `{}`", c.id), &c.token, &c.token_sha256)?;
-            if !tokens.insert(secret.to_hex()) {
-                return bad(format!(
-                    "client `{}`: token is shared with a node or another client",
-                    c.id
-                ));
+            check_id(&format!("client[{i}]"), &c.id, &mut client_ids, &mut bad);
+            match check_secret(&format!("client `{}`", c.id), &c.token, &c.token_sha256) {
+                Ok(secret) if !tokens.insert(secret.to_hex()) => {
+                    bad(format!(
+                        "client `{}`: token is shared with a node or another client",
+                        c.id
+                    ));
+                }
+                Ok(_) => {}
+                Err(e) => bad(e.to_string()),
             }
         }
         for (i, w) in self.walls.iter().enumerate() {
             if !w.from.iter().chain(&w.to).all(|v| v.is_finite()) {
-                return bad(format!("wall[{i}]: end points must be finite"));
+                bad(format!("wall[{i}]: end points must be finite"));
             }
         }
         if s.http_addr == s.grpc_addr && s.http_addr.port() != 0 {
-            return bad(format!(
+            bad(format!(
                 "server.http_addr and server.grpc_addr are both {}",
                 s.http_addr
             ));
         }
-        Ok(())
+        problems
+    }
+
+    /// What is valid but probably not meant: no node can connect, anyone may
+    /// read, tokens would cross the network in plain text. Logged at start,
+    /// printed by `corridor server --check`.
+    #[must_use]
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        if self.nodes.is_empty() {
+            out.push("no [[node]] in the configuration: no sensor node can connect".to_owned());
+        }
+        if self.clients.is_empty() {
+            out.push(
+                "no [[client]] configured: world state, history and occupancy are readable by \
+                 anyone who reaches the server"
+                    .to_owned(),
+            );
+        }
+        if self.tls.is_none() {
+            for (key, addr) in [
+                ("grpc_addr", self.server.grpc_addr),
+                ("http_addr", self.server.http_addr),
+            ] {
+                if !addr.ip().is_loopback() {
+                    out.push(format!(
+                        "server.{key} {addr} is reachable beyond this machine without [tls]: \
+                         tokens and the world state cross the network in plain text (SECURITY.md)"
+                    ));
+                }
+            }
+        }
+        out
     }
 
     /// The SQLite file.
@@ -489,6 +520,24 @@ impl ServerConfig {
 
 fn id_char(c: char) -> bool {
     c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-')
+}
+
+/// The problems of the id of `entry` (`node[0]`, …): its characters, and
+/// whether `seen` holds it already (it is added).
+fn check_id<'a>(
+    entry: &str,
+    id: &'a str,
+    seen: &mut std::collections::HashSet<&'a str>,
+    bad: &mut impl FnMut(String),
+) {
+    if id.is_empty() || id.len() > 64 || !id.chars().all(id_char) {
+        bad(format!(
+            "{entry}.id `{id}` must be 1-64 characters of [A-Za-z0-9._-]"
+        ));
+    }
+    if !seen.insert(id) {
+        bad(format!("{entry}.id `{id}` appears twice"));
+    }
 }
 
 #[cfg(test)]
@@ -545,6 +594,88 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
         // The example's digest is SHA-256("password").
         assert!(d.clients[0].secret().matches("password"));
         assert!(d.nodes[0].secret().matches("secret-a"));
+    }
+
+    #[test]
+    fn every_mistake_is_named_at_once() {
+        // one edit fixes them all: a section's mistake does not hide the
+        // next section's, nor one node's another's
+        let text = r#"
+[server]
+fusion_hz = 0.0
+
+[fusion]
+gate_m = -1.0
+min_separation_m = -0.3
+
+[[node]]
+id = "a"
+token = "short"
+
+[[node]]
+id = "b"
+token = "long-enough"
+coverage_radius_m = 0.0
+
+[[zone]]
+id = "z"
+polygon = [[0.0, 0.0], [1.0, 1.0]]
+"#;
+        let config: ServerConfig = toml::from_str(text).unwrap();
+        let problems = config.problems();
+        let expected = [
+            "server.fusion_hz",
+            "fusion.gate_m",
+            "fusion.min_separation_m",
+            "node `a`: token must have at least 8 characters",
+            "node `b`: coverage_radius_m",
+            "zone `z`: polygon needs at least 3 vertices",
+        ];
+        assert_eq!(problems.len(), expected.len(), "{problems:#?}");
+        for (p, e) in problems.iter().zip(expected) {
+            assert!(p.starts_with(e), "{p} should name {e}");
+        }
+        let message = ServerConfig::parse(text).unwrap_err().to_string();
+        assert!(
+            message.starts_with("6 problems:\n  - server.fusion_hz"),
+            "{message}"
+        );
+        assert_eq!(message.lines().count(), 7, "{message}");
+        // a single mistake reads as before, on one line
+        let one = ServerConfig::parse("[server]\nfusion_hz = 0.0")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(one, "server.fusion_hz must be in (0, 1000], not 0");
+        // the documented example has none
+        assert!(ServerConfig::parse(EXAMPLE).unwrap().problems().is_empty());
+        // a file's problems name the file
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corridor.toml");
+        std::fs::write(&path, text).unwrap();
+        let message = ServerConfig::load(&path).unwrap_err().to_string();
+        assert!(
+            message.starts_with(&format!(
+                "{}: 6 problems:\n  - server.fusion_hz",
+                path.display()
+            )),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn what_is_valid_but_probably_not_meant_is_warned_of() {
+        let c = ServerConfig::parse(EXAMPLE).unwrap();
+        let w = c.warnings();
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].starts_with("no [[client]]"), "{w:?}");
+        let open = ServerConfig::parse("[server]\ngrpc_addr = \"0.0.0.0:50051\"").unwrap();
+        let w = open.warnings();
+        assert_eq!(w.len(), 3, "{w:?}");
+        assert!(w[0].starts_with("no [[node]]") && w[1].starts_with("no [[client]]"));
+        assert!(
+            w[2].starts_with("server.grpc_addr 0.0.0.0:50051 is reachable beyond this machine"),
+            "{w:?}"
+        );
     }
 
     #[test]

@@ -149,6 +149,40 @@ impl RunningServer {
     }
 }
 
+/// What `corridor server --check` does: validates `config` and reads its
+/// TLS files, as a start would, without opening the database or binding a
+/// port; returns a one-line summary of what would be served.
+///
+/// # Errors
+/// Every invalid value ([`ServerConfig::validate`]), or the first TLS file
+/// that cannot be read or does not fit.
+pub fn check(config: &ServerConfig) -> Result<String, ServerError> {
+    config.validate()?;
+    if let Some(tls) = &config.tls {
+        tls.load().map_err(ServerError::Tls)?;
+    }
+    let s = &config.server;
+    let count = |n: usize, one: &str| format!("{n} {one}{}", if n == 1 { "" } else { "s" });
+    Ok(format!(
+        "ok: {}, {}, {}, {}; gRPC {} and HTTP {}{}; fusion {} at {} Hz; storage {} (retention {} days)",
+        count(config.nodes.len(), "node"),
+        count(config.zones.len(), "zone"),
+        count(config.walls.len(), "wall"),
+        count(config.clients.len(), "client"),
+        s.grpc_addr,
+        s.http_addr,
+        if config.tls.is_some() {
+            " over TLS"
+        } else {
+            ""
+        },
+        config.fusion.compensation.name(),
+        s.fusion_hz,
+        config.database_path().display(),
+        config.storage.retention_days,
+    ))
+}
+
 /// Starts the server inside the current tokio runtime.
 ///
 /// # Errors
@@ -301,10 +335,8 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
             .collect(),
         ..auth::ClientAuth::default()
     };
-    if !auth.required() {
-        tracing::warn!(
-            "no [[client]] configured: world state, history and occupancy are readable by anyone who reaches the server"
-        );
+    for warning in config.warnings() {
+        tracing::warn!("{warning}");
     }
     let store = Arc::new(store);
     let shared = Arc::new(Shared {

@@ -160,3 +160,299 @@ pub fn frame_svg(renderer: &Renderer, k: u64) -> String {
     s.push_str("</svg>\n");
     s
 }
+
+/// Table III as a picture (`corridor eval delay --svg`): precision, recall
+/// and Avg. DE against the mean delay, one panel each; one colour per
+/// scenario, the baseline dashed and delay-aware solid. Each panel's value
+/// axis spans its own values (precision and recall sit near 1, and their
+/// differences are small), so read the axis labels, not the heights.
+#[must_use]
+pub fn table3_svg(rows: &[crate::eval_delay::DelayRow]) -> String {
+    const PANEL_W: f64 = 300.0;
+    const PANEL_H: f64 = 240.0;
+    const LEFT: f64 = 70.0;
+    const TOP: f64 = 50.0;
+    const GAP: f64 = 40.0;
+    const COLOURS: [&str; 6] = ["#c03", "#36c", "#393", "#c80", "#639", "#088"];
+    type Metric = fn(&crate::eval_delay::DelayRow) -> f64;
+    let metrics: [(&str, Metric); 3] = [
+        ("precision", |r| r.precision),
+        ("recall", |r| r.recall),
+        ("Avg. DE (m)", |r| r.avg_de_m),
+    ];
+    let mut scenarios: Vec<&str> = Vec::new();
+    for r in rows {
+        if !scenarios.contains(&r.scenario.as_str()) {
+            scenarios.push(&r.scenario);
+        }
+    }
+    // a recording's scenario is its file name: any character
+    let names: Vec<String> = scenarios.iter().map(|n| xml_escape(n)).collect();
+    let mut delays: Vec<f64> = rows.iter().map(|r| r.delay_ms).collect();
+    delays.sort_by(f64::total_cmp);
+    delays.dedup();
+    let max_delay = delays.last().copied().unwrap_or(1.0).max(1.0);
+    let width = LEFT + 3.0 * PANEL_W + 2.0 * GAP + 20.0;
+    let legend_y = TOP + PANEL_H + 50.0;
+    let height = legend_y + 20.0 * (scenarios.len() as f64 + 1.0).max(2.0);
+    let mut s = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" font-family="sans-serif" font-size="12"><rect width="100%" height="100%" fill="white"/>"#
+    );
+    let sd = rows.first().map_or(0.0, |r| r.sd_ms);
+    let _ = write!(
+        s,
+        r#"<text x="{:.1}" y="22" text-anchor="middle" font-size="14">Cooperative perception under delay (Table III): baseline vs delay-aware, delay ± {sd} ms</text>"#,
+        width / 2.0
+    );
+    for (p, (label, get)) in metrics.iter().enumerate() {
+        let x0 = LEFT + p as f64 * (PANEL_W + GAP);
+        let values: Vec<f64> = rows.iter().map(get).filter(|v| v.is_finite()).collect();
+        let (lo, hi) = value_range(&values, *label == "Avg. DE (m)");
+        let x = |d: f64| x0 + PANEL_W * d / (max_delay * 1.1);
+        let y = |v: f64| TOP + PANEL_H * (1.0 - (v - lo) / (hi - lo));
+        let _ = write!(
+            s,
+            r##"<rect x="{x0:.1}" y="{TOP}" width="{PANEL_W}" height="{PANEL_H}" fill="none" stroke="#999"/><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="13">{label}</text>"##,
+            x0 + PANEL_W / 2.0,
+            TOP - 8.0
+        );
+        for k in 0..=4 {
+            let v = lo + (hi - lo) * f64::from(k) / 4.0;
+            let digits = if hi - lo < 0.01 { 4 } else { 3 };
+            let _ = write!(
+                s,
+                r##"<line x1="{x0:.1}" y1="{yy:.1}" x2="{:.1}" y2="{yy:.1}" stroke="#eee"/><text x="{:.1}" y="{:.1}" text-anchor="end">{v:.digits$}</text>"##,
+                x0 + PANEL_W,
+                x0 - 5.0,
+                y(v) + 4.0,
+                yy = y(v),
+            );
+        }
+        for &d in &delays {
+            let _ = write!(
+                s,
+                r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{d}</text>"#,
+                x(d),
+                TOP + PANEL_H + 16.0
+            );
+        }
+        let _ = write!(
+            s,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">mean delay (ms)</text>"#,
+            x0 + PANEL_W / 2.0,
+            TOP + PANEL_H + 32.0
+        );
+        for (c, (scenario, name)) in scenarios.iter().zip(&names).enumerate() {
+            let colour = COLOURS[c % COLOURS.len()];
+            for (method, dash) in [
+                ("baseline", r#" stroke-dasharray="6 4""#),
+                ("delay-aware", ""),
+            ] {
+                let mut pts: Vec<(f64, f64)> = rows
+                    .iter()
+                    .filter(|r| r.scenario == *scenario && r.method == method)
+                    .map(|r| (r.delay_ms, get(r)))
+                    .filter(|(_, v)| v.is_finite())
+                    .collect();
+                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+                let line: Vec<String> = pts
+                    .iter()
+                    .map(|&(d, v)| format!("{:.1},{:.1}", x(d), y(v)))
+                    .collect();
+                let _ = write!(
+                    s,
+                    r#"<polyline class="series" data-scenario="{name}" data-method="{method}" data-metric="{label}" points="{}" fill="none" stroke="{colour}" stroke-width="2"{dash}/>"#,
+                    line.join(" ")
+                );
+                for &(d, v) in &pts {
+                    let fill = if method == "baseline" {
+                        "white"
+                    } else {
+                        colour
+                    };
+                    let _ = write!(
+                        s,
+                        r#"<circle cx="{:.1}" cy="{:.1}" r="3.5" fill="{fill}" stroke="{colour}"><title>{name}, {method}, {d} ms: {v:.4}</title></circle>"#,
+                        x(d),
+                        y(v)
+                    );
+                }
+            }
+        }
+    }
+    for (c, name) in names.iter().enumerate() {
+        let colour = COLOURS[c % COLOURS.len()];
+        let yy = legend_y + 20.0 * c as f64;
+        let _ = write!(
+            s,
+            r#"<line x1="{LEFT}" y1="{yy:.1}" x2="{:.1}" y2="{yy:.1}" stroke="{colour}" stroke-width="2"/><text x="{:.1}" y="{:.1}">{name}</text>"#,
+            LEFT + 30.0,
+            LEFT + 38.0,
+            yy + 4.0
+        );
+    }
+    let (lx, ly) = (LEFT + PANEL_W + GAP, legend_y);
+    for (k, (dash, what)) in [
+        (r#" stroke-dasharray="6 4""#, "baseline (lists as received)"),
+        ("", "delay-aware (predicted from capture)"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let yy = ly + 20.0 * k as f64;
+        let _ = write!(
+            s,
+            r##"<line x1="{lx:.1}" y1="{yy:.1}" x2="{:.1}" y2="{yy:.1}" stroke="#333" stroke-width="2"{dash}/><text x="{:.1}" y="{:.1}">{what}</text>"##,
+            lx + 30.0,
+            lx + 38.0,
+            yy + 4.0
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+/// `text` as XML character data or an attribute value.
+fn xml_escape(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        match c {
+            '&' => out.push_str("&amp;"),
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&apos;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// A value axis for `values`: from 0 for a distance (`from_zero`), else
+/// around the values with a margin, never above 1 for a ratio that reaches
+/// it; never empty.
+fn value_range(values: &[f64], from_zero: bool) -> (f64, f64) {
+    let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !(lo.is_finite() && hi.is_finite()) {
+        return (0.0, 1.0);
+    }
+    if from_zero {
+        return (0.0, (hi * 1.1).max(1e-3));
+    }
+    let margin = ((hi - lo) * 0.1).max(5e-4);
+    let top = if hi <= 1.0 {
+        (hi + margin).min(1.0)
+    } else {
+        hi + margin
+    };
+    let bottom = lo - margin;
+    if top - bottom < 1e-3 {
+        (top - 1e-3, top)
+    } else {
+        (bottom, top)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval_delay::DelayRow;
+
+    fn row(scenario: &str, delay_ms: f64, method: &str, avg_de_m: f64) -> DelayRow {
+        DelayRow {
+            scenario: scenario.into(),
+            delay_ms,
+            sd_ms: 8.0,
+            method: method.into(),
+            precision: 0.998,
+            recall: 0.99 - delay_ms * 1e-5,
+            avg_de_m,
+            mota: 0.98,
+            idf1: 0.99,
+            switches: 0,
+        }
+    }
+
+    #[test]
+    fn table_iii_draws_a_line_per_scenario_method_and_metric() {
+        let mut rows = Vec::new();
+        for scenario in ["nine-people", "four-people"] {
+            for d in [50.0, 100.0, 150.0] {
+                rows.push(row(scenario, d, "baseline", 0.05 + d / 1000.0));
+                rows.push(row(scenario, d, "delay-aware", 0.04));
+            }
+        }
+        let svg = table3_svg(&rows);
+        let doc = roxmltree::Document::parse(&svg).expect("well-formed SVG");
+        let series: Vec<_> = doc
+            .descendants()
+            .filter(|n| n.attribute("class") == Some("series"))
+            .collect();
+        assert_eq!(series.len(), 2 * 2 * 3);
+        let ys = |scenario: &str, method: &str, metric: &str| -> Vec<f64> {
+            let line = series
+                .iter()
+                .find(|n| {
+                    n.attribute("data-scenario") == Some(scenario)
+                        && n.attribute("data-method") == Some(method)
+                        && n.attribute("data-metric") == Some(metric)
+                })
+                .expect("the series");
+            line.attribute("points")
+                .unwrap()
+                .split(' ')
+                .map(|p| p.split_once(',').unwrap().1.parse().unwrap())
+                .collect()
+        };
+        // the baseline's error grows with the delay (up the page), delay-aware's stays
+        let base = ys("four-people", "baseline", "Avg. DE (m)");
+        assert_eq!(base.len(), 3);
+        assert!(base[0] > base[1] && base[1] > base[2], "{base:?}");
+        let aware = ys("four-people", "delay-aware", "Avg. DE (m)");
+        assert!(
+            aware.windows(2).all(|w| (w[0] - w[1]).abs() < 1e-9),
+            "{aware:?}"
+        );
+        // an error 0.04 m sits lower on the page than 0.10 m
+        assert!(aware[0] > base[0], "{aware:?} vs {base:?}");
+        // every point says its value
+        assert_eq!(
+            doc.descendants()
+                .filter(|n| n.has_tag_name("title"))
+                .count(),
+            2 * 2 * 3 * 3
+        );
+        assert!(
+            svg.contains("nine-people, baseline, 150 ms: 0.2000"),
+            "{svg}"
+        );
+    }
+
+    #[test]
+    fn a_recordings_file_name_is_escaped() {
+        let name = r#"ward <3> & "night".bag"#;
+        let rows = [
+            row(name, 50.0, "baseline", 0.1),
+            row(name, 50.0, "delay-aware", 0.04),
+        ];
+        let svg = table3_svg(&rows);
+        let doc = roxmltree::Document::parse(&svg).expect("well-formed SVG");
+        assert!(
+            doc.descendants()
+                .any(|n| n.attribute("data-scenario") == Some(name)),
+            "{svg}"
+        );
+    }
+
+    #[test]
+    fn a_value_axis_is_never_empty_and_a_ratio_stays_at_most_one() {
+        let (lo, hi) = value_range(&[], false);
+        assert!(lo.abs() < 1e-12 && (hi - 1.0).abs() < 1e-12, "{lo} {hi}");
+        let (lo, hi) = value_range(&[1.0, 1.0], false);
+        assert!(hi <= 1.0 && hi - lo >= 1e-3 - 1e-12, "{lo} {hi}");
+        let (lo, hi) = value_range(&[0.95, 0.99], false);
+        assert!(lo < 0.95 && (0.99..=1.0).contains(&hi), "{lo} {hi}");
+        assert!(value_range(&[0.1, 0.2], true).0.abs() < 1e-12);
+    }
+}
