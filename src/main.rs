@@ -382,6 +382,12 @@ enum EvalCommand {
         /// against the delay, both methods, one colour per scenario.
         #[arg(long)]
         svg: Option<PathBuf>,
+        /// Let the bootstrap resample the seeds too (then blocks within each
+        /// drawn seed), so that its interval holds the spread from scene to
+        /// scene and not only frame noise within these scenes; wants a dozen
+        /// seeds or more (e.g. `--seed 1-32`).
+        #[arg(long)]
+        bootstrap_seeds: bool,
         #[command(flatten)]
         common: EvalArgs,
     },
@@ -396,10 +402,11 @@ struct EvalArgs {
     /// Frames per scenario.
     #[arg(long, default_value_t = 300)]
     frames: u64,
-    /// Seeds (comma-separated): with several, the table shows the mean over
-    /// them and the JSON holds each seed's rows too.
-    #[arg(long, value_delimiter = ',', default_value = "1")]
-    seed: Vec<u64>,
+    /// Seeds, comma-separated, each a number or an inclusive range
+    /// (`1,2,3`, `1-32`, `1-4,9`): with several, the table shows the mean
+    /// over them and the JSON holds each seed's rows too.
+    #[arg(long, value_delimiter = ',', default_value = "1", value_parser = parse_seed_span)]
+    seed: Vec<std::ops::RangeInclusive<u64>>,
     /// Matching gate, metres.
     #[arg(long, default_value_t = metrics::DEFAULT_GATE_M)]
     gate: f64,
@@ -438,10 +445,11 @@ struct SegmentationArgs {
     /// Frames per scenario.
     #[arg(long, default_value_t = 300)]
     frames: u64,
-    /// Seeds (comma-separated): with several, the table shows the mean over
-    /// them and the JSON holds each seed's rows too.
-    #[arg(long, value_delimiter = ',', default_value = "1")]
-    seed: Vec<u64>,
+    /// Seeds, comma-separated, each a number or an inclusive range
+    /// (`1,2,3`, `1-32`, `1-4,9`): with several, the table shows the mean
+    /// over them and the JSON holds each seed's rows too.
+    #[arg(long, value_delimiter = ',', default_value = "1", value_parser = parse_seed_span)]
+    seed: Vec<std::ops::RangeInclusive<u64>>,
     #[command(flatten)]
     perception: PerceptionArgs,
     /// Also write the rows as JSON.
@@ -616,11 +624,71 @@ fn error_text(e: &anyhow::Error) -> String {
     out
 }
 
+/// The most seeds one evaluation runs.
+const MAX_SEEDS: u64 = 10_000;
+
+/// One item of `--seed`: a seed, or an inclusive range `a-b`.
+fn parse_seed_span(text: &str) -> Result<std::ops::RangeInclusive<u64>, String> {
+    let (a, b) = text.split_once('-').unwrap_or((text, text));
+    let number = |t: &str| {
+        t.trim()
+            .parse::<u64>()
+            .map_err(|e| format!("{t:?} is not a seed (a whole number >= 0): {e}"))
+    };
+    let (a, b) = (number(a)?, number(b)?);
+    if a > b {
+        return Err(format!("the range {text} runs backwards"));
+    }
+    if b - a >= MAX_SEEDS {
+        return Err(format!("{text} is more than {MAX_SEEDS} seeds"));
+    }
+    Ok(a..=b)
+}
+
+/// The seeds `--seed` names, in order; each once.
+fn seed_list(spans: &[std::ops::RangeInclusive<u64>]) -> anyhow::Result<Vec<u64>> {
+    let mut seeds = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for span in spans {
+        for s in span.clone() {
+            anyhow::ensure!(
+                seen.insert(s),
+                "--seed names seed {s} twice (it would count twice in the mean)"
+            );
+            seeds.push(s);
+        }
+    }
+    anyhow::ensure!(
+        seeds.len() as u64 <= MAX_SEEDS,
+        "--seed names {} seeds, more than {MAX_SEEDS}",
+        seeds.len()
+    );
+    Ok(seeds)
+}
+
+/// Seeds as a person writes them: runs of consecutive seeds as `a-b`.
+fn seeds_text(seeds: &[u64]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < seeds.len() {
+        let mut j = i;
+        while j + 1 < seeds.len() && seeds[j + 1] == seeds[j] + 1 {
+            j += 1;
+        }
+        parts.push(match j - i {
+            0 => seeds[i].to_string(),
+            1 => format!("{},{}", seeds[i], seeds[j]),
+            _ => format!("{}-{}", seeds[i], seeds[j]),
+        });
+        i = j + 1;
+    }
+    parts.join(",")
+}
+
 /// With several seeds, says that the table is their mean.
 fn print_seeds_header(seeds: &[u64]) {
     if seeds.len() > 1 {
-        let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
-        println!("mean over seeds {}", list.join(","));
+        println!("mean over seeds {}", seeds_text(seeds));
     }
 }
 
@@ -1218,6 +1286,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             perception,
             ..
         })) => {
+            let seed = seed_list(&seed)?;
             let node = perception_settings(&perception)?;
             let scenarios = scenario_names(scenario);
             let site = corridor_sim::site::Site::hospital_hall();
@@ -1249,6 +1318,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
             quiet,
         })) => {
+            let seed = seed_list(&seed)?;
             // it stops before tracking: a tracker key would change nothing
             if let Some(key) = perception
                 .settings
@@ -1291,6 +1361,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             fusion,
             block_frames,
             svg,
+            bootstrap_seeds,
             common:
                 EvalArgs {
                     scenario,
@@ -1311,8 +1382,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 "delays must be finite and >= 0 ms"
             );
             anyhow::ensure!(block_frames >= 1, "--block-frames must be at least 1");
+            let seed = seed_list(&seed)?;
+            anyhow::ensure!(
+                !bootstrap_seeds || (bag.node_config.is_empty() && seed.len() >= 2),
+                "--bootstrap-seeds resamples the simulated scenes: give several seeds (a dozen or \
+                 more, e.g. --seed 1-32), and no --node-config (a recording is one scene)"
+            );
             let bootstrap = corridor_sim::paired::Bootstrap {
                 block_frames,
+                over_seeds: bootstrap_seeds,
                 ..corridor_sim::paired::Bootstrap::default()
             };
             let fusion = fusion_settings(&fusion)?;

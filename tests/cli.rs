@@ -515,22 +515,60 @@ fn eval_delay_takes_fusion_settings_and_refuses_bad_ones() {
 
 #[test]
 fn eval_delay_over_several_seeds_reports_their_mean() {
-    let (text, v) = eval_delay(&["--frames", "30", "--seed", "1,2"]);
-    assert!(text.contains("mean over seeds 1,2"), "{text}");
+    let (text, v) = eval_delay(&["--frames", "30", "--seed", "1-2,3"]);
+    assert!(text.contains("mean over seeds 1-3"), "{text}");
+    assert!(text.contains("30-frame blocks within each seed"), "{text}");
     let per_seed = v["per_seed"].as_array().unwrap();
-    assert_eq!(v["seeds"], serde_json::json!([1, 2]));
-    assert_eq!(per_seed.len(), 2);
+    assert_eq!(v["seeds"], serde_json::json!([1, 2, 3]));
+    assert_eq!(per_seed.len(), 3);
     for (i, row) in v["rows"].as_array().unwrap().iter().enumerate() {
         for key in ["precision", "recall", "avg_de_m", "idf1"] {
-            let a = per_seed[0]["rows"][i][key].as_f64().unwrap();
-            let b = per_seed[1]["rows"][i][key].as_f64().unwrap();
+            let of = |s: usize| per_seed[s]["rows"][i][key].as_f64().unwrap();
             let mean = row[key].as_f64().unwrap();
             assert!(
-                (mean - (a + b) / 2.0).abs() < 1e-12,
-                "{key}: {mean} vs {a}, {b}"
+                (mean - (of(0) + of(1) + of(2)) / 3.0).abs() < 1e-12,
+                "{key}: {mean} vs {}, {}, {}",
+                of(0),
+                of(1),
+                of(2)
             );
         }
     }
+    // the bootstrap over scenes: the same differences, its own intervals
+    let (over_text, over) = eval_delay(&["--frames", "30", "--seed", "1-3", "--bootstrap-seeds"]);
+    assert!(
+        over_text.contains("the seeds resampled, then 30-frame blocks"),
+        "{over_text}"
+    );
+    let comparisons = |v: &serde_json::Value| v["comparisons"].as_array().unwrap().clone();
+    let (frames, scenes) = (comparisons(&v), comparisons(&over));
+    assert_eq!(frames.len(), scenes.len());
+    assert!(!frames.is_empty());
+    for (a, b) in frames.iter().zip(&scenes) {
+        assert_eq!(a["difference"], b["difference"], "{a} vs {b}");
+        let (low, high) = (
+            b["ci_low"].as_f64().unwrap(),
+            b["ci_high"].as_f64().unwrap(),
+        );
+        assert!(low <= high, "{b}");
+    }
+    assert_ne!(frames, scenes, "resampling the seeds changes some interval");
+    for (args, says) in [
+        (&["--seed", "3-1"][..], "the range 3-1 runs backwards"),
+        (&["--seed", "1,2,1"], "names seed 1 twice"),
+        (&["--seed", "one"], "\"one\" is not a seed"),
+        (&["--seed", "0-99999"], "more than 10000 seeds"),
+        (&["--bootstrap-seeds"], "give several seeds"),
+    ] {
+        assert_refused(
+            &[&["eval", "delay", "--frames", "2", "-q"], args].concat(),
+            says,
+        );
+    }
+    assert_refused(
+        &["eval", "local", "--frames", "2", "-q", "--seed", "2-1"],
+        "runs backwards",
+    );
 }
 
 /// `corridor eval <what> -q --json F` with `args`: the JSON's rows.

@@ -13,6 +13,13 @@
 //! independent events (an interval too narrow). Seeds are strata: a resample
 //! keeps each seed's frame count.
 //!
+//! That interval is frame-sampling noise within the seeds' scenes: it says
+//! nothing of scenes not run. With many seeds, [`Bootstrap::over_seeds`]
+//! resamples the seeds too (a two-stage bootstrap: the seeds with
+//! replacement, then blocks within each drawn seed), so the interval also
+//! holds the spread from scene to scene, and speaks of scenes like these
+//! rather than of these scenes.
+//!
 //! A verdict reads the interval: `better` or `worse` where it excludes zero,
 //! `within-noise` where it holds zero, `same` where every resample gives
 //! zero (both methods scored the same in every frame, e.g. both at 1.0000).
@@ -37,6 +44,10 @@ pub struct Bootstrap {
     /// Seed of the resampling stream (each cell derives its own from it and
     /// the cell's scenario and delay).
     pub seed: u64,
+    /// Resample the seeds too, with replacement, before the blocks within
+    /// each (see the module's doc). Meaningful with many seeds (a dozen or
+    /// more); with one seed it changes nothing.
+    pub over_seeds: bool,
 }
 
 impl Default for Bootstrap {
@@ -45,6 +56,7 @@ impl Default for Bootstrap {
             block_frames: DEFAULT_BLOCK_FRAMES,
             resamples: RESAMPLES,
             seed: 0,
+            over_seeds: false,
         }
     }
 }
@@ -236,8 +248,18 @@ fn differences(strata: &[Stratum], bootstrap: &Bootstrap, rng: &mut Rng) -> [Vec
         return out;
     }
     let block = bootstrap.block_frames.max(1);
+    let n = strata.len();
     for _ in 0..bootstrap.resamples {
-        let sums: Vec<Sums> = strata.iter().map(|s| s.resample(block, rng)).collect();
+        let sums: Vec<Sums> = (0..n)
+            .map(|i| {
+                let s = if bootstrap.over_seeds && n > 1 {
+                    strata[rng.below(n)]
+                } else {
+                    strata[i]
+                };
+                s.resample(block, rng)
+            })
+            .collect();
         for (k, metric) in Metric::ALL.into_iter().enumerate() {
             let mean = |m: usize| {
                 sums.iter().map(|s| s.metric(metric, m)).sum::<f64>() / sums.len() as f64
@@ -331,8 +353,13 @@ pub fn render_comparisons(comparisons: &[Comparison], bootstrap: &Bootstrap) -> 
     use std::fmt::Write as _;
     let mut s = format!(
         "delay-aware - baseline, {:.0} % interval (paired circular block bootstrap over frames: \
-         {}-frame blocks within each seed, {} resamples)\n",
+         {}{}-frame blocks within each seed, {} resamples)\n",
         CONFIDENCE * 100.0,
+        if bootstrap.over_seeds {
+            "the seeds resampled, then "
+        } else {
+            ""
+        },
         bootstrap.block_frames,
         bootstrap.resamples
     );
@@ -517,46 +544,114 @@ mod tests {
         assert_eq!(r.verdict, Verdict::WithinNoise, "{r:?}");
     }
 
-    /// How often the interval holds the true difference, over `trials`
-    /// synthetic evaluations of 4 seeds x 300 frames.
-    fn coverage(run_frames: usize, block_frames: usize, trials: u64) -> f64 {
-        let p_found = [0.90, 0.93];
-        // recall's expected value is the detection probability in every seed
-        let truth = p_found[1] - p_found[0];
-        let bootstrap = Bootstrap {
-            block_frames,
-            resamples: 400,
-            seed: 9,
-        };
+    /// How the synthetic evaluations of a coverage check are drawn and
+    /// judged.
+    struct Trial {
+        seeds: usize,
+        /// Frames of one outcome (1: independent frames).
+        run_frames: usize,
+        /// Each seed's true recall gain is drawn uniformly within this of
+        /// the population's (0: every scene alike).
+        seed_spread: f64,
+        bootstrap: Bootstrap,
+    }
+
+    /// How often the interval holds the true recall difference (the
+    /// population's, 0.03), over `trials` synthetic evaluations of
+    /// `seeds` x 300 frames.
+    fn coverage(t: &Trial, trials: u64) -> f64 {
+        let base = 0.90;
+        let truth = 0.03;
         let held = (0..trials)
-            .filter(|&t| {
-                let mut rng = Rng::derive(77, &[t, run_frames as u64]);
-                let seeds: Vec<Vec<DelayCell>> = (0..4)
+            .filter(|&k| {
+                let mut rng = Rng::derive(77, &[k, t.run_frames as u64, t.seeds as u64]);
+                let seeds: Vec<Vec<DelayCell>> = (0..t.seeds)
                     .map(|_| {
-                        vec![cell(
-                            "x",
-                            synthetic(&mut rng, 300, p_found, [0.1, 0.1], run_frames),
-                        )]
+                        let gain = truth + rng.range(-t.seed_spread, t.seed_spread);
+                        let frames =
+                            synthetic(&mut rng, 300, [base, base + gain], [0.1, 0.1], t.run_frames);
+                        vec![cell("x", frames)]
                     })
                     .collect();
-                let r = &compare_methods(&seeds, &bootstrap)[1];
+                let r = &compare_methods(&seeds, &t.bootstrap)[1];
                 r.ci_low <= truth && truth <= r.ci_high
             })
             .count();
         held as f64 / trials as f64
     }
 
+    fn frames_only(block_frames: usize) -> Bootstrap {
+        Bootstrap {
+            block_frames,
+            resamples: 400,
+            seed: 9,
+            over_seeds: false,
+        }
+    }
+
     #[test]
     fn the_interval_covers_the_true_difference_about_95_percent_of_the_time() {
+        let trial = |run_frames, block_frames| Trial {
+            seeds: 4,
+            run_frames,
+            seed_spread: 0.0,
+            bootstrap: frames_only(block_frames),
+        };
         // independent frames: single-frame blocks are right
-        let iid = coverage(1, 1, 300);
+        let iid = coverage(&trial(1, 1), 300);
         assert!((0.90..=0.99).contains(&iid), "{iid}");
         // runs of 10 dependent frames: single frames under-cover badly
-        // (0.41 here), 30-frame blocks do not (0.93; 0.94 independent)
-        let runs_single = coverage(10, 1, 300);
-        let runs_blocks = coverage(10, DEFAULT_BLOCK_FRAMES, 300);
+        // (0.45 here), 30-frame blocks do not (0.91; 0.96 independent)
+        let runs_single = coverage(&trial(10, 1), 300);
+        let runs_blocks = coverage(&trial(10, DEFAULT_BLOCK_FRAMES), 300);
         assert!(runs_single < 0.6, "{runs_single}");
         assert!(runs_blocks > 0.88, "{runs_blocks}");
+    }
+
+    #[test]
+    fn with_scenes_that_differ_only_resampling_the_seeds_covers_the_population() {
+        // 16 scenes whose own gains spread +-0.04 around 0.03: blocks within
+        // the seeds alone measure only frame noise and miss the population's
+        // gain often (0.55 here); resampling the seeds too covers it (0.96)
+        let trial = |over_seeds| Trial {
+            seeds: 16,
+            run_frames: 1,
+            seed_spread: 0.04,
+            bootstrap: Bootstrap {
+                over_seeds,
+                ..frames_only(1)
+            },
+        };
+        let within = coverage(&trial(false), 200);
+        let over = coverage(&trial(true), 200);
+        assert!(within < 0.8, "{within}");
+        assert!(over > 0.88, "{over}");
+        // with alike scenes the two-stage interval still covers (0.99: it
+        // counts frame noise twice, once in each seed's mean, and errs wide)
+        let alike = Trial {
+            seed_spread: 0.0,
+            ..trial(true)
+        };
+        let alike = coverage(&alike, 200);
+        assert!(alike > 0.9, "{alike}");
+    }
+
+    #[test]
+    fn resampling_one_seed_over_seeds_changes_nothing() {
+        let mut rng = Rng::new(5);
+        let seeds = vec![vec![cell(
+            "x",
+            synthetic(&mut rng, 300, [0.9, 0.93], [0.1, 0.1], 1),
+        )]];
+        let frames = compare_methods(&seeds, &Bootstrap::default());
+        let over = compare_methods(
+            &seeds,
+            &Bootstrap {
+                over_seeds: true,
+                ..Bootstrap::default()
+            },
+        );
+        assert_eq!(frames, over);
     }
 
     #[test]
