@@ -262,6 +262,53 @@ fn server_check_reads_a_configuration_and_starts_nothing() {
         "what a start would warn of: {said}"
     );
     assert!(!data.exists(), "--check opens no database");
+    assert!(
+        said.contains("(will be created, retention 7 days)"),
+        "{said}"
+    );
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(left.len(), 1, "its write probe is gone: {left:?}");
+    // storage a start could not use is named
+    let check_with_data = |data_dir: &std::path::Path| {
+        let text = good.replace(&format!("{data:?}"), &format!("{data_dir:?}"));
+        std::fs::write(&config, text).unwrap();
+        corridor()
+            .arg("server")
+            .arg("--config")
+            .arg(&config)
+            .arg("--check")
+            .output()
+            .expect("runs")
+    };
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, "not a folder").unwrap();
+    for (data_dir, says) in [
+        (file.clone(), "is not a directory"),
+        (file.join("data"), "cannot be created: "),
+    ] {
+        let out = check_with_data(&data_dir);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains("storage: data_dir") && err.contains(says),
+            "{data_dir:?}: {err}"
+        );
+    }
+    std::fs::create_dir(&data).unwrap();
+    let said = |out: std::process::Output| {
+        assert!(out.status.success(), "{out:?}");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    assert!(said(check_with_data(&data)).contains("(a new database, "));
+    std::fs::create_dir(data.join("corridor.db")).unwrap();
+    let out = check_with_data(&data);
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("corridor.db is not a file"),
+        "{out:?}"
+    );
+    std::fs::remove_dir(data.join("corridor.db")).unwrap();
+    std::fs::write(data.join("corridor.db"), "").unwrap();
+    assert!(said(check_with_data(&data)).contains("(exists, "));
+    std::fs::write(&config, &good).unwrap();
     // the TLS files are read as a start would
     std::fs::write(
         &config,

@@ -85,6 +85,8 @@ pub enum ServerError {
     Reflection(#[from] tonic_reflection::server::Error),
     #[error("runtime: {0}")]
     Runtime(std::io::Error),
+    #[error("storage: {0}")]
+    Storage(String),
 }
 
 /// State shared by the services. Per-node state sits behind one mutex per
@@ -154,17 +156,19 @@ impl RunningServer {
 /// port; returns a one-line summary of what would be served.
 ///
 /// # Errors
-/// Every invalid value ([`ServerConfig::validate`]), or the first TLS file
-/// that cannot be read or does not fit.
+/// Every invalid value ([`ServerConfig::validate`]), the first TLS file
+/// that cannot be read or does not fit, or storage a start could not use
+/// ([`check_storage`]).
 pub fn check(config: &ServerConfig) -> Result<String, ServerError> {
     config.validate()?;
     if let Some(tls) = &config.tls {
         tls.load().map_err(ServerError::Tls)?;
     }
+    let storage = check_storage(config)?;
     let s = &config.server;
     let count = |n: usize, one: &str| format!("{n} {one}{}", if n == 1 { "" } else { "s" });
     Ok(format!(
-        "ok: {}, {}, {}, {}; gRPC {} and HTTP {}{}; fusion {} at {} Hz; storage {} (retention {} days)",
+        "ok: {}, {}, {}, {}; gRPC {} and HTTP {}{}; fusion {} at {} Hz; storage {} ({storage}, retention {} days)",
         count(config.nodes.len(), "node"),
         count(config.zones.len(), "zone"),
         count(config.walls.len(), "wall"),
@@ -181,6 +185,72 @@ pub fn check(config: &ServerConfig) -> Result<String, ServerError> {
         config.database_path().display(),
         config.storage.retention_days,
     ))
+}
+
+/// Whether a start could keep its database where `config` says, touching
+/// nothing that stays: the data directory is a writable directory, or the
+/// nearest existing folder above it is one (a start creates the rest), and
+/// a database file already there opens for writing. Says which: "exists",
+/// "a new database", "will be created".
+///
+/// # Errors
+/// What a start would fail on, in words.
+pub fn check_storage(config: &ServerConfig) -> Result<&'static str, ServerError> {
+    let fail = |what: String| Err(ServerError::Storage(what));
+    let dir = &config.server.data_dir;
+    let db = config.database_path();
+    let (folder, said) = if dir.exists() {
+        if !dir.is_dir() {
+            return fail(format!("data_dir {} is not a directory", dir.display()));
+        }
+        if db.exists() {
+            if !db.is_file() {
+                return fail(format!("{} is not a file", db.display()));
+            }
+            if let Err(e) = std::fs::OpenOptions::new().read(true).write(true).open(&db) {
+                return fail(format!(
+                    "{} cannot be opened for writing: {e}",
+                    db.display()
+                ));
+            }
+            (dir.clone(), "exists")
+        } else {
+            (dir.clone(), "a new database")
+        }
+    } else {
+        // the nearest folder that exists, where create_dir_all would start
+        let mut above = dir.as_path();
+        loop {
+            above = match above.parent() {
+                Some(p) if p.as_os_str().is_empty() => std::path::Path::new("."),
+                Some(p) => p,
+                None => return fail(format!("no folder above data_dir {} exists", dir.display())),
+            };
+            if above.exists() {
+                break;
+            }
+        }
+        if !above.is_dir() {
+            return fail(format!(
+                "data_dir {} cannot be created: {} is not a directory",
+                dir.display(),
+                above.display()
+            ));
+        }
+        (above.to_path_buf(), "will be created")
+    };
+    let probe = folder.join(format!(".corridor-check-{}", std::process::id()));
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+    {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            Ok(said)
+        }
+        Err(e) => fail(format!("{} is not writable: {e}", folder.display())),
+    }
 }
 
 /// Starts the server inside the current tokio runtime.
