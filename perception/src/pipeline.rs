@@ -194,9 +194,6 @@ impl LocalConfig {
 pub struct Candidate {
     /// Estimated centre on the floor.
     pub position: Vec2,
-    /// A bed seen shorter than its length has a second possible centre: the
-    /// length laid out from its far end instead (the near end hidden).
-    pub alternative: Option<Vec2>,
     /// Mean of the returns (before the surface correction).
     pub centroid: Vec2,
     pub z_min_m: f64,
@@ -474,7 +471,6 @@ impl Candidate {
         use crate::tracking::TrackClass;
         crate::tracking::Measurement {
             position: self.position,
-            alternative: self.alternative,
             class: if is_bed_like(self, large) {
                 TrackClass::Bed
             } else {
@@ -711,7 +707,7 @@ fn principal_yaw(points: impl IntoIterator<Item = Vec2>, mean: Vec2) -> f64 {
 /// extent of more than the bed's width plus 0.2 m is its length, otherwise an
 /// end is seen. Along each axis the full size is laid out from the edge that
 /// faces the sensor.
-fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> (Vec2, Option<Vec2>) {
+fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
     let best = l_shape_axis(points);
     let (u, v, e) = footprint_extents(points.iter().copied(), best);
     let (ext_u, ext_v) = (e[1] - e[0], e[3] - e[2]);
@@ -721,26 +717,16 @@ fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> (Vec2, Op
     } else {
         (large.width_m, large.length_m)
     };
-    // (from the edge facing the sensor, from the far edge where that differs)
     let place = |lo: f64, hi: f64, s: f64, dim: f64| {
         if hi - lo >= dim - 0.1 || (lo..=hi).contains(&s) {
-            ((lo + hi) / 2.0, None)
+            (lo + hi) / 2.0
         } else if s < lo {
-            (lo + dim / 2.0, Some(hi - dim / 2.0))
+            lo + dim / 2.0
         } else {
-            (hi - dim / 2.0, Some(lo + dim / 2.0))
+            hi - dim / 2.0
         }
     };
-    let (a, alt_a) = place(e[0], e[1], sensor.dot(u), dim_u);
-    let (b, alt_b) = place(e[2], e[3], sensor.dot(v), dim_v);
-    let primary = u * a + v * b;
-    // the length laid out the other way: the end nearest the sensor hidden
-    let alternative = if dim_u >= dim_v {
-        alt_a.map(|a2| u * a2 + v * b)
-    } else {
-        alt_b.map(|b2| u * a + v * b2)
-    };
-    (primary, alternative)
+    u * place(e[0], e[1], sensor.dot(u), dim_u) + v * place(e[2], e[3], sensor.dot(v), dim_v)
 }
 
 fn summarise(
@@ -771,12 +757,9 @@ fn summarise(
     }
     let (length, width) = (a1 - a0, b1 - b0);
     let large = &cfg.large;
-    let mut alternative = None;
     let position = if bed_shape(length, width, z1, large) {
         let pts: Vec<Vec2> = members.iter().map(|&i| map[i as usize].xy() - c).collect();
-        let (primary, alt) = fit_bed(&pts, sensor - c, large);
-        alternative = alt.map(|a| c + a);
-        c + primary
+        c + fit_bed(&pts, sensor - c, large)
     } else {
         // An upright body: its upper part (above anything a bed or a leg
         // swing contributes) marks where it stands.
@@ -795,7 +778,6 @@ fn summarise(
     };
     Some(Candidate {
         position,
-        alternative,
         centroid: c,
         z_min_m: z0,
         z_max_m: z1,
@@ -939,7 +921,7 @@ mod tests {
         let pts = bed_returns(c, yaw, s);
         let mean = pts.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / pts.len() as f64);
         let rel: Vec<Vec2> = pts.iter().map(|&p| p - mean).collect();
-        let got = mean + fit_bed(&rel, s - mean, &LargeObjectModel::default()).0;
+        let got = mean + fit_bed(&rel, s - mean, &LargeObjectModel::default());
         assert!(
             got.distance(c) < 0.1,
             "bed at {c:?} yaw {yaw} seen from {s:?}: estimated {got:?}"
@@ -1170,34 +1152,5 @@ mod tests {
         check(c, 0.0, Vec2::new(0.0, 2.0)); // an end only
         check(c, 0.4, Vec2::new(2.0, -5.0)); // side and end (a corner)
         check(c, 2.0, Vec2::new(16.0, 9.0));
-        // wholly seen: no second placement
-        let pts = bed_returns(c, 0.0, Vec2::new(10.0, -6.0));
-        let mean = pts.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / pts.len() as f64);
-        let rel: Vec<Vec2> = pts.iter().map(|&p| p - mean).collect();
-        let s = Vec2::new(10.0, -6.0) - mean;
-        assert_eq!(fit_bed(&rel, s, &LargeObjectModel::default()).1, None);
-    }
-
-    #[test]
-    fn a_bed_whose_near_end_is_hidden_gets_the_far_end_placement_as_its_alternative() {
-        // a side seen from beside the bed's foot, the 0.6 m nearest the
-        // sensor hidden (someone stands in front of it): 1.5 m of side
-        let c = Vec2::new(10.0, 2.0);
-        let s = Vec2::new(7.0, -4.0);
-        let pts: Vec<Vec2> = bed_returns(c, 0.0, s)
-            .into_iter()
-            .filter(|p| p.x > c.x - 1.05 + 0.6)
-            .collect();
-        let mean = pts.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / pts.len() as f64);
-        let rel: Vec<Vec2> = pts.iter().map(|&p| p - mean).collect();
-        let (primary, alternative) = fit_bed(&rel, s - mean, &LargeObjectModel::default());
-        let (primary, alternative) = (
-            mean + primary,
-            mean + alternative.expect("a second placement"),
-        );
-        // laid out from the near visible end the bed lands 0.6 m too far on;
-        // from the far end it is where it is
-        assert!((primary.distance(c) - 0.6).abs() < 0.1, "{primary:?}");
-        assert!(alternative.distance(c) < 0.1, "{alternative:?}");
     }
 }

@@ -170,9 +170,6 @@ impl Default for TrackerConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measurement {
     pub position: Vec2,
-    /// A second possible position (a bed seen in part: [`crate::pipeline::Candidate::alternative`]);
-    /// the tracker takes it where a confirmed track of that class predicted it.
-    pub alternative: Option<Vec2>,
     pub class: TrackClass,
     pub length_m: f64,
     pub width_m: f64,
@@ -553,29 +550,6 @@ impl Tracker {
     /// Advances to `time_s` and incorporates this frame's measurements.
     /// Non-finite measurements are ignored; time never runs backwards (an
     /// older frame is treated as simultaneous with the last).
-    /// `m` at its alternative position where a confirmed track of its class
-    /// lies nearer that than the position, within the class's gate.
-    fn resolve(&self, m: &Measurement) -> Measurement {
-        let mut m = *m;
-        let Some(alt) = m.alternative.filter(|a| a.is_finite()) else {
-            return m;
-        };
-        let nearest = |p: Vec2| {
-            self.tracks
-                .iter()
-                .filter(|t| t.stage == Stage::Confirmed && t.class == m.class)
-                .map(|t| Vec2::new(t.state[0], t.state[1]).distance(p))
-                .fold(f64::INFINITY, f64::min)
-        };
-        let gate = model_of(&self.config, m.class).gate_m;
-        let (d, d_alt) = (nearest(m.position), nearest(alt));
-        if d_alt < d && d_alt <= gate {
-            m.position = alt;
-        }
-        m.alternative = None;
-        m
-    }
-
     pub fn step(&mut self, time_s: f64, measurements: &[Measurement]) {
         let dt = match self.last_time_s {
             Some(t) if time_s.is_finite() => (time_s - t).clamp(0.0, 5.0),
@@ -591,12 +565,10 @@ impl Tracker {
             t.state = x;
             t.covariance = p;
         }
-        let resolved: Vec<Measurement> = measurements
+        let meas: Vec<&Measurement> = measurements
             .iter()
             .filter(|m| m.position.is_finite())
-            .map(|m| self.resolve(m))
             .collect();
-        let meas: Vec<&Measurement> = resolved.iter().collect();
 
         // Associate: confirmed tracks first (they are more certain), then the
         // tentative ones with what is left.
@@ -780,7 +752,6 @@ mod tests {
     fn person_at(x: f64, y: f64) -> Measurement {
         Measurement {
             position: Vec2::new(x, y),
-            alternative: None,
             class: TrackClass::Person,
             length_m: 0.4,
             width_m: 0.5,
@@ -814,39 +785,6 @@ mod tests {
             height_m: 0.9,
             ..person_at(x, y)
         }
-    }
-
-    #[test]
-    fn a_bed_seen_in_part_takes_the_placement_its_track_predicted() {
-        let mut t = Tracker::new(TrackerConfig::default());
-        for k in 0..10 {
-            t.step(f64::from(k) * 0.1, &[bed_at(5.0, 0.0)]);
-        }
-        // its near end hidden: placed 0.55 m off, the far end's placement
-        // where the bed stands
-        let part = Measurement {
-            alternative: Some(Vec2::new(5.0, 0.02)),
-            ..bed_at(5.55, 0.0)
-        };
-        t.step(1.0, &[part]);
-        let beds: Vec<&Track> = t.reported().collect();
-        assert_eq!(beds.len(), 1);
-        assert!(beds[0].state[0] < 5.05, "{:?}", beds[0].state);
-        // with no track of it, the placement stands; nor does a person's
-        // track pull a bed's measurement
-        let mut fresh = Tracker::new(TrackerConfig {
-            confirm_hits: 1,
-            isolated_confirm_hits: 1,
-            ..TrackerConfig::default()
-        });
-        fresh.step(0.0, &[person_at(5.0, 0.02)]);
-        fresh.step(0.1, &[person_at(5.0, 0.02), part]);
-        let bed = fresh
-            .tracks()
-            .iter()
-            .find(|tr| tr.class == TrackClass::Bed)
-            .expect("a bed track");
-        assert!((bed.state[0] - 5.55).abs() < 1e-9, "{:?}", bed.state);
     }
 
     #[test]
