@@ -370,6 +370,77 @@ fn edge_check_reads_a_configuration_and_connects_to_nothing() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(says), "{args:?}: {err}");
     }
+    // a recording is opened and its first frame decoded, as a start would
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene.mcap");
+    common::run_ok(&[
+        "sim".as_ref(),
+        "record".as_ref(),
+        "--quiet".as_ref(),
+        "--scenario".as_ref(),
+        "four-people".as_ref(),
+        "--frames".as_ref(),
+        "3".as_ref(),
+        "--out".as_ref(),
+        scene.as_os_str(),
+    ]);
+    let mcap = ["--mcap".as_ref(), scene.as_os_str()];
+    let out = common::run_ok(
+        &[
+            &["edge".as_ref(), "--check".as_ref()],
+            &token[..],
+            &mcap[..],
+        ]
+        .concat(),
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains("scene.mcap (0.2 s recorded at 10 Hz; ")
+            && said.contains(" returns in its first frame)"),
+        "{said}"
+    );
+    // a recording at another rate than the trigger's, as a start refuses it
+    let fast = dir.path().join("fast.mcap");
+    common::run_ok(&[
+        "sim".as_ref(),
+        "record".as_ref(),
+        "--quiet".as_ref(),
+        "--frames".as_ref(),
+        "3".as_ref(),
+        "--rate-hz".as_ref(),
+        "20".as_ref(),
+        "--out".as_ref(),
+        fast.as_os_str(),
+    ]);
+    let out = corridor()
+        .args(["edge", "--check", "--token", "a-long-secret", "--mcap"])
+        .arg(&fast)
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("recorded at 20.000 Hz, but trigger.rate_hz is 10"),
+        "{err}"
+    );
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"not a recording at all").unwrap();
+    for (path, says) in [(&garbage, "garbage.mcap: "), (&scene, "no node `node-z`")] {
+        let out = corridor()
+            .args(["edge", "--check", "--token", "a-long-secret", "--mcap"])
+            .arg(path)
+            .args(if path == &scene {
+                &["--node-id", "node-z"][..]
+            } else {
+                &[][..]
+            })
+            .output()
+            .expect("runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(says),
+            "{path:?}: {err}"
+        );
+    }
 }
 
 #[test]

@@ -96,7 +96,31 @@ pub fn check(config: &EdgeConfig) -> Result<String, AgentError> {
         }
         SourceConfig::Mcap(m) => {
             readable(&m.path)?;
-            format!("recording {}", m.path.display())
+            // opened, its rate checked and its first frame decoded, as a
+            // start would
+            let replay = ReplaySource::open(m, &config.node.id)?;
+            ReplayTiming::new(
+                &m.path,
+                replay.span_unix_ns,
+                replay.rate_hz,
+                m.as_fast_as_possible,
+                config,
+            )?;
+            let first = replay
+                .frames
+                .next_frame()
+                .ok_or_else(|| SourceError::Recording {
+                    path: m.path.display().to_string(),
+                    message: "it holds no frame of this node".into(),
+                })?;
+            let (t0, t1) = replay.span_unix_ns;
+            format!(
+                "recording {} ({:.1} s recorded at {} Hz; {} returns in its first frame)",
+                m.path.display(),
+                (t1 - t0) as f64 * 1e-9,
+                replay.rate_hz,
+                first.points.len()
+            )
         }
         SourceConfig::Bag(b) => {
             crate::bag_source::open_checked(b)?;
