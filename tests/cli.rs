@@ -412,35 +412,19 @@ fn edge_check_reads_a_configuration_and_connects_to_nothing() {
         "--out".as_ref(),
         fast.as_os_str(),
     ]);
-    let out = corridor()
-        .args(["edge", "--check", "--token", "a-long-secret", "--mcap"])
-        .arg(&fast)
-        .output()
-        .expect("runs");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success() && err.contains("recorded at 20.000 Hz, but trigger.rate_hz is 10"),
-        "{err}"
-    );
     let garbage = dir.path().join("garbage.mcap");
     std::fs::write(&garbage, b"not a recording at all").unwrap();
-    for (path, says) in [(&garbage, "garbage.mcap: "), (&scene, "no node `node-z`")] {
-        let out = corridor()
-            .args(["edge", "--check", "--token", "a-long-secret", "--mcap"])
-            .arg(path)
-            .args(if path == &scene {
-                &["--node-id", "node-z"][..]
-            } else {
-                &[][..]
-            })
-            .output()
-            .expect("runs");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            !out.status.success() && err.contains(says),
-            "{path:?}: {err}"
-        );
-    }
+    let check = ["edge", "--check", "--token", "a-long-secret", "--mcap"];
+    let path = |p: &std::path::Path| p.to_str().unwrap().to_owned();
+    assert_refused(
+        &[&check[..], &[&path(&fast)]].concat(),
+        "recorded at 20.000 Hz, but trigger.rate_hz is 10",
+    );
+    assert_refused(&[&check[..], &[&path(&garbage)]].concat(), "garbage.mcap: ");
+    assert_refused(
+        &[&check[..], &[&path(&scene), "--node-id", "node-z"]].concat(),
+        "no node `node-z`",
+    );
 }
 
 #[test]
