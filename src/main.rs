@@ -246,6 +246,12 @@ enum BenchCommand {
         node: String,
         #[arg(long, default_value_t = 600)]
         frames: u64,
+        /// A setting of the node, as a key of a node TOML's `[perception]`
+        /// table would give it (repeatable), e.g. `--perception
+        /// local.large.partial_side_evidence=false`, to time one rule's cost
+        /// against the defaults on the same frames.
+        #[arg(long = "perception", value_name = "KEY=VALUE")]
+        perception: Vec<String>,
         /// Write the timings here (JSON).
         #[arg(long)]
         json: Option<PathBuf>,
@@ -1041,16 +1047,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             seed,
             node,
             frames,
+            perception,
             json,
             quiet,
         }) => {
             anyhow::ensure!(frames >= 1, "--frames must be at least 1");
+            let settings: corridor_edge_agent::config::PerceptionSection =
+                table_settings("--perception", &perception)?;
+            settings
+                .local
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--perception: perception.local: {e}"))?;
+            settings
+                .tracker
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--perception: perception.tracker: {e}"))?;
             let bar = progress_bar(quiet, 2 * frames, "frames rendered, then processed")?;
             let b = corridor_edge_agent::bench::pipeline_timings(
                 &scenario,
                 seed,
                 &node,
                 frames,
+                &settings,
                 |k| bar.set_position(k),
             )?;
             bar.finish_and_clear();

@@ -903,6 +903,30 @@ fn bench_pipeline_times_every_stage() {
     for stage in ["lidar", "camera_fusion", "tracking", "total"] {
         assert!(b[stage]["p99_ms"].as_f64().unwrap() > 0.0, "{b}");
     }
+    // a node setting, as eval takes it: one rule off, or a bad value named
+    let off = corridor()
+        .args(["bench", "pipeline", "-q", "--scenario", "three-people-bed"])
+        .args(["--frames", "1", "--perception"])
+        .arg("local.large.partial_side_evidence=false")
+        .output()
+        .expect("runs");
+    assert!(
+        off.status.success(),
+        "{}",
+        String::from_utf8_lossy(&off.stderr)
+    );
+    assert_refused(
+        &[
+            "bench",
+            "pipeline",
+            "-q",
+            "--frames",
+            "1",
+            "--perception",
+            "local.large.deck_max_z_m=0.1",
+        ],
+        "large.deck_max_z_m must be",
+    );
     let out = corridor()
         .args(["bench", "pipeline", "--scenario", "nope", "--frames", "1"])
         .output()

@@ -81,6 +81,7 @@ pub fn pipeline_timings(
     seed: u64,
     node: &str,
     frames: u64,
+    perception: &PerceptionSection,
     mut progress: impl FnMut(u64),
 ) -> Result<PipelineBench, BenchError> {
     const RATE_HZ: f64 = 10.0;
@@ -90,7 +91,7 @@ pub fn pipeline_timings(
         ..SimSourceConfig::default()
     };
     let source = SimSource::new(&config, node, RATE_HZ, 0)?;
-    let mut pipe = NodePipeline::for_sim(&source, &PerceptionSection::default())?;
+    let mut pipe = NodePipeline::for_sim(&source, perception)?;
     let period_ns = (1e9 / RATE_HZ) as i64;
     let rendered: Vec<_> = (0..frames)
         .map(|k| {
@@ -146,7 +147,15 @@ mod tests {
     #[test]
     fn a_short_run_times_every_stage_of_every_frame() {
         let mut calls = 0;
-        let b = pipeline_timings("four-people", 1, "node-a", 12, |_| calls += 1).unwrap();
+        let b = pipeline_timings(
+            "four-people",
+            1,
+            "node-a",
+            12,
+            &PerceptionSection::default(),
+            |_| calls += 1,
+        )
+        .unwrap();
         assert_eq!(calls, 24);
         assert_eq!(b.frames, 12);
         assert!(b.points_per_frame > 10_000.0 && b.points_in_roi_per_frame < b.points_per_frame);
@@ -155,7 +164,27 @@ mod tests {
             assert!(s.median_ms > 0.0 && s.median_ms <= s.p99_ms && s.p99_ms <= s.max_ms);
         }
         assert!(b.total.max_ms >= b.lidar.max_ms);
-        assert!(pipeline_timings("no-such", 1, "node-a", 1, |_| ()).is_err());
-        assert!(pipeline_timings("four-people", 1, "node-z", 1, |_| ()).is_err());
+        assert!(
+            pipeline_timings(
+                "no-such",
+                1,
+                "node-a",
+                1,
+                &PerceptionSection::default(),
+                |_| ()
+            )
+            .is_err()
+        );
+        assert!(
+            pipeline_timings(
+                "four-people",
+                1,
+                "node-z",
+                1,
+                &PerceptionSection::default(),
+                |_| ()
+            )
+            .is_err()
+        );
     }
 }

@@ -101,6 +101,21 @@ pub struct LargeObjectModel {
     /// Low candidates within this margin of a bed's box are its pieces
     /// (head- and footboard, castors) and are merged into it.
     pub absorb_margin_m: f64,
+    /// Where a bed's side is seen shorter than its length, place the bed by
+    /// what the frame shows of its ends instead of only from the visible
+    /// edge facing the sensor (see `fit_bed`): an end seen whole is where
+    /// the bed ends, and a placement whose hidden part the returns see
+    /// through gives way to one whose hidden part lies behind something.
+    pub partial_side_evidence: bool,
+    /// The heights at which a bed blocks a ray anywhere in its footprint (its
+    /// frame and mattress; under it only the legs stand).
+    pub deck_min_z_m: f64,
+    pub deck_max_z_m: f64,
+    /// With `partial_side_evidence`, a bed is laid out from its other visible
+    /// edge when rays that would have crossed the first placement's hidden
+    /// part between the deck heights and returned from beyond it outnumber
+    /// those through the other's by at least this many.
+    pub seen_through_min_returns: usize,
 }
 
 impl Default for LargeObjectModel {
@@ -115,6 +130,10 @@ impl Default for LargeObjectModel {
             board_min_length_m: 0.35,
             board_max_thickness_m: 0.12,
             absorb_margin_m: 0.25,
+            partial_side_evidence: true,
+            deck_min_z_m: 0.42,
+            deck_max_z_m: 0.58,
+            seen_through_min_returns: 3,
         }
     }
 }
@@ -185,6 +204,14 @@ impl LocalConfig {
         problems.positive("large.board_min_length_m", l.board_min_length_m);
         problems.positive("large.board_max_thickness_m", l.board_max_thickness_m);
         problems.non_negative("large.absorb_margin_m", l.absorb_margin_m);
+        problems.non_negative("large.deck_min_z_m", l.deck_min_z_m);
+        problems.check(
+            "large.deck_max_z_m",
+            l.deck_max_z_m,
+            l.deck_max_z_m > l.deck_min_z_m && l.deck_max_z_m <= l.max_height_m,
+            "above large.deck_min_z_m and at most large.max_height_m",
+        );
+        problems.at_least_one("large.seen_through_min_returns", l.seen_through_min_returns);
         problems.into_result()
     }
 }
@@ -255,7 +282,7 @@ impl LocalPipeline {
                 labels[kept[k] as usize] = l;
             }
         }
-        let sensor = self.lidar_to_map.translation.xy();
+        let sensor = self.lidar_to_map.translation;
         let members = merge_stacked(&map, members, self.config.stack_merge_m);
         // two bodies in one cluster, then once more the pieces of a body
         // that the clustering cut off and that now lie on one of them
@@ -504,7 +531,7 @@ fn bed_shape(length_m: f64, width_m: f64, z_max_m: f64, large: &LargeObjectModel
 fn join_low_pieces(
     cands: Vec<Candidate>,
     map: &[Vec3],
-    sensor: Vec2,
+    sensor: Vec3,
     cfg: &LocalConfig,
 ) -> Vec<Candidate> {
     let low: Vec<usize> = (0..cands.len())
@@ -565,7 +592,7 @@ fn join_low_pieces(
 fn absorb_bed_pieces(
     mut cands: Vec<Candidate>,
     map: &[Vec3],
-    sensor: Vec2,
+    sensor: Vec3,
     cfg: &LocalConfig,
 ) -> Vec<Candidate> {
     let large = &cfg.large;
@@ -706,8 +733,23 @@ fn principal_yaw(points: impl IntoIterator<Item = Vec2>, mean: Vec2) -> f64 {
 /// Zhang et al., 2017: the rectangle whose edges the returns hug); a visible
 /// extent of more than the bed's width plus 0.2 m is its length, otherwise an
 /// end is seen. Along each axis the full size is laid out from the edge that
-/// faces the sensor.
-fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
+/// faces the sensor. A side seen shorter than the bed's length has an end
+/// hidden, and the near one may be the hidden one (a person in front of it)
+/// while the far end's taller headboard shows over the bed; so, with
+/// [`LargeObjectModel::partial_side_evidence`], the length is laid out from
+/// the one visible end seen whole (returns across half the bed's width or
+/// more within [`END_FACE_BAND_M`] of it), and where neither or both are,
+/// from the other edge (or centred on the visible part) when that leaves at
+/// least [`LargeObjectModel::seen_through_min_returns`] fewer returns seen
+/// through its hidden part than the facing-edge placement does
+/// (`seen_through` counts those through a rectangle of the plan:
+/// [`Sight::seen_through`]).
+fn fit_bed(
+    points: &[Vec2],
+    sensor: Vec2,
+    large: &LargeObjectModel,
+    seen_through: impl Fn(&Rect) -> usize,
+) -> Vec2 {
     let best = l_shape_axis(points);
     let (u, v, e) = footprint_extents(points.iter().copied(), best);
     let (ext_u, ext_v) = (e[1] - e[0], e[3] - e[2]);
@@ -726,13 +768,178 @@ fn fit_bed(points: &[Vec2], sensor: Vec2, large: &LargeObjectModel) -> Vec2 {
             hi - dim / 2.0
         }
     };
-    u * place(e[0], e[1], sensor.dot(u), dim_u) + v * place(e[2], e[3], sensor.dot(v), dim_v)
+    let mut at = [
+        place(e[0], e[1], sensor.dot(u), dim_u),
+        place(e[2], e[3], sensor.dot(v), dim_v),
+    ];
+    let axes = [(u, e[0], e[1], dim_u), (v, e[2], e[3], dim_v)];
+    // a side seen in part: its length is the longer visible extent
+    let k = if ext_u >= ext_v { 0 } else { 1 };
+    let (_, lo, hi, dim) = axes[k];
+    if long_is_length && large.partial_side_evidence && hi - lo < dim - 0.1 {
+        // the parts of the bed placed at `c` along axis k that nothing saw,
+        // shrunk by a margin so rays past the visible edges do not count
+        let hidden = |c: f64| -> usize {
+            let (a, b) = (c - dim / 2.0, c + dim / 2.0);
+            let (other, olo, ohi) = {
+                let (w, _, _, odim) = axes[1 - k];
+                (w, at[1 - k] - odim / 2.0, at[1 - k] + odim / 2.0)
+            };
+            [(a, lo.min(b)), (hi.max(a), b)]
+                .into_iter()
+                .map(|(p0, p1)| (p0 + HIDDEN_MARGIN_M, p1 - HIDDEN_MARGIN_M))
+                .filter(|(p0, p1)| p1 > p0)
+                .map(|(p0, p1)| {
+                    let axis = axes[k].0;
+                    seen_through(&Rect {
+                        centre: axis * ((p0 + p1) / 2.0) + other * ((olo + ohi) / 2.0),
+                        axis,
+                        half_m: [(p1 - p0) / 2.0, (ohi - olo) / 2.0 - HIDDEN_MARGIN_M],
+                    })
+                })
+                .sum()
+        };
+        // an end seen whole (returns across the bed's width at that end,
+        // such as a headboard seen over the bed from the far side) is where
+        // the bed ends, whichever way the sensor looks
+        let face = |end: f64| {
+            let (w, _, _, _) = axes[1 - k];
+            let across = points
+                .iter()
+                .filter(|p| (p.dot(axes[k].0) - end).abs() <= END_FACE_BAND_M)
+                .map(|p| p.dot(w));
+            let (a, b) = across.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x), b.max(x))
+            });
+            b - a >= large.width_m / 2.0
+        };
+        match (face(lo), face(hi)) {
+            (true, false) => {
+                at[k] = lo + dim / 2.0;
+                return u * at[0] + v * at[1];
+            }
+            (false, true) => {
+                at[k] = hi - dim / 2.0;
+                return u * at[0] + v * at[1];
+            }
+            _ => {}
+        }
+        let first = hidden(at[k]);
+        if first >= large.seen_through_min_returns {
+            let best = [lo + dim / 2.0, hi - dim / 2.0, (lo + hi) / 2.0]
+                .into_iter()
+                .filter(|c| (c - at[k]).abs() > 0.05)
+                .map(|c| (hidden(c), c))
+                .min_by(|x, y| {
+                    let shift = |c: f64| (c - at[k]).abs();
+                    x.0.cmp(&y.0).then(shift(x.1).total_cmp(&shift(y.1)))
+                });
+            if let Some((n, c)) = best
+                && n + large.seen_through_min_returns <= first
+            {
+                at[k] = c;
+            }
+        }
+    }
+    u * at[0] + v * at[1]
+}
+
+/// Returns within this of a bed's visible end (along its length) belong to
+/// that end's face.
+const END_FACE_BAND_M: f64 = 0.15;
+
+/// How far inside a bed's hidden part a ray must pass to count as crossing
+/// it (the visible edges are a return spacing or so off the true ones).
+const HIDDEN_MARGIN_M: f64 = 0.1;
+
+/// A rectangle in plan: its centre, its first axis (a unit vector) and its
+/// half extents along that axis and across it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rect {
+    centre: Vec2,
+    axis: Vec2,
+    half_m: [f64; 2],
+}
+
+/// A frame's returns as seen from its sensor, for the free space they show.
+struct Sight<'a> {
+    map: &'a [Vec3],
+    sensor: Vec3,
+}
+
+/// A return counts as beyond a rectangle when it lies at least this much
+/// farther along its ray than the ray's exit (range noise and the visible
+/// edges' spread).
+const SEEN_BEYOND_M: f64 = 0.15;
+
+impl Sight<'_> {
+    /// The returns, other than `own` (sorted indices into the map), whose rays
+    /// cross `rect` (offset by `origin`) between the heights `z_m` and end at
+    /// least [`SEEN_BEYOND_M`] beyond it: the space the rectangle covers is
+    /// seen empty there.
+    fn seen_through(&self, rect: &Rect, origin: Vec2, own: &[u32], z_m: [f64; 2]) -> usize {
+        let (u, v) = (rect.axis, rect.axis.perp());
+        let s = self.sensor.xy() - (rect.centre + origin);
+        let (su, sv) = (s.dot(u), s.dot(v));
+        if su.abs() <= rect.half_m[0] && sv.abs() <= rect.half_m[1] {
+            // the sensor stands in it: nothing is seen through it
+            return 0;
+        }
+        // the wedge of directions from the sensor that meet the rectangle,
+        // between its corners' extreme bearings (under a half turn, as the
+        // sensor is outside), to pass over every other return cheaply
+        let towards = -s;
+        let bearing = |c: Vec2| towards.cross(c).atan2(towards.dot(c));
+        let corners = [(1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)]
+            .map(|(a, b)| towards + u * (a * rect.half_m[0]) + v * (b * rect.half_m[1]));
+        let by_bearing = |x: &Vec2, y: &Vec2| bearing(*x).total_cmp(&bearing(*y));
+        let (Some(&first), Some(&last)) = (
+            corners.iter().min_by(|x, y| by_bearing(x, y)),
+            corners.iter().max_by(|x, y| by_bearing(x, y)),
+        ) else {
+            return 0;
+        };
+        let mut n = 0;
+        for (i, p) in self.map.iter().enumerate() {
+            let d = p.xy() - self.sensor.xy();
+            if first.cross(d) < 0.0 || d.cross(last) < 0.0 {
+                continue;
+            }
+            let r = d.norm();
+            if r <= SEEN_BEYOND_M || own.binary_search(&(i as u32)).is_ok() {
+                continue;
+            }
+            // the ray s + t·d/r, t in metres along the plan, against the slabs
+            let (du, dv) = (d.dot(u) / r, d.dot(v) / r);
+            let (mut t0, mut t1) = (0.0_f64, f64::INFINITY);
+            for (o, dir, h) in [(su, du, rect.half_m[0]), (sv, dv, rect.half_m[1])] {
+                if dir.abs() < 1e-12 {
+                    if o.abs() > h {
+                        t1 = f64::NEG_INFINITY;
+                    }
+                    continue;
+                }
+                let (a, b) = ((-h - o) / dir, (h - o) / dir);
+                t0 = t0.max(a.min(b));
+                t1 = t1.min(a.max(b));
+            }
+            if t0 >= t1 || r < t1 + SEEN_BEYOND_M {
+                continue;
+            }
+            let z = |t: f64| self.sensor.z + (p.z - self.sensor.z) * t / r;
+            let (za, zb) = (z(t0), z(t1));
+            if za.max(zb) >= z_m[0] && za.min(zb) <= z_m[1] {
+                n += 1;
+            }
+        }
+        n
+    }
 }
 
 fn summarise(
     map: &[Vec3],
     members: Vec<u32>,
-    sensor: Vec2,
+    sensor: Vec3,
     cfg: &LocalConfig,
 ) -> Option<Candidate> {
     if members.is_empty() {
@@ -759,7 +966,13 @@ fn summarise(
     let large = &cfg.large;
     let position = if bed_shape(length, width, z1, large) {
         let pts: Vec<Vec2> = members.iter().map(|&i| map[i as usize].xy() - c).collect();
-        c + fit_bed(&pts, sensor - c, large)
+        let mut own = members.clone();
+        own.sort_unstable();
+        let sight = Sight { map, sensor };
+        let deck = [large.deck_min_z_m, large.deck_max_z_m];
+        c + fit_bed(&pts, sensor.xy() - c, large, |r| {
+            sight.seen_through(r, c, &own, deck)
+        })
     } else {
         // An upright body: its upper part (above anything a bed or a leg
         // swing contributes) marks where it stands.
@@ -774,7 +987,7 @@ fn summarise(
         } else {
             c
         };
-        base + (base - sensor).normalized() * cfg.surface_to_center_m
+        base + (base - sensor.xy()).normalized() * cfg.surface_to_center_m
     };
     Some(Candidate {
         position,
@@ -797,7 +1010,7 @@ mod tests {
     #[test]
     fn a_candidates_support_counts_the_roi_returns_near_it_that_the_clustering_dropped() {
         let cfg = LocalConfig::default();
-        let sensor = Vec2::new(0.0, 0.0);
+        let sensor = Vec3::new(0.0, 0.0, 2.5);
         // a person's upper body seen from the sensor: 8 returns in the cluster
         let mut map: Vec<Vec3> = (0..8)
             .map(|i| Vec3::new(5.0, -0.14 + 0.04 * f64::from(i), 1.0 + 0.08 * f64::from(i)))
@@ -876,6 +1089,15 @@ mod tests {
         let mut large = d.large;
         large.length_m = 0.5;
         assert!(bad(LocalConfig { large, ..d }).contains("large.width_m"));
+        let mut large = d.large;
+        large.deck_max_z_m = large.deck_min_z_m;
+        large.seen_through_min_returns = 0;
+        let deck = bad(LocalConfig { large, ..d });
+        assert!(
+            deck.starts_with("large.deck_max_z_m must be")
+                && deck.contains("; large.seen_through_min_returns must be at least 1"),
+            "{deck}"
+        );
         assert!(
             bad(LocalConfig {
                 stack_merge_m: -0.1,
@@ -921,10 +1143,99 @@ mod tests {
         let pts = bed_returns(c, yaw, s);
         let mean = pts.iter().fold(Vec2::default(), |a, &p| a + p) * (1.0 / pts.len() as f64);
         let rel: Vec<Vec2> = pts.iter().map(|&p| p - mean).collect();
-        let got = mean + fit_bed(&rel, s - mean, &LargeObjectModel::default());
+        let got = mean + fit_bed(&rel, s - mean, &LargeObjectModel::default(), |_| 0);
         assert!(
             got.distance(c) < 0.1,
             "bed at {c:?} yaw {yaw} seen from {s:?}: estimated {got:?}"
+        );
+    }
+
+    /// A bed 2.1 × 1.0 centred at (5, 3) along x, seen from a sensor 2.5 m up
+    /// at the origin: the near side (y = 2.5) from x = 4.65 to its far end at
+    /// 6.05, its near 0.7 m hidden. Returns: the side (indices 0..29), then
+    /// whatever `more` adds.
+    fn side_in_part(more: impl FnOnce(&mut Vec<Vec3>)) -> (Vec<Vec3>, Vec<u32>) {
+        let mut map: Vec<Vec3> = (0..29)
+            .map(|i| {
+                let z = if i % 2 == 0 { 0.45 } else { 0.55 };
+                Vec3::new(4.65 + 0.05 * f64::from(i), 2.5, z)
+            })
+            .collect();
+        more(&mut map);
+        (map, (0..29).collect())
+    }
+
+    const SIDE_SENSOR: Vec3 = Vec3 {
+        x: 0.0,
+        y: 0.0,
+        z: 2.5,
+    };
+
+    fn placed(map: &[Vec3], side: Vec<u32>, evidence: bool) -> Vec2 {
+        let mut cfg = LocalConfig::default();
+        cfg.large.partial_side_evidence = evidence;
+        summarise(map, side, SIDE_SENSOR, &cfg).unwrap().position
+    }
+
+    #[test]
+    fn a_bed_seen_in_part_is_laid_out_away_from_the_hidden_end_the_floor_beyond_shows() {
+        let truth = Vec2::new(5.0, 3.0);
+        let (map, side) = side_in_part(|map| {
+            let s = SIDE_SENSOR.xy();
+            for i in 0..6 {
+                for j in 0..5 {
+                    // where the facing-edge rule puts the hidden part, past
+                    // x = 6.05: rays cross it at 0.5 m and reach the floor
+                    let q = Vec2::new(6.15 + 0.1 * f64::from(i), 2.6 + 0.2 * f64::from(j));
+                    let floor = s + (q - s) * (2.5 / 2.0);
+                    map.push(Vec3::new(floor.x, floor.y, 0.0));
+                    // the real hidden part, x 3.95 to 4.65, behind someone
+                    // standing 0.6 of the way out
+                    let q = Vec2::new(4.05 + 0.1 * f64::from(i), 2.6 + 0.2 * f64::from(j));
+                    let body = s + (q - s) * 0.6;
+                    map.push(Vec3::new(body.x, body.y, 1.1));
+                }
+            }
+        });
+        let got = placed(&map, side.clone(), true);
+        assert!(got.distance(truth) < 0.05, "placed at {got:?}");
+        // the facing-edge rule alone lays it out from x = 4.65
+        let facing = placed(&map, side.clone(), false);
+        assert!(
+            (facing.x - 5.7).abs() < 0.05 && (facing.y - 3.0).abs() < 0.05,
+            "{facing:?}"
+        );
+        // with no returns past either end nothing says which is hidden
+        let (bare, side) = side_in_part(|_| {});
+        assert_eq!(
+            placed(&bare, side.clone(), true),
+            placed(&bare, side, false)
+        );
+    }
+
+    #[test]
+    fn a_bed_seen_in_part_ends_where_an_end_is_seen_whole() {
+        // the far end's headboard over the bed, its top at 0.95 m
+        let headboard = |x: f64| {
+            move |map: &mut Vec<Vec3>| {
+                map.extend((0..11).map(|j| Vec3::new(x, 2.5 + 0.1 * f64::from(j), 0.95)));
+            }
+        };
+        let (map, mut side) = side_in_part(headboard(6.03));
+        side.extend(29..map.len() as u32);
+        let got = placed(&map, side.clone(), true);
+        assert!(
+            got.distance(Vec2::new(5.0, 3.0)) < 0.05,
+            "placed at {got:?}"
+        );
+        assert!(placed(&map, side, false).x > 5.6);
+        // the near end seen whole: the bed runs on from it
+        let (map, mut side) = side_in_part(headboard(4.67));
+        side.extend(29..map.len() as u32);
+        let got = placed(&map, side, true);
+        assert!(
+            got.distance(Vec2::new(5.7, 3.0)) < 0.05,
+            "placed at {got:?}"
         );
     }
 
@@ -950,7 +1261,7 @@ mod tests {
         };
         let long = stretch(8.95, 10.05, 0.0, 0.75, 20);
         let block = stretch(10.75, 11.05, 0.1, 1.0, 42);
-        let sensor = Vec2::new(10.0, -6.0);
+        let sensor = Vec3::new(10.0, -6.0, 2.5);
         let cands: Vec<Candidate> = [long, block]
             .into_iter()
             .filter_map(|m| summarise(&map, m, sensor, &cfg))
@@ -967,7 +1278,7 @@ mod tests {
     #[test]
     fn a_far_beds_deck_edge_on_one_ring_is_a_bed_floor_clutter_and_a_far_persons_slice_are_not() {
         let cfg = LocalConfig::default();
-        let sensor = Vec2::new(0.0, 0.0);
+        let sensor = Vec3::new(0.0, 0.0, 2.5);
         // one ring's returns along a line at (20, y0..y1), height z
         let slice = |y0: f64, y1: f64, z: f64| {
             let map: Vec<Vec3> = (0..15)
@@ -1059,7 +1370,7 @@ mod tests {
             piece(11.26, -0.15, 0.15, 0.2, 0.8),
         ];
         let person = piece(10.72, -0.45, 0.2, 0.1, 1.8);
-        let sensor = Vec2::new(0.4, -0.6);
+        let sensor = Vec3::new(0.4, -0.6, 2.5);
         let cands: Vec<Candidate> = pieces
             .iter()
             .chain([&person])
@@ -1093,7 +1404,7 @@ mod tests {
             (start..map.len() as u32).collect()
         };
         let pieces = [corner(-0.95), corner(-0.25)];
-        let sensor = Vec2::new(0.4, -0.6);
+        let sensor = Vec3::new(0.4, -0.6, 2.5);
         let cands: Vec<Candidate> = pieces
             .iter()
             .filter_map(|m| summarise(&map, m.clone(), sensor, &cfg))

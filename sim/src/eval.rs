@@ -1189,3 +1189,137 @@ mod dont_care_diagnose {
         }
     }
 }
+
+#[cfg(test)]
+mod bed_placement {
+    use super::*;
+    use corridor_perception::pipeline::LargeObjectModel;
+
+    /// The bed's candidate in each frame of `three-people-bed` seen by
+    /// `nodes` (the candidate most of whose returns are the bed's), placed
+    /// with and without [`LargeObjectModel::partial_side_evidence`]:
+    /// `each(node, frame, errors with, errors without)`, each candidate's in
+    /// metres from the bed's true centre, nearest first (none where no
+    /// candidate is the bed's).
+    fn bed_errors(
+        seed: u64,
+        nodes: std::ops::Range<usize>,
+        frames: std::ops::Range<u64>,
+        mut each: impl FnMut(usize, u64, &[f64], &[f64]),
+    ) {
+        let site = Site::hospital_hall();
+        let spec = ScenarioSpec::named("three-people-bed", seed).expect("a known scenario");
+        let renderer = Renderer::new(
+            Scene::build(site.clone(), spec).expect("the scene builds"),
+            RenderOptions::default(),
+        );
+        for n in nodes {
+            let rig = renderer.rig(n);
+            let roi = learn_roi(&site, rig, 10, seed).expect("site walls bound the grid");
+            let pipe = |partial_side_evidence| LocalPipeline {
+                geometry: rig.geometry.clone(),
+                lidar_to_map: rig.lidar_to_map,
+                roi: roi.clone(),
+                config: LocalConfig {
+                    large: LargeObjectModel {
+                        partial_side_evidence,
+                        ..LargeObjectModel::default()
+                    },
+                    ..LocalConfig::default()
+                },
+            };
+            let (on, off) = (pipe(true), pipe(false));
+            for k in frames.clone() {
+                let truth = renderer.ground_truth(k);
+                let Some(bed) = truth
+                    .iter()
+                    .find(|a| a.class == crate::actors::ActorClass::Bed)
+                else {
+                    continue;
+                };
+                let nf = renderer.node_frame(n, k);
+                let pts: Vec<ScanPoint> = nf.points.iter().map(scan_point).collect();
+                let error = |pipe: &LocalPipeline| {
+                    pipe.process(&pts)
+                        .candidates
+                        .iter()
+                        .filter(|c| {
+                            let on_bed = c
+                                .point_indices
+                                .iter()
+                                .filter(|&&i| nf.points[i as usize].ground_truth_id == bed.id)
+                                .count();
+                            on_bed * 2 > c.point_indices.len()
+                        })
+                        .map(|c| c.position.distance(bed.position))
+                        .collect::<Vec<f64>>()
+                };
+                let (mut with, mut without) = (error(&on), error(&off));
+                with.sort_by(f64::total_cmp);
+                without.sort_by(f64::total_cmp);
+                each(n, k, &with, &without);
+            }
+        }
+    }
+
+    /// In `three-people-bed` seed 18 the bed turns a corner past a person who
+    /// hides its near end from node 1, which sees 1.3-1.5 m of one side and
+    /// the headboard at the far end over the bed. Laid out from the side's
+    /// visible edge facing the sensor, the bed was placed 0.26-0.78 m too far
+    /// on in frames 98-110 (and the delay-aware fusion carried it further);
+    /// its far end seen whole places it.
+    #[test]
+    fn a_bed_whose_near_end_is_hidden_is_placed_by_the_end_it_shows() {
+        let (mut with, mut without) = (0.0_f64, 0.0_f64);
+        bed_errors(18, 1..2, 98..111, |_, _, on, off| {
+            with = with.max(on.first().copied().unwrap_or(f64::INFINITY));
+            without = without.max(off.first().copied().unwrap_or(f64::INFINITY));
+        });
+        assert!(with < 0.1, "placed up to {with:.2} m off");
+        assert!(without > 0.5, "without the ends' evidence: {without:.2} m");
+    }
+
+    /// Bed placements 0.3 m or more off, with and without
+    /// [`LargeObjectModel::partial_side_evidence`], over `DIAG_SEEDS` (default
+    /// 1-8; a range `a-b`), frames `DIAG_FRAMES` (default 0-299); `DIAG_ALL`
+    /// prints every frame, not only those it moves.
+    /// `cargo test -p corridor-sim --release --lib bed_placement_errors -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn bed_placement_errors() {
+        let seeds = std::env::var("DIAG_SEEDS").unwrap_or_else(|_| "1-8".into());
+        let (a, b) = seeds.split_once('-').unwrap_or((&seeds, &seeds));
+        let (a, b): (u64, u64) = (a.parse().unwrap(), b.parse().unwrap());
+        let (mut seen, mut off_on, mut off_off, mut sum_on, mut sum_off) = (0, 0, 0, 0.0, 0.0);
+        let frames = || {
+            std::env::var("DIAG_FRAMES")
+                .ok()
+                .and_then(|f| {
+                    let (a, b) = f.split_once('-')?;
+                    Some(a.parse().ok()?..b.parse::<u64>().ok()? + 1)
+                })
+                .unwrap_or(0..300)
+        };
+        for seed in a..=b {
+            bed_errors(seed, 0..2, frames(), |n, k, all_on, all_off| {
+                if all_on != all_off || std::env::var("DIAG_ALL").is_ok() {
+                    println!("seed {seed} node {n} frame {k}: {all_off:.2?} m -> {all_on:.2?} m");
+                }
+                let (Some(&on), Some(&off)) = (all_on.first(), all_off.first()) else {
+                    return;
+                };
+                seen += 1;
+                off_on += usize::from(on >= 0.3);
+                off_off += usize::from(off >= 0.3);
+                sum_on += on;
+                sum_off += off;
+            });
+        }
+        println!(
+            "{seen} node frames with the bed: {off_off} placed 0.3 m or more off without the ends' evidence, \
+             {off_on} with it; mean error {:.4} -> {:.4} m",
+            sum_off / f64::from(seen),
+            sum_on / f64::from(seen)
+        );
+    }
+}
