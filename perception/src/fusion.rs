@@ -461,6 +461,30 @@ struct SourceId {
     seen_ns: i64,
     /// Since when, without a break.
     since_ns: i64,
+    /// Where the id's object was then, and its velocity (m/s, x and y).
+    at: Position,
+    velocity_mps: [f64; 2],
+}
+
+impl SourceId {
+    /// Whether a view of the node track, `view` at `t_ns`, is still where
+    /// its id's object has gone since `seen_ns` (moved on at its velocity):
+    /// no farther from it than two views of different objects may be and
+    /// still join ([`history_cost`]). A node track that comes back from a
+    /// gap on another person, or swaps two people, is judged by its position
+    /// alone.
+    fn still_holds(&self, view: &Position, t_ns: i64, gate_m: f64, cfg: &FusionConfig) -> bool {
+        let dt_s = (t_ns - self.seen_ns) as f64 * 1e-9;
+        let moved = Position {
+            xy: [
+                self.at.xy[0] + self.velocity_mps[0] * dt_s,
+                self.at.xy[1] + self.velocity_mps[1] * dt_s,
+            ],
+            cov: self.at.cov,
+        };
+        gated_distance(&moved, view, gate_m, cfg)
+            .is_some_and(|d2| d2 + OTHER_OBJECT_COST <= cfg.gate_chi2)
+    }
 }
 
 /// Objects being fused into one.
@@ -586,6 +610,9 @@ impl Fuser {
                 .filter(|(_, d)| !**d)
             {
                 let (state, covariance) = cfg.predict(&o.state, &o.covariance, dt_s, o.class);
+                let covariance = floor_position(covariance, cfg.min_sd_m(o.class));
+                let view = Position::of(&state, &covariance);
+                let gate_m = cfg.view_gate_m(o.class, o.class);
                 items.push(Item {
                     node: list.node,
                     local_id: o.local_id,
@@ -593,11 +620,14 @@ impl Fuser {
                     existence_probability: o.existence_probability,
                     dims_m: [o.length_m, o.width_m, o.height_m],
                     state,
-                    covariance: floor_position(covariance, cfg.min_sd_m(o.class)),
+                    covariance,
                     prior_id: self
                         .by_source
                         .get(&(list.node, o.local_id))
-                        .filter(|e| t_ns - e.since_ns >= established_ns)
+                        .filter(|e| {
+                            t_ns - e.since_ns >= established_ns
+                                && e.still_holds(&view, t_ns, gate_m, &cfg)
+                        })
                         .map(|e| e.id),
                 });
             }
@@ -806,11 +836,14 @@ impl Fuser {
             }
         }
         for o in &world {
+            let (sin, cos) = o.state[2].sin_cos();
             for &s in &o.sources {
                 let now = SourceId {
                     id: o.id,
                     seen_ns: t_ns,
                     since_ns: t_ns,
+                    at: Position::of(&o.state, &o.covariance),
+                    velocity_mps: [o.state[3] * cos, o.state[3] * sin],
                 };
                 by_source
                     .entry(s)
@@ -1584,6 +1617,51 @@ mod tests {
         fresh.offer(list(2, 0, views(20, &[(22, 0.69)])));
         fresh.fuse(0);
         assert_eq!(fresh.world().len(), 1, "the gates alone join them");
+    }
+
+    #[test]
+    fn a_node_track_back_on_another_person_is_joined_by_where_it_is() {
+        // Two people walk 0.67 m apart, both nodes see both for 2 s; then
+        // node 1's track 11 (on the person at y = 0) goes unreported for two
+        // cycles and comes back on the person at y = 0.67, whose own track 12
+        // node 1 has lost. Its id says the first person, its position the
+        // second: the position decides.
+        let views = |k: i64, which: &[(u64, f64)]| {
+            let x = 0.1 * k as f64;
+            which
+                .iter()
+                .map(|&(local, y)| person(local, x, y, 1.0, 0.2))
+                .collect::<Vec<_>>()
+        };
+        let mut f = Fuser::new(FusionConfig::default());
+        for k in 0..26_i64 {
+            let t = k * 100 * MS;
+            let one = match k {
+                ..20 => &[(11, 0.0), (12, 0.67)][..],
+                20 | 21 => &[(12, 0.67)][..],
+                _ => &[(11, 0.67)][..],
+            };
+            f.offer(list(1, t, views(k, one)));
+            f.offer(list(2, t, views(k, &[(21, 0.02), (22, 0.69)])));
+            f.fuse(t);
+            assert_eq!(f.world().len(), 2, "k = {k}: {:?}", f.world());
+            if k >= 22 {
+                for o in f.world() {
+                    let near_zero = o.state[1].abs() < 0.1;
+                    assert!(
+                        near_zero || (o.state[1] - 0.68).abs() < 0.1,
+                        "k = {k}: {:?}",
+                        f.world()
+                    );
+                    assert_eq!(
+                        o.sources.contains(&(1, 11)),
+                        !near_zero,
+                        "k = {k}: {:?}",
+                        f.world()
+                    );
+                }
+            }
+        }
     }
 
     #[test]
