@@ -1554,19 +1554,22 @@ mod tests {
         assert_eq!(ids.len(), 1, "{ids:?}");
     }
 
+    /// People walking along x at 1 m/s (position sd 0.2 m), at cycle `k` of
+    /// 100 ms: `(local id, y)` of each.
+    fn abreast(k: i64, which: &[(u64, f64)]) -> Vec<NodeObject> {
+        let x = 0.1 * k as f64;
+        which
+            .iter()
+            .map(|&(local, y)| person(local, x, y, 1.0, 0.2))
+            .collect()
+    }
+
     #[test]
     fn two_people_side_by_side_stay_two_when_each_node_loses_a_different_one() {
         // Two people walk 0.67 m apart, both nodes see both for 2 s; then
         // node 1 loses the one at y = 0.67 and node 2 the one at y = 0: the
         // two views left are inside every gate (sd 0.2 m: d² ≈ 5.6 < 13.8),
         // but they were parts of two different world objects.
-        let views = |k: i64, which: &[(u64, f64)]| {
-            let x = 0.1 * k as f64;
-            which
-                .iter()
-                .map(|&(local, y)| person(local, x, y, 1.0, 0.2))
-                .collect::<Vec<_>>()
-        };
         let mut f = Fuser::new(FusionConfig::default());
         let y_of = |f: &Fuser, id: u64| f.world().iter().find(|o| o.id == id).map(|o| o.state[1]);
         // the ids of the person at y = 0 and of the one at y = 0.68
@@ -1585,8 +1588,8 @@ mod tests {
             } else {
                 &[(22, 0.69)]
             };
-            f.offer(list(1, t, views(k, one)));
-            f.offer(list(2, t, views(k, two)));
+            f.offer(list(1, t, abreast(k, one)));
+            f.offer(list(2, t, abreast(k, two)));
             f.fuse(t);
             assert_eq!(f.world().len(), 2, "k = {k}: {:?}", f.world());
             if k == 19 {
@@ -1613,8 +1616,8 @@ mod tests {
         }
         // Without that history the same two views are one object.
         let mut fresh = Fuser::new(FusionConfig::default());
-        fresh.offer(list(1, 0, views(20, &[(11, 0.0)])));
-        fresh.offer(list(2, 0, views(20, &[(22, 0.69)])));
+        fresh.offer(list(1, 0, abreast(20, &[(11, 0.0)])));
+        fresh.offer(list(2, 0, abreast(20, &[(22, 0.69)])));
         fresh.fuse(0);
         assert_eq!(fresh.world().len(), 1, "the gates alone join them");
     }
@@ -1626,13 +1629,6 @@ mod tests {
         // cycles and comes back on the person at y = 0.67, whose own track 12
         // node 1 has lost. Its id says the first person, its position the
         // second: the position decides.
-        let views = |k: i64, which: &[(u64, f64)]| {
-            let x = 0.1 * k as f64;
-            which
-                .iter()
-                .map(|&(local, y)| person(local, x, y, 1.0, 0.2))
-                .collect::<Vec<_>>()
-        };
         let mut f = Fuser::new(FusionConfig::default());
         for k in 0..26_i64 {
             let t = k * 100 * MS;
@@ -1641,8 +1637,8 @@ mod tests {
                 20 | 21 => &[(12, 0.67)][..],
                 _ => &[(11, 0.67)][..],
             };
-            f.offer(list(1, t, views(k, one)));
-            f.offer(list(2, t, views(k, &[(21, 0.02), (22, 0.69)])));
+            f.offer(list(1, t, abreast(k, one)));
+            f.offer(list(2, t, abreast(k, &[(21, 0.02), (22, 0.69)])));
             f.fuse(t);
             assert_eq!(f.world().len(), 2, "k = {k}: {:?}", f.world());
             if k >= 22 {
