@@ -1052,16 +1052,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             quiet,
         }) => {
             anyhow::ensure!(frames >= 1, "--frames must be at least 1");
-            let settings: corridor_edge_agent::config::PerceptionSection =
-                table_settings("--perception", &perception)?;
-            settings
-                .local
-                .validate()
-                .map_err(|e| anyhow::anyhow!("--perception: perception.local: {e}"))?;
-            settings
-                .tracker
-                .validate()
-                .map_err(|e| anyhow::anyhow!("--perception: perception.tracker: {e}"))?;
+            let settings = perception_section(&perception)?;
             let bar = progress_bar(quiet, 2 * frames, "frames rendered, then processed")?;
             let b = corridor_edge_agent::bench::pipeline_timings(
                 &scenario,
@@ -1549,7 +1540,7 @@ fn fusion_settings(
 /// and the Table II methods set the clustering).
 fn perception_settings(args: &PerceptionArgs) -> anyhow::Result<corridor_sim::eval::NodeSettings> {
     use corridor_edge_agent::config::PerceptionSection;
-    let p: PerceptionSection = table_settings("--perception", &args.settings)?;
+    let p = perception_section(&args.settings)?;
     anyhow::ensure!(
         p.roi_map.is_none() && p.roi_learn_frames == PerceptionSection::default().roi_learn_frames,
         "--perception sets local.* and tracker.* keys: the simulator learns each node's ROI from \
@@ -1564,16 +1555,26 @@ fn perception_settings(args: &PerceptionArgs) -> anyhow::Result<corridor_sim::ev
         "--perception: the Table II methods set the clustering; local.cluster can only give the \
          scan-pattern method's parameters"
     );
+    Ok(corridor_sim::eval::NodeSettings {
+        local: p.local,
+        tracker: p.tracker,
+    })
+}
+
+/// A node's `[perception]` table from `--perception KEY=VALUE` overrides
+/// of the defaults, its `local` and `tracker` values checked.
+fn perception_section(
+    overrides: &[String],
+) -> anyhow::Result<corridor_edge_agent::config::PerceptionSection> {
+    let p: corridor_edge_agent::config::PerceptionSection =
+        table_settings("--perception", overrides)?;
     p.local
         .validate()
         .map_err(|e| anyhow::anyhow!("--perception: perception.local: {e}"))?;
     p.tracker
         .validate()
         .map_err(|e| anyhow::anyhow!("--perception: perception.tracker: {e}"))?;
-    Ok(corridor_sim::eval::NodeSettings {
-        local: p.local,
-        tracker: p.tracker,
-    })
+    Ok(p)
 }
 
 /// `--perception` is for the simulator: a recording's nodes run their own

@@ -814,30 +814,25 @@ fn fit_bed(
             b - a >= large.width_m / 2.0
         };
         match (face(lo), face(hi)) {
-            (true, false) => {
-                at[k] = lo + dim / 2.0;
-                return u * at[0] + v * at[1];
-            }
-            (false, true) => {
-                at[k] = hi - dim / 2.0;
-                return u * at[0] + v * at[1];
-            }
-            _ => {}
-        }
-        let first = hidden(at[k]);
-        if first >= large.seen_through_min_returns {
-            let best = [lo + dim / 2.0, hi - dim / 2.0, (lo + hi) / 2.0]
-                .into_iter()
-                .filter(|c| (c - at[k]).abs() > 0.05)
-                .map(|c| (hidden(c), c))
-                .min_by(|x, y| {
-                    let shift = |c: f64| (c - at[k]).abs();
-                    x.0.cmp(&y.0).then(shift(x.1).total_cmp(&shift(y.1)))
-                });
-            if let Some((n, c)) = best
-                && n + large.seen_through_min_returns <= first
-            {
-                at[k] = c;
+            (true, false) => at[k] = lo + dim / 2.0,
+            (false, true) => at[k] = hi - dim / 2.0,
+            _ => {
+                let first = hidden(at[k]);
+                if first >= large.seen_through_min_returns {
+                    let best = [lo + dim / 2.0, hi - dim / 2.0, (lo + hi) / 2.0]
+                        .into_iter()
+                        .filter(|c| (c - at[k]).abs() > 0.05)
+                        .map(|c| (hidden(c), c))
+                        .min_by(|x, y| {
+                            let shift = |c: f64| (c - at[k]).abs();
+                            x.0.cmp(&y.0).then(shift(x.1).total_cmp(&shift(y.1)))
+                        });
+                    if let Some((n, c)) = best
+                        && n + large.seen_through_min_returns <= first
+                    {
+                        at[k] = c;
+                    }
+                }
             }
         }
     }
@@ -861,10 +856,16 @@ struct Rect {
     half_m: [f64; 2],
 }
 
-/// A frame's returns as seen from its sensor, for the free space they show.
+/// A frame's returns as seen from its sensor, for the free space they show
+/// around one bed candidate: its own returns (`own`, sorted indices into
+/// `map`) left out, rectangles given relative to `origin` (its mean), rays
+/// counted where they cross them between the heights `deck_z_m`.
 struct Sight<'a> {
     map: &'a [Vec3],
     sensor: Vec3,
+    origin: Vec2,
+    own: &'a [u32],
+    deck_z_m: [f64; 2],
 }
 
 /// A return counts as beyond a rectangle when it lies at least this much
@@ -873,13 +874,12 @@ struct Sight<'a> {
 const SEEN_BEYOND_M: f64 = 0.15;
 
 impl Sight<'_> {
-    /// The returns, other than `own` (sorted indices into the map), whose rays
-    /// cross `rect` (offset by `origin`) between the heights `z_m` and end at
-    /// least [`SEEN_BEYOND_M`] beyond it: the space the rectangle covers is
-    /// seen empty there.
-    fn seen_through(&self, rect: &Rect, origin: Vec2, own: &[u32], z_m: [f64; 2]) -> usize {
+    /// The returns, other than the candidate's own, whose rays cross `rect`
+    /// between the deck heights and end at least [`SEEN_BEYOND_M`] beyond it:
+    /// the space the rectangle covers is seen empty there.
+    fn seen_through(&self, rect: &Rect) -> usize {
         let (u, v) = (rect.axis, rect.axis.perp());
-        let s = self.sensor.xy() - (rect.centre + origin);
+        let s = self.sensor.xy() - (rect.centre + self.origin);
         let (su, sv) = (s.dot(u), s.dot(v));
         if su.abs() <= rect.half_m[0] && sv.abs() <= rect.half_m[1] {
             // the sensor stands in it: nothing is seen through it
@@ -906,7 +906,7 @@ impl Sight<'_> {
                 continue;
             }
             let r = d.norm();
-            if r <= SEEN_BEYOND_M || own.binary_search(&(i as u32)).is_ok() {
+            if r <= SEEN_BEYOND_M || self.own.binary_search(&(i as u32)).is_ok() {
                 continue;
             }
             // the ray s + t·d/r, t in metres along the plan, against the slabs
@@ -928,7 +928,7 @@ impl Sight<'_> {
             }
             let z = |t: f64| self.sensor.z + (p.z - self.sensor.z) * t / r;
             let (za, zb) = (z(t0), z(t1));
-            if za.max(zb) >= z_m[0] && za.min(zb) <= z_m[1] {
+            if za.max(zb) >= self.deck_z_m[0] && za.min(zb) <= self.deck_z_m[1] {
                 n += 1;
             }
         }
@@ -968,11 +968,14 @@ fn summarise(
         let pts: Vec<Vec2> = members.iter().map(|&i| map[i as usize].xy() - c).collect();
         let mut own = members.clone();
         own.sort_unstable();
-        let sight = Sight { map, sensor };
-        let deck = [large.deck_min_z_m, large.deck_max_z_m];
-        c + fit_bed(&pts, sensor.xy() - c, large, |r| {
-            sight.seen_through(r, c, &own, deck)
-        })
+        let sight = Sight {
+            map,
+            sensor,
+            origin: c,
+            own: &own,
+            deck_z_m: [large.deck_min_z_m, large.deck_max_z_m],
+        };
+        c + fit_bed(&pts, sensor.xy() - c, large, |r| sight.seen_through(r))
     } else {
         // An upright body: its upper part (above anything a bed or a leg
         // swing contributes) marks where it stands.
