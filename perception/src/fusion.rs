@@ -20,7 +20,11 @@
 //!    a cycle costs about O(objects);
 //! 3. associated objects are **fused by covariance intersection**, which is
 //!    consistent whatever the (unknown) correlation between the nodes'
-//!    estimates: their filters saw the same person move;
+//!    estimates: their filters saw the same person move. Positions are fused
+//!    with positions and motions with motions (the cross terms left out), so
+//!    a disagreement on speed or heading never moves the position the views
+//!    agree on, and each view is taken in the form of its motion, `(yaw, v)`
+//!    or `(yaw + π, −v)`, whose heading is nearer the others';
 //! 4. fused objects get **global ids** that outlive nodes' local ids: an
 //!    object keeps the global id of the node tracks it is made of (so a person
 //!    handed from one node to the next keeps one id), and an object none of
@@ -1239,14 +1243,29 @@ impl Group {
     }
 
     fn absorb(&mut self, it: &Item) {
-        let mut b = it.state;
+        // (yaw, v) and (yaw + π, −v) are one motion: the item is fused in the
+        // form whose heading is nearer the group's, so that two estimates of
+        // one walker whose headings differ by more than a right angle (a young
+        // track still finding its way) average as velocities do, not by
+        // turning the heading through the angle between them.
+        let (mut b, mut pb) = (it.state, it.covariance);
+        if wrap_angle(b[2] - self.state[2]).abs() > std::f64::consts::FRAC_PI_2 {
+            (b, pb) = tracking::reversed(&b, &pb);
+        }
         b[2] = self.state[2] + wrap_angle(b[2] - self.state[2]);
-        if let Some((x, p)) =
-            covariance_intersection(&self.state, &self.covariance, &b, &it.covariance)
-        {
-            self.state = x;
+        // Positions are fused with positions and motions with motions: the
+        // cross terms are left out, so that two nodes' disagreement on speed
+        // or heading cannot move the position they agree on ("Decoupled
+        // fusion" in BENCHMARKS: with them, a young track's wrong heading
+        // dragged fused walkers 0.3-0.5 m off both views).
+        if let Some((x, p)) = covariance_intersection(
+            &self.state,
+            &decoupled(&self.covariance),
+            &b,
+            &decoupled(&pb),
+        ) {
+            (self.state, self.covariance) = tracking::canonical(&x, &p);
             self.state[2] = wrap_angle(self.state[2]);
-            self.covariance = p;
         }
         if self.class == TrackClass::Unknown {
             self.class = it.class;
@@ -1289,6 +1308,19 @@ fn covariance_intersection(a: &State, pa: &Cov, b: &State, pb: &Cov) -> Option<(
             .sum();
     }
     x.iter().all(|v| v.is_finite()).then_some((x, p))
+}
+
+/// The covariance without the terms that couple the position (x, y) with
+/// the motion (yaw, speed, yaw rate).
+fn decoupled(p: &Cov) -> Cov {
+    let mut q = *p;
+    for i in 0..2 {
+        for j in 2..N {
+            q[i][j] = 0.0;
+            q[j][i] = 0.0;
+        }
+    }
+    q
 }
 
 /// Adds a tiny diagonal so that blocks held at zero (a bed's yaw rate) do
@@ -1817,6 +1849,85 @@ mod tests {
             o.state
         );
         assert!((o.state[3] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn two_views_that_disagree_on_motion_fuse_where_they_agree_the_walker_is() {
+        // Seed 13 of `four-people`, frame 248: node 0's track of a walker
+        // heading west at 1.85 m/s, and node 1's two-frame-old track of the
+        // same walker, 0.09 m away, still heading east at 0.53 m/s; their
+        // covariances as the trackers gave them (position correlated with
+        // heading and speed). Fused with those correlations, the object
+        // landed 0.3 m off both views, turned to head south.
+        let view = |local_id, state, covariance| NodeObject {
+            state,
+            covariance,
+            ..person(local_id, 0.0, 0.0, 0.0, 0.15)
+        };
+        let a = view(
+            4,
+            [16.0699, 0.6251, -3.0314, 1.8511, 2.1419],
+            [
+                [0.0225, -7.786e-6, -0.0060385, -0.026336, -0.0061675],
+                [-7.786e-6, 0.0225, -0.033937, 0.0037889, -0.036175],
+                [-0.0060385, -0.033937, 0.19144, 0.0040803, 0.24899],
+                [-0.026336, 0.0037889, 0.0040803, 0.21834, 0.019370],
+                [-0.0061675, -0.036175, 0.24899, 0.019370, 0.62721],
+            ],
+        );
+        let b = view(
+            34,
+            [16.1558, 0.5909, 0.0082, 0.5259, 0.0226],
+            [
+                [0.0225, 6.536e-5, 0.0034531, 0.034009, 0.00039808],
+                [6.536e-5, 0.0225, 0.022198, -0.0052008, 0.0032904],
+                [0.0034531, 0.022198, 0.15299, -0.00064750, 0.10568],
+                [0.034009, -0.0052008, -0.00064750, 0.40687, 0.00051164],
+                [0.00039808, 0.0032904, 0.10568, 0.00051164, 0.67818],
+            ],
+        );
+        let mut f = Fuser::new(FusionConfig {
+            compensation: Compensation::Baseline,
+            ..FusionConfig::default()
+        });
+        f.offer(list(0, 0, vec![a]));
+        f.offer(list(1, 0, vec![b]));
+        f.fuse(0);
+        let [o] = f.world() else {
+            panic!("one walker, not {:?}", f.world());
+        };
+        assert_eq!(o.sources.len(), 2);
+        // equal position spreads: halfway between the views
+        let off_m = (o.state[0] - 16.1128).hypot(o.state[1] - 0.6080);
+        assert!(off_m < 0.01, "{off_m} m from halfway: {:?}", o.state);
+        // still heading west, slower than the faster view
+        assert!(wrap_angle(o.state[2] + 3.0314).abs() < 0.2, "{:?}", o.state);
+        assert!(o.state[3] > 0.5 && o.state[3] < 1.85, "{:?}", o.state);
+
+        // Two views at one spot, one heading, and speeds 0.6 and 1.4 m/s
+        // whose errors the filters tie to the position with opposite signs:
+        // the position stays where both put it.
+        let views = [(1, 0.6, -0.03, 0.2), (2, 1.4, 0.03, 0.4)].map(|(id, speed, xv, vv)| {
+            let mut o = person(id, 5.0, 1.0, speed, 0.15);
+            o.covariance[0][3] = xv;
+            o.covariance[3][0] = xv;
+            o.covariance[3][3] = vv;
+            o
+        });
+        let mut f = Fuser::new(FusionConfig {
+            compensation: Compensation::Baseline,
+            ..FusionConfig::default()
+        });
+        for (node, o) in views.into_iter().enumerate() {
+            f.offer(list(node as NodeKey, 0, vec![o]));
+        }
+        f.fuse(0);
+        let [o] = f.world() else {
+            panic!("one walker, not {:?}", f.world());
+        };
+        let off_m = (o.state[0] - 5.0).hypot(o.state[1] - 1.0);
+        assert!(off_m < 1e-6, "{off_m} m off: {:?}", o.state);
+        assert!(o.state[3] > 0.6 && o.state[3] < 1.4, "{:?}", o.state);
     }
 
     #[test]

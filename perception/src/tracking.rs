@@ -414,12 +414,19 @@ pub fn predict_position(
 #[must_use]
 pub fn canonical(state: &State, cov: &Cov) -> (State, Cov) {
     if state[3] >= 0.0 {
-        return (*state, *cov);
+        (*state, *cov)
+    } else {
+        reversed(state, cov)
     }
+}
+
+/// The other form of the same motion: `(yaw + π, -v)` for `(yaw, v)`, the
+/// covariance carried through the change (J P J, J = diag(1, 1, 1, -1, 1)).
+#[must_use]
+pub fn reversed(state: &State, cov: &Cov) -> (State, Cov) {
     let mut x = *state;
     x[2] = wrap_angle(x[2] + std::f64::consts::PI);
     x[3] = -x[3];
-    // J P J with J = diag(1, 1, 1, -1, 1)
     let mut p = *cov;
     for i in 0..N {
         if i != 3 {
