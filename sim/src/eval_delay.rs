@@ -883,6 +883,116 @@ mod diagnose_delayed_fp {
         }
     }
 
+    /// How honest the served covariance is: for every fused object Table III
+    /// matches to a truth, the squared Mahalanobis distance of the truth
+    /// from the object under the object's position covariance (the position
+    /// NEES; 2 on average for a consistent estimate), and how often the
+    /// truth lies inside the 2σ ellipse the dashboard draws (86.5 % of the
+    /// time for a consistent Gaussian) and inside the 95 % one (d² ≤ 5.99).
+    /// Scenarios `DIAG_SCENARIOS` (all three by default), seeds
+    /// `DIAG_SEEDS` (1-4), `DIAG_DELAY_MS` (150) ± 8 ms;
+    /// `DIAG_CENTER_ACCEL=a:y` sets the center's person model's
+    /// accelerations (m/s², rad/s²). BENCHMARKS, Table III, "How wide the
+    /// served ellipses are".
+    /// `cargo test -p corridor-sim --release served_ellipses -- --ignored --nocapture`
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn served_ellipses() {
+        let site = Site::hospital_hall();
+        let list = |var: &str, default: &str| -> Vec<String> {
+            std::env::var(var)
+                .unwrap_or_else(|_| default.into())
+                .split(',')
+                .map(str::to_owned)
+                .collect()
+        };
+        let scenarios = list("DIAG_SCENARIOS", "nine-people,four-people,three-people-bed");
+        let seeds: Vec<u64> = list("DIAG_SEEDS", "1,2,3,4")
+            .iter()
+            .map(|s| s.parse().expect("a seed"))
+            .collect();
+        let delay_ms = crate::eval::diag_delay_ms();
+        println!(
+            "{:18} {:12} {:>6} {:>9} {:>10} {:>8} {:>8} {:>11} {:>10} {:>10}",
+            "scenario",
+            "method",
+            "pairs",
+            "mean NEES",
+            "median",
+            "in 2σ",
+            "in 95 %",
+            "least sd m",
+            "rms err m",
+            "rms sd m"
+        );
+        for name in &scenarios {
+            let runs: Vec<_> = seeds
+                .iter()
+                .map(|&seed| {
+                    let run = run_local(&site, name, 300, seed, &NodeSettings::default()).unwrap();
+                    let mut rng = delay_rng(seed, name, delay_ms, 8.0);
+                    let arrivals = arrivals(&run, LatencyModel::from_ms(delay_ms, 8.0), &mut rng);
+                    (run, arrivals)
+                })
+                .collect();
+            for compensation in [Compensation::Baseline, Compensation::DelayAware] {
+                let mut config = FusionConfig {
+                    compensation,
+                    ..FusionConfig::default()
+                };
+                if let Some(v) = std::env::var("DIAG_CENTER_ACCEL")
+                    .ok()
+                    .filter(|v| !v.is_empty())
+                {
+                    // accel_sd:yaw_accel_sd of the center's person model
+                    let (a, y) = v.split_once(':').expect("accel:yaw_accel");
+                    config.person.accel_sd_mps2 = a.parse().expect("a number");
+                    config.person.yaw_accel_sd_radps2 = y.parse().expect("a number");
+                }
+                let mut nees: Vec<f64> = Vec::new();
+                let (mut err2, mut var) = (0.0, 0.0);
+                let mut min_sd = f64::INFINITY;
+                for (run, arrivals) in &runs {
+                    replay(run, arrivals, config, |k, _, fuser, _| {
+                        let Some(truth) = run.truth[k].as_deref() else {
+                            return;
+                        };
+                        let world = fuser.world();
+                        for p in scored_pairs(truth, world) {
+                            let (g, o) = (&truth[p.row], &world[p.col]);
+                            let e = [g.x_m - o.state[0], g.y_m - o.state[1]];
+                            let c = &o.covariance;
+                            let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+                            min_sd = min_sd.min(c[0][0].min(c[1][1]).sqrt());
+                            err2 += e[0] * e[0] + e[1] * e[1];
+                            var += c[0][0] + c[1][1];
+                            nees.push(
+                                (e[0] * (c[1][1] * e[0] - c[0][1] * e[1])
+                                    + e[1] * (c[0][0] * e[1] - c[1][0] * e[0]))
+                                    / det,
+                            );
+                        }
+                    });
+                }
+                nees.sort_by(f64::total_cmp);
+                let n = nees.len() as f64;
+                let share = |d2: f64| nees.iter().filter(|&&v| v <= d2).count() as f64 / n;
+                println!(
+                    "{name:18} {:12} {:6} {:9.2} {:10.2} {:8.3} {:8.3} {:11.3} {:10.3} {:10.3}",
+                    format!("{compensation:?}"),
+                    nees.len(),
+                    nees.iter().sum::<f64>() / n,
+                    nees[nees.len() / 2],
+                    share(4.0),
+                    share(5.99),
+                    min_sd,
+                    (err2 / n).sqrt(),
+                    (var / n).sqrt(),
+                );
+            }
+        }
+    }
+
     /// The truths one method matches and the other misses at 150 ± 8 ms (the
     /// recall difference of Table III), frame by frame, with the nearest
     /// fused object of each method. `DIAG_SCENARIO`, `DIAG_SEED`.

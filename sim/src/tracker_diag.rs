@@ -18,12 +18,17 @@
 //! - `DIAG_DUMP=scenario,node,seed,a-b`: truth, measurements and tracks at
 //!   frames a..=b, with the last variant.
 //!
+//! `cargo test -p corridor-sim --release velocity_consistency -- --ignored --nocapture`
+//! (`DIAG_SEEDS`): how far off reported people's speed and heading are by
+//! the track's age, against the spread their covariance claims (NEES).
+//!
 //! `cargo test -p corridor-sim --release where_recall_goes -- --ignored --nocapture`
 //! (`DIAG_SEEDS`): why each visible person or bed the default tracker's
 //! output misses is missed.
 
 #[cfg(test)]
 mod tests {
+    use corridor_perception::geometry::Vec2;
     use corridor_perception::metrics::{Labeled, MotAccumulator};
     use corridor_perception::pipeline::{LocalConfig, LocalPipeline};
     use corridor_perception::tracking::{Measurement, Tracker, TrackerConfig};
@@ -40,6 +45,8 @@ mod tests {
         gt: Vec<Labeled>,
         /// Ids of the beds in the truth.
         beds: Vec<u64>,
+        /// Every actor's id, position and velocity (visible or not).
+        motion: Vec<(u64, Vec2, Vec2)>,
     }
 
     struct Case {
@@ -94,6 +101,11 @@ mod tests {
                                     .iter()
                                     .filter(|a| a.class == crate::actors::ActorClass::Bed)
                                     .map(|a| u64::from(a.id))
+                                    .collect(),
+                                motion: renderer
+                                    .ground_truth(k)
+                                    .iter()
+                                    .map(|a| (u64::from(a.id), a.position, a.velocity_mps))
                                     .collect(),
                             }
                         })
@@ -271,6 +283,132 @@ mod tests {
             for c in &cases {
                 events(c, variants.last().unwrap().1);
             }
+        }
+    }
+
+    #[test]
+    #[ignore = "diagnostic printout"]
+    fn velocity_consistency() {
+        // Reported people's tracks against the truth they are nearest
+        // (within 0.5 m), by the track's age in hits: how far off its speed
+        // and heading are, and how far off for the spread it claims (the
+        // normalised estimation error squared, NEES: 1 a component, 2 for
+        // the velocity, when the filter is consistent).
+        let cases = cases(&diag_seeds());
+        let buckets: [(u32, u32); 8] = [
+            (2, 2),
+            (3, 3),
+            (4, 4),
+            (5, 5),
+            (6, 8),
+            (9, 15),
+            (16, 40),
+            (41, u32::MAX),
+        ];
+        #[derive(Default, Clone, Copy)]
+        struct Sums {
+            n: f64,
+            speed_err2: f64,
+            speed_nees: f64,
+            headed: f64,
+            heading_err2: f64,
+            heading_nees: f64,
+            reversed: f64,
+            velocity_nees: f64,
+            /// Velocity NEES beyond the χ² (2 dof) 95 % point, 5.99.
+            velocity_outside: f64,
+        }
+        let mut sums = [Sums::default(); 8];
+        for c in &cases {
+            let mut tracker = Tracker::new(TrackerConfig::default());
+            for f in &c.frames {
+                tracker.step(f.time_s, &f.meas);
+                for t in tracker.reported() {
+                    if t.class != corridor_perception::tracking::TrackClass::Person {
+                        continue;
+                    }
+                    let at = Vec2::new(t.state[0], t.state[1]);
+                    let Some(&(_, _, w)) = f
+                        .motion
+                        .iter()
+                        .filter(|(id, p, _)| !f.beds.contains(id) && p.distance(at) <= 0.5)
+                        .min_by(|a, b| a.1.distance(at).total_cmp(&b.1.distance(at)))
+                    else {
+                        continue;
+                    };
+                    let Some(b) = buckets
+                        .iter()
+                        .position(|&(lo, hi)| (lo..=hi).contains(&t.hits))
+                    else {
+                        continue;
+                    };
+                    let (yaw, v) = (t.state[2], t.state[3]);
+                    let p = &t.covariance;
+                    let s = &mut sums[b];
+                    s.n += 1.0;
+                    let de = v - w.norm();
+                    s.speed_err2 += de * de;
+                    s.speed_nees += de * de / p[3][3];
+                    if w.norm() > 0.3 {
+                        let dh = corridor_perception::geometry::wrap_angle(yaw - w.angle());
+                        s.headed += 1.0;
+                        s.heading_err2 += dh * dh;
+                        s.heading_nees += dh * dh / p[2][2];
+                        if dh.abs() > std::f64::consts::FRAC_PI_2 {
+                            s.reversed += 1.0;
+                        }
+                    }
+                    // Cartesian velocity u = v (cos yaw, sin yaw): J = du/d(yaw, v).
+                    let (sy, cy) = yaw.sin_cos();
+                    let j = [[-v * sy, cy], [v * cy, sy]];
+                    let q = [[p[2][2], p[2][3]], [p[3][2], p[3][3]]];
+                    let mut pu = [[0.0; 2]; 2];
+                    for r in 0..2 {
+                        for k in 0..2 {
+                            pu[r][k] = (0..2)
+                                .map(|a| {
+                                    (0..2).map(|bb| j[r][a] * q[a][bb] * j[k][bb]).sum::<f64>()
+                                })
+                                .sum::<f64>();
+                        }
+                    }
+                    pu[0][0] += 1e-4;
+                    pu[1][1] += 1e-4;
+                    let e = [v * cy - w.x, v * sy - w.y];
+                    let det = pu[0][0] * pu[1][1] - pu[0][1] * pu[1][0];
+                    let nees = (e[0] * (pu[1][1] * e[0] - pu[0][1] * e[1])
+                        + e[1] * (pu[0][0] * e[1] - pu[1][0] * e[0]))
+                        / det;
+                    s.velocity_nees += nees;
+                    if nees > 5.99 {
+                        s.velocity_outside += 1.0;
+                    }
+                }
+            }
+        }
+        println!(
+            "hits      n   speed rms  speed NEES  heading rms  heading NEES  reversed  velocity NEES  > 5.99"
+        );
+        for (&(lo, hi), s) in buckets.iter().zip(&sums) {
+            let hh = s.headed.max(1.0);
+            println!(
+                "{:>5} {:6}   {:6.3}     {:7.2}     {:7.3}     {:7.2}      {:6.3}     {:7.2}     {:6.3}",
+                if lo == hi {
+                    lo.to_string()
+                } else if hi == u32::MAX {
+                    format!("{lo}+")
+                } else {
+                    format!("{lo}-{hi}")
+                },
+                s.n,
+                (s.speed_err2 / s.n).sqrt(),
+                s.speed_nees / s.n,
+                (s.heading_err2 / hh).sqrt(),
+                s.heading_nees / hh,
+                s.reversed / hh,
+                s.velocity_nees / s.n,
+                s.velocity_outside / s.n,
+            );
         }
     }
 
