@@ -276,6 +276,26 @@ async fn corridor_edge_replays_a_velodyne_capture() {
     pcap::write_udp(std::fs::File::create(&capture).unwrap(), &datagrams).unwrap();
     let server = common::server_with_node_a(node.dir.path()).await;
     let addr = format!("http://{}", server.grpc_addr);
+    // `corridor edge --check` decodes the capture's first revolutions on the
+    // data port, and names the port that holds none
+    let on_port = |port: u16| {
+        let config = node.node_toml(
+            &addr,
+            &format!("pcap = \"{}\"\nport = {port}", capture.display()),
+        );
+        let config = corridor_edge_agent::config::EdgeConfig::load(&config).unwrap();
+        corridor_edge_agent::check(&config).map_err(|e| e.to_string())
+    };
+    let checked = on_port(2368).unwrap();
+    assert!(
+        checked.contains("returns in its first revolution, 10.0 Hz over its first 11"),
+        "{checked}"
+    );
+    let wrong = on_port(2369).unwrap_err();
+    assert!(
+        wrong.contains("no vlp16 revolution on port 2369"),
+        "{wrong}"
+    );
     let config = node.node_toml(
         &addr,
         &format!(
@@ -321,6 +341,19 @@ async fn a_live_lidar_streams_over_udp_to_the_server() {
         .port();
     let config =
         EdgeConfig::load(&node.node_toml(&addr, &format!("udp = \"127.0.0.1:{port}\""))).unwrap();
+    // `corridor edge --check` binds the address and lets it go; one in use
+    // is named
+    let checked = corridor_edge_agent::check(&config).unwrap();
+    assert!(
+        checked.contains(&format!(
+            "vlp16 packets on 127.0.0.1:{port} (bound and released)"
+        )),
+        "{checked}"
+    );
+    let held = std::net::UdpSocket::bind(format!("127.0.0.1:{port}")).unwrap();
+    let busy = corridor_edge_agent::check(&config).unwrap_err().to_string();
+    assert!(busy.contains("cannot listen"), "{busy}");
+    drop(held);
 
     // The "sensor": revolutions at 10 Hz, packets spread over each 100 ms.
     let sending = Arc::new(AtomicBool::new(true));

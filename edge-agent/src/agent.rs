@@ -57,9 +57,10 @@ pub struct AgentStats {
 /// What `corridor edge --check` does: validates `config`, reads its TLS
 /// files, loads its ONNX model (a real ONNX Runtime session, as a start
 /// would), builds a simulated source's scene, opens a bag and finds its
-/// topics, and checks that another recording's file opens (the messages
-/// are read at start); connects to nothing and learns no ROI. Returns a
-/// one-line summary of what would run.
+/// topics, opens a recording and decodes its first frame, decodes a LiDAR
+/// capture's first revolutions, and binds a live LiDAR's UDP address (and
+/// lets it go); connects to nothing, waits for no packet and learns no ROI.
+/// Returns a one-line summary of what would run.
 ///
 /// # Errors
 /// Every invalid value, or the first file, model or scene that cannot be used.
@@ -131,12 +132,29 @@ pub fn check(config: &EdgeConfig) -> Result<String, AgentError> {
                 b.cameras.len()
             )
         }
-        SourceConfig::Lidar(l) => match (&l.pcap, &l.udp) {
-            (Some(pcap), _) => {
+        SourceConfig::Lidar(l) => match &l.pcap {
+            Some(pcap) => {
                 readable(pcap)?;
-                format!("{} capture {}", l.model, pcap.display())
+                let probe = crate::lidar_source::probe_pcap(l)?;
+                format!(
+                    "{} capture {} ({} returns in its first revolution{}{})",
+                    l.model,
+                    pcap.display(),
+                    probe.first_returns,
+                    probe.rate_hz.map_or_else(String::new, |hz| format!(
+                        ", {hz:.1} Hz over its first {}",
+                        probe.revolutions
+                    )),
+                    match probe.refused_packets {
+                        0 => String::new(),
+                        n => format!(", {n} packets refused"),
+                    }
+                )
             }
-            (None, udp) => format!("{} packets on {}", l.model, udp.as_deref().unwrap_or("?")),
+            None => {
+                let at = crate::lidar_source::probe_udp(l)?;
+                format!("{} packets on {at} (bound and released)", l.model)
+            }
         },
     };
     Ok(format!(

@@ -88,6 +88,78 @@ fn scans_of(config: &LidarSource, mut f: impl FnMut(AssembledScan) -> bool) -> R
     Ok(refused)
 }
 
+/// Revolutions `probe_pcap` decodes for the rate (10 intervals).
+const PROBE_REVOLUTIONS: usize = 11;
+
+/// What `corridor edge --check` learns of a capture without replaying it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PcapProbe {
+    /// Revolutions decoded (at most [`PROBE_REVOLUTIONS`]).
+    pub revolutions: usize,
+    /// Returns in the first.
+    pub first_returns: usize,
+    /// Over the revolutions decoded; `None` for one.
+    pub rate_hz: Option<f64>,
+    /// Packets on the data port the decoder refused on the way.
+    pub refused_packets: u64,
+}
+
+/// Decodes the first revolutions of `config.pcap` on `config.port`, as a
+/// replay would start.
+///
+/// # Errors
+/// Unreadable capture, or no revolution on the port.
+pub fn probe_pcap(config: &LidarSource) -> Result<PcapProbe, SourceError> {
+    let err = |message: String| SourceError::Recording {
+        path: config
+            .pcap
+            .as_ref()
+            .map_or_else(String::new, |p| p.display().to_string()),
+        message,
+    };
+    let mut stamps = Vec::new();
+    let mut first_returns = None;
+    let refused_packets = scans_of(config, |s| {
+        first_returns.get_or_insert(s.returns.len());
+        stamps.push(s.stamp_unix_ns);
+        stamps.len() < PROBE_REVOLUTIONS
+    })
+    .map_err(&err)?;
+    let Some(first_returns) = first_returns else {
+        return Err(err(format!(
+            "no {} revolution on port {} ({refused_packets} packets on it refused)",
+            config.model, config.port
+        )));
+    };
+    let span_ns = stamps.last().zip(stamps.first()).map(|(b, a)| b - a);
+    Ok(PcapProbe {
+        revolutions: stamps.len(),
+        first_returns,
+        rate_hz: span_ns
+            .filter(|&ns| ns > 0)
+            .map(|ns| (stamps.len() - 1) as f64 / (ns as f64 * 1e-9)),
+        refused_packets,
+    })
+}
+
+/// Binds `config.udp` and lets it go, as `corridor edge --check` asks of a
+/// live LiDAR: the address is valid and free. Waits for no packet. Returns
+/// the address bound.
+///
+/// # Errors
+/// No address, or one that cannot be bound (in use, not this host's).
+pub fn probe_udp(config: &LidarSource) -> Result<std::net::SocketAddr, SourceError> {
+    let addr = config.udp.clone().unwrap_or_default();
+    let err = |message: String| SourceError::Recording {
+        path: format!("udp://{addr}"),
+        message,
+    };
+    assembler(&config.model).map_err(&err)?;
+    UdpSocket::bind(&addr)
+        .and_then(|s| s.local_addr())
+        .map_err(|e| err(format!("cannot listen: {e}")))
+}
+
 /// A pcap capture replayed.
 #[derive(Debug)]
 pub struct LidarPcap {
