@@ -293,7 +293,11 @@ async fn corridor_edge_replays_a_velodyne_capture() {
     );
     let wrong = on_port(2369).unwrap_err();
     assert!(
-        wrong.contains("no vlp16 revolution on port 2369"),
+        wrong.contains("no vlp16 revolution on port 2369")
+            && wrong.contains(&format!(
+                "UDP datagrams by port: port 2368: {}",
+                datagrams.len()
+            )),
         "{wrong}"
     );
     let config = node.node_toml(

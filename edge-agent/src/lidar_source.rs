@@ -58,12 +58,19 @@ fn assembler(model: &str) -> Result<ScanAssembler, String> {
         .ok_or_else(|| format!("no packet decoder for `{model}`"))
 }
 
+/// `config.pcap`'s datagrams.
+fn open_capture(
+    config: &LidarSource,
+) -> Result<PcapReader<std::io::BufReader<std::fs::File>>, String> {
+    let path = config.pcap.as_ref().ok_or("no source.pcap")?;
+    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    PcapReader::new(std::io::BufReader::new(file)).map_err(|e| e.to_string())
+}
+
 /// Every complete revolution of a capture, in order; packets the decoder
 /// refuses are skipped and counted. `f` may stop early by returning false.
 fn scans_of(config: &LidarSource, mut f: impl FnMut(AssembledScan) -> bool) -> Result<u64, String> {
-    let path = config.pcap.as_ref().ok_or("no source.pcap")?;
-    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let reader = PcapReader::new(std::io::BufReader::new(file)).map_err(|e| e.to_string())?;
+    let reader = open_capture(config)?;
     let mut asm = assembler(&config.model)?;
     let mut refused = 0;
     for d in reader {
@@ -127,8 +134,10 @@ pub fn probe_pcap(config: &LidarSource) -> Result<PcapProbe, SourceError> {
     .map_err(&err)?;
     let Some(first_returns) = first_returns else {
         return Err(err(format!(
-            "no {} revolution on port {} ({refused_packets} packets on it refused)",
-            config.model, config.port
+            "no {} revolution on port {} ({refused_packets} packets on it refused); {}",
+            config.model,
+            config.port,
+            ports_of(config).map_err(&err)?
         )));
     };
     let span_ns = stamps.last().zip(stamps.first()).map(|(b, a)| b - a);
@@ -139,6 +148,29 @@ pub fn probe_pcap(config: &LidarSource) -> Result<PcapProbe, SourceError> {
             .filter(|&ns| ns > 0)
             .map(|ns| (stamps.len() - 1) as f64 / (ns as f64 * 1e-9)),
         refused_packets,
+    })
+}
+
+/// The UDP ports a capture's datagrams go to, with their counts, most
+/// first: what to set `port` to when the configured one holds nothing.
+fn ports_of(config: &LidarSource) -> Result<String, String> {
+    let mut count = std::collections::BTreeMap::<u16, u64>::new();
+    for d in open_capture(config)? {
+        *count
+            .entry(d.map_err(|e| e.to_string())?.dst_port)
+            .or_default() += 1;
+    }
+    let mut ports: Vec<(u16, u64)> = count.into_iter().collect();
+    ports.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    Ok(if ports.is_empty() {
+        "the capture holds no UDP datagram".to_owned()
+    } else {
+        let listed: Vec<String> = ports
+            .iter()
+            .take(5)
+            .map(|(port, n)| format!("port {port}: {n}"))
+            .collect();
+        format!("UDP datagrams by port: {}", listed.join(", "))
     })
 }
 
