@@ -238,8 +238,10 @@ impl LidarPcap {
         .map_err(&err)?;
         let (Some(&first), Some(&last)) = (stamps.first(), stamps.last()) else {
             return Err(err(format!(
-                "no {} revolution on port {}",
-                config.model, config.port
+                "no {} revolution on port {} ({refused_packets} packets on it refused); {}",
+                config.model,
+                config.port,
+                ports_of(config).map_err(&err)?
             )));
         };
         let rate_hz = if stamps.len() >= 2 && last > first {
@@ -422,5 +424,41 @@ impl LiveLidar {
 impl Drop for LiveLidar {
     fn drop(&mut self) {
         self.stop.store(true, Relaxed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use corridor_sensor_io::lidar::pcap::{Datagram, write_udp};
+
+    #[test]
+    fn a_capture_without_revolutions_on_the_port_names_the_ports_it_has() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("other.pcap");
+        let datagram = |port: u16| Datagram {
+            time_unix_ns: 1_765_000_800_000_000_000,
+            dst_port: port,
+            payload: vec![0; 32],
+        };
+        let datagrams = [datagram(2369), datagram(9000), datagram(2369)];
+        write_udp(std::fs::File::create(&path).unwrap(), &datagrams).unwrap();
+        let config = LidarSource {
+            model: "vlp16".into(),
+            udp: None,
+            pcap: Some(path),
+            port: 2368,
+            pose: crate::config::SensorPose::default(),
+            as_fast_as_possible: true,
+            looped: false,
+        };
+        let expect = "no vlp16 revolution on port 2368 (0 packets on it refused); \
+                      UDP datagrams by port: port 2369: 2, port 9000: 1";
+        let replay = LidarPcap::open(&config, "node-a", 1)
+            .unwrap_err()
+            .to_string();
+        assert!(replay.contains(expect), "{replay}");
+        let probe = probe_pcap(&config).unwrap_err().to_string();
+        assert!(probe.contains(expect), "{probe}");
     }
 }
