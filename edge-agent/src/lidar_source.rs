@@ -95,6 +95,28 @@ fn scans_of(config: &LidarSource, mut f: impl FnMut(AssembledScan) -> bool) -> R
     Ok(refused)
 }
 
+/// Revolutions a second over scan stamps (ns, in order); `None` for fewer
+/// than two or no time between them.
+fn revolution_rate_hz(stamps: &[i64]) -> Option<f64> {
+    match (stamps.first(), stamps.last()) {
+        (Some(&first), Some(&last)) if last > first => {
+            Some((stamps.len() - 1) as f64 / ((last - first) as f64 * 1e-9))
+        }
+        _ => None,
+    }
+}
+
+/// The error of a capture that cannot be used.
+fn capture_error(config: &LidarSource, message: String) -> SourceError {
+    SourceError::Recording {
+        path: config
+            .pcap
+            .as_ref()
+            .map_or_else(String::new, |p| p.display().to_string()),
+        message,
+    }
+}
+
 /// Revolutions `probe_pcap` decodes for the rate (10 intervals).
 const PROBE_REVOLUTIONS: usize = 11;
 
@@ -117,13 +139,7 @@ pub struct PcapProbe {
 /// # Errors
 /// Unreadable capture, or no revolution on the port.
 pub fn probe_pcap(config: &LidarSource) -> Result<PcapProbe, SourceError> {
-    let err = |message: String| SourceError::Recording {
-        path: config
-            .pcap
-            .as_ref()
-            .map_or_else(String::new, |p| p.display().to_string()),
-        message,
-    };
+    let err = |message: String| capture_error(config, message);
     let mut stamps = Vec::new();
     let mut first_returns = None;
     let refused_packets = scans_of(config, |s| {
@@ -140,13 +156,10 @@ pub fn probe_pcap(config: &LidarSource) -> Result<PcapProbe, SourceError> {
             ports_of(config).map_err(&err)?
         )));
     };
-    let span_ns = stamps.last().zip(stamps.first()).map(|(b, a)| b - a);
     Ok(PcapProbe {
         revolutions: stamps.len(),
         first_returns,
-        rate_hz: span_ns
-            .filter(|&ns| ns > 0)
-            .map(|ns| (stamps.len() - 1) as f64 / (ns as f64 * 1e-9)),
+        rate_hz: revolution_rate_hz(&stamps),
         refused_packets,
     })
 }
@@ -175,8 +188,8 @@ fn ports_of(config: &LidarSource) -> Result<String, String> {
 }
 
 /// Binds `config.udp` and lets it go, as `corridor edge --check` asks of a
-/// live LiDAR: the address is valid and free. Waits for no packet. Returns
-/// the address bound.
+/// live LiDAR (its model validated with the configuration): the address is
+/// valid and free. Waits for no packet. Returns the address bound.
 ///
 /// # Errors
 /// No address, or one that cannot be bound (in use, not this host's).
@@ -186,7 +199,6 @@ pub fn probe_udp(config: &LidarSource) -> Result<std::net::SocketAddr, SourceErr
         path: format!("udp://{addr}"),
         message,
     };
-    assembler(&config.model).map_err(&err)?;
     UdpSocket::bind(&addr)
         .and_then(|s| s.local_addr())
         .map_err(|e| err(format!("cannot listen: {e}")))
@@ -216,14 +228,7 @@ impl LidarPcap {
         node_id: &str,
         learn_frames: u64,
     ) -> Result<Self, SourceError> {
-        let display = config
-            .pcap
-            .as_ref()
-            .map_or_else(String::new, |p| p.display().to_string());
-        let err = |message: String| SourceError::Recording {
-            path: display.clone(),
-            message,
-        };
+        let err = |message: String| capture_error(config, message);
         let lidar_to_map = config.pose.to_iso3();
         let geometry = assembler(&config.model).map_err(&err)?.geometry();
         let mut stamps = Vec::new();
@@ -244,11 +249,7 @@ impl LidarPcap {
                 ports_of(config).map_err(&err)?
             )));
         };
-        let rate_hz = if stamps.len() >= 2 && last > first {
-            (stamps.len() - 1) as f64 / ((last - first) as f64 * 1e-9)
-        } else {
-            geometry.rate_hz
-        };
+        let rate_hz = revolution_rate_hz(&stamps).unwrap_or(geometry.rate_hz);
         let (cfg, node) = (config.clone(), node_id.to_owned());
         let looped = config.looped && !config.as_fast_as_possible;
         let frames = FrameStream::spawn(format!("pcap-{node}"), looped, move |send| {

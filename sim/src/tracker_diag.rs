@@ -86,6 +86,7 @@ mod tests {
                             let nf = renderer.node_frame(n, k);
                             let pts: Vec<_> = nf.points.iter().map(scan_point).collect();
                             let o = pipe.process(&pts);
+                            let truth = renderer.ground_truth(k);
                             Frame {
                                 k,
                                 time_s: renderer.time_s(k),
@@ -96,14 +97,12 @@ mod tests {
                                     &pipe.config.large,
                                 ),
                                 gt: visible_ground_truth(&renderer, &roi, rig, &nf.points, k),
-                                beds: renderer
-                                    .ground_truth(k)
+                                beds: truth
                                     .iter()
                                     .filter(|a| a.class == crate::actors::ActorClass::Bed)
                                     .map(|a| u64::from(a.id))
                                     .collect(),
-                                motion: renderer
-                                    .ground_truth(k)
+                                motion: truth
                                     .iter()
                                     .map(|a| (u64::from(a.id), a.position, a.velocity_mps))
                                     .collect(),
