@@ -271,11 +271,16 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
     };
     tokio::pin!(end);
     let mut failure = None;
+    // the whole second of the last status line: the closing one is not
+    // printed twice when the run ends on a status tick
+    let mut last_status_s = None;
     loop {
         tokio::select! {
             _ = status.tick() => {
-                writeln!(out, "{}", status_line(&server, &agents, started.elapsed()))?;
+                let elapsed = started.elapsed();
+                writeln!(out, "{}", status_line(&server, &agents, elapsed))?;
                 out.flush()?;
+                last_status_s = Some(elapsed.as_secs());
             }
             _ = &mut ctrl_c => break,
             () = &mut end => break,
@@ -291,7 +296,10 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
             }
         }
     }
-    writeln!(out, "{}", status_line(&server, &agents, started.elapsed()))?;
+    let elapsed = started.elapsed();
+    if last_status_s != Some(elapsed.as_secs()) {
+        writeln!(out, "{}", status_line(&server, &agents, elapsed))?;
+    }
     let _ = stop_tx.send(true);
     for (id, _, task) in agents {
         match task.await {

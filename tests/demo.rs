@@ -104,10 +104,25 @@ async fn the_demo_fuses_what_the_simulator_shows() {
 
     let status = demo.child.wait().unwrap();
     assert!(status.success(), "{status:?}");
-    let _ = line_starting(
-        lines,
-        "corridor demo: stopped; storage flushed",
-        Duration::from_secs(10),
+    // the status lines up to the end, each second's once
+    let mut seconds = Vec::new();
+    loop {
+        let l = lines
+            .recv_timeout(Duration::from_secs(10))
+            .expect("the demo says it stopped");
+        if l.starts_with("corridor demo: stopped; storage flushed") {
+            break;
+        }
+        if let Some(stamp) = l.strip_prefix('[').and_then(|l| l.split(']').next()) {
+            seconds.push(stamp.trim().to_owned());
+        }
+    }
+    assert!(!seconds.is_empty());
+    assert!(
+        seconds.windows(2).all(|w| w[0] != w[1]),
+        "a status line repeated: {seconds:?}"
     );
+    // the history is all in the database file: no write-ahead log is left
     assert!(dir.path().join("corridor.db").exists());
+    assert!(!dir.path().join("corridor.db-wal").exists());
 }

@@ -436,12 +436,18 @@ impl Store {
 
     /// Commits what is queued, stops the writer and closes the database.
     /// Later writes are dropped (and counted).
+    ///
+    /// The readers close first: the connection that closes last checkpoints
+    /// the write-ahead log into the database file and removes it, and only
+    /// the writer's can (a read-only connection leaves the log behind). So a
+    /// stopped server's history is all in `corridor.db`, and a copy of that
+    /// one file is a whole backup.
     pub async fn close(&self) {
+        close_pool(&self.read).await;
         let (tx, rx) = oneshot::channel();
         if self.writer.tx.send(WriteMsg::Close(tx)).await.is_ok() {
             let _ = rx.await;
         }
-        self.read.close().await;
     }
 
     /// The largest track id ever stored (0 if none), so that ids stay
@@ -788,7 +794,7 @@ impl Store {
             .await?;
         }
         tx.commit().await?;
-        pool.close().await;
+        close_pool(&pool).await;
         Ok(())
     }
 
@@ -948,14 +954,44 @@ async fn writer_task(
             last_compact = tokio::time::Instant::now();
         }
         if let Some(mut rest) = closer {
-            pool.close().await;
+            close_pool(&pool).await;
             if let WriteMsg::Close(done) = rest.swap_remove(0) {
                 let _ = done.send(());
             }
             return;
         }
     }
+    close_pool(&pool).await;
+}
+
+/// How long [`close_pool`] waits for connections still on their way back.
+const CLOSE_WAIT: Duration = Duration::from_secs(2);
+
+/// Closes a pool and every connection in it.
+///
+/// sqlx 0.8's `Pool::close` can return with a connection still open
+/// (launchbadge/sqlx#3217, fixed in 0.9): a dropped connection goes back to
+/// the pool through a spawned task, and one that reaches the idle queue after
+/// `close` emptied it stays open as long as the pool does. An open reader
+/// keeps SQLite from checkpointing and removing the write-ahead log when the
+/// writer closes. So: wait until no connection is out (nothing new is asked of
+/// a pool being closed), close, and wait until none is left.
+async fn close_pool(pool: &SqlitePool) {
+    let until = tokio::time::Instant::now() + CLOSE_WAIT;
+    let settle = |done: fn(&SqlitePool) -> bool| async move {
+        while !done(pool) && tokio::time::Instant::now() < until {
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+    };
+    settle(|p| p.size() as usize <= p.num_idle()).await;
     pool.close().await;
+    settle(|p| p.size() == 0).await;
+    if pool.size() > 0 {
+        tracing::warn!(
+            "{} storage connection(s) still open {CLOSE_WAIT:?} after closing",
+            pool.size()
+        );
+    }
 }
 
 /// A track row's `last_seen_unix_ns` is rewritten once it lags the track's
@@ -1578,6 +1614,16 @@ mod tests {
             .collect();
         assert_same_buckets(&rolled, &shifted);
         store.close().await;
+        // Closed, the history is all in the one file: no write-ahead log is
+        // left, and a copy of the file alone holds every row.
+        let wal = path.with_extension("db-wal");
+        assert!(!wal.exists(), "{} left after close", wal.display());
+        let copy = dir.path().join("backup/corridor.db");
+        std::fs::create_dir_all(copy.parent().unwrap()).unwrap();
+        std::fs::copy(&path, &copy).unwrap();
+        let backup = Store::open(&copy, century).await.unwrap();
+        assert_eq!(backup.counts().await.unwrap(), (2, 6, 310));
+        backup.close().await;
 
         let again = Store::open(&path, century).await.unwrap();
         assert_eq!(again.counts().await.unwrap(), (2, 6, 310));
