@@ -271,7 +271,7 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
     };
     tokio::pin!(end);
     let mut failure = None;
-    // the whole second of the last status line: the closing one is not
+    // the second the last status line shows: the closing one is not
     // printed twice when the run ends on a status tick
     let mut last_status_s = None;
     loop {
@@ -280,7 +280,7 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
                 let elapsed = started.elapsed();
                 writeln!(out, "{}", status_line(&server, &agents, elapsed))?;
                 out.flush()?;
-                last_status_s = Some(elapsed.as_secs());
+                last_status_s = Some(status_second(elapsed));
             }
             _ = &mut ctrl_c => break,
             () = &mut end => break,
@@ -297,7 +297,7 @@ pub async fn run(options: DemoOptions, out: &mut (dyn Write + Send)) -> anyhow::
         }
     }
     let elapsed = started.elapsed();
-    if last_status_s != Some(elapsed.as_secs()) {
+    if last_status_s != Some(status_second(elapsed)) {
         writeln!(out, "{}", status_line(&server, &agents, elapsed))?;
     }
     let _ = stop_tx.send(true);
@@ -327,6 +327,11 @@ async fn first_finished(agents: &[Agent]) -> usize {
     }
 }
 
+/// The whole second a status line shows for `elapsed`.
+fn status_second(elapsed: Duration) -> u64 {
+    elapsed.as_secs_f64().round() as u64
+}
+
 fn status_line(
     server: &corridor_server::RunningServer,
     agents: &[Agent],
@@ -342,8 +347,8 @@ fn status_line(
         .count();
     let world = shared.world.borrow().clone();
     let mut line = format!(
-        "[{:>5.0} s] nodes {connected}/{} · tracks {:>2} · fusion {:.2} ms",
-        elapsed.as_secs_f64(),
+        "[{:>5} s] nodes {connected}/{} · tracks {:>2} · fusion {:.2} ms",
+        status_second(elapsed),
         statuses.len(),
         world.objects.len(),
         world.fuse_ns as f64 * 1e-6
