@@ -128,6 +128,7 @@ pub(crate) enum BenchCommand {
     },
 }
 
+/// `corridor bench …`: runs one measurement, prints it, writes its files.
 pub(crate) fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Pipeline {

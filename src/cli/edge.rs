@@ -53,6 +53,8 @@ pub(crate) struct EdgeArgs {
     check: bool,
 }
 
+/// `corridor edge`: the configuration with the flags' overrides, checked;
+/// then the node runs until Ctrl-C (or `--frames`), or `--check` reports.
 pub(crate) fn run(args: EdgeArgs) -> anyhow::Result<()> {
     use corridor_edge_agent::config::{EdgeConfig, SourceConfig};
     let mut config = match &args.config {

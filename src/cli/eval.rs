@@ -145,6 +145,7 @@ pub(crate) struct BagEvalArgs {
     label_classes: Option<Vec<String>>,
 }
 
+/// `corridor eval …`: one table over the seeds, printed, and its JSON and plot.
 pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
     match cmd {
         EvalCommand::Local(EvalArgs {

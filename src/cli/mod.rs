@@ -63,6 +63,7 @@ pub(crate) fn init_logging_quiet() {
         .try_init();
 }
 
+/// A bar of `len` steps counted in `unit` (hidden with `--quiet`).
 pub(crate) fn progress_bar(
     quiet: bool,
     len: u64,

@@ -125,6 +125,7 @@ pub(crate) fn renderer(args: &SceneArgs) -> anyhow::Result<corridor_sim::render:
     Ok(render::Renderer::new(scene, options))
 }
 
+/// `corridor sim …`.
 pub(crate) fn run(cmd: SimCommand) -> anyhow::Result<()> {
     use corridor_sim::{pcd, record};
     match cmd {
