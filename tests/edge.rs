@@ -223,10 +223,30 @@ async fn the_agent_reconnects_and_delivers_what_it_buffered() {
     assert_eq!(counters.lists_rejected, 0, "{counters:?}");
     assert!(node.highest_contiguous_sequence >= last_before_restart);
 
+    // A graceful stop (SIGTERM, as a service manager sends it) while the
+    // agent streams: a clean exit, the last fusion cycles stored, and the
+    // whole history in corridor.db (no write-ahead log left).
+    let stop_unix_ns = corridor_server::now_unix_ns();
+    let sent = Command::new("kill")
+        .args(["-TERM", &server.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let exit = server.wait().unwrap();
+    assert!(exit.success(), "SIGTERM: {exit:?}");
+    let db = dir.path().join("data/corridor.db");
+    assert!(
+        !db.with_extension("db-wal").exists(),
+        "a WAL left after a graceful stop"
+    );
+    let lag_ms = stored_after_kill(&db, stop_unix_ns).await;
+    eprintln!("SIGTERM: the newest stored sample is {lag_ms:.0} ms older than the signal");
+    assert!(
+        lag_ms < 300.0,
+        "{lag_ms} ms of samples not stored by a graceful stop"
+    );
     stop_tx.send(true).unwrap();
     agent.await.unwrap().unwrap();
-    server.kill().unwrap();
-    server.wait().unwrap();
 }
 
 /// Through a link that delays and jitters every packet, is cut three times

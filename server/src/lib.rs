@@ -574,7 +574,13 @@ pub fn run_blocking(config: ServerConfig) -> Result<(), ServerError> {
         );
         wait_for_signal().await;
         eprintln!("corridor server: shutting down (flushing storage)");
-        server.shutdown().await
+        let path = server.shared.read.path.clone();
+        server.shutdown().await?;
+        eprintln!(
+            "corridor server: stopped; the whole history is in {}",
+            path.display()
+        );
+        Ok(())
     })
 }
 
