@@ -116,8 +116,9 @@ async fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool)
     }
 }
 
-/// Checks a database a killed server left: `PRAGMA integrity_check` passes,
-/// and its newest track sample is this many ms older than `kill_unix_ns`.
+/// Checks a database a killed (or stopped) server left: `PRAGMA
+/// integrity_check` passes, and its newest track sample is this many ms older
+/// than `kill_unix_ns`.
 async fn stored_after_kill(path: &std::path::Path, kill_unix_ns: i64) -> f64 {
     use sqlx::Connection as _;
     let mut db = sqlx::SqliteConnection::connect_with(
