@@ -970,12 +970,13 @@ const CLOSE_WAIT: Duration = Duration::from_secs(2);
 /// Closes a pool and every connection in it.
 ///
 /// sqlx 0.8's `Pool::close` can return with a connection still open
-/// (launchbadge/sqlx#3217, fixed in 0.9): a dropped connection goes back to
-/// the pool through a spawned task, and one that reaches the idle queue after
-/// `close` emptied it stays open as long as the pool does. An open reader
-/// keeps SQLite from checkpointing and removing the write-ahead log when the
-/// writer closes. So: wait until no connection is out (nothing new is asked of
-/// a pool being closed), close, and wait until none is left.
+/// (launchbadge/sqlx#3217; its fix, #3952, is in no 0.8 release): a dropped
+/// connection goes back to the pool through a spawned task, and one that
+/// reaches the idle queue after `close` emptied it stays open as long as the
+/// pool does. An open reader keeps SQLite from checkpointing and removing the
+/// write-ahead log when the writer closes. So: wait until no connection is
+/// out (nothing new is asked of a pool being closed), close, and wait until
+/// none is left.
 async fn close_pool(pool: &SqlitePool) {
     let until = tokio::time::Instant::now() + CLOSE_WAIT;
     let settle = |done: fn(&SqlitePool) -> bool| async move {
