@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::{config_name, init_logging};
+use super::{init_logging, print_check};
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct EdgeArgs {
@@ -110,15 +110,12 @@ pub(crate) fn run(args: EdgeArgs) -> anyhow::Result<()> {
         config.uplink.inject_sd_ms = v;
     }
     if args.check {
-        let name = config_name(args.config.as_deref());
-        println!("{name}: {}", corridor_edge_agent::check(&config)?);
-        for warning in config.warnings() {
-            println!("  warning: {warning}");
-        }
+        let summary = corridor_edge_agent::check(&config)?;
+        print_check(args.config.as_deref(), &summary, &config.warnings());
         return Ok(());
     }
     config.validate()?;
-    init_logging();
+    init_logging("info");
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);

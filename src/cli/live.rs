@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::init_logging_quiet;
+use super::init_logging;
 
 #[derive(Debug, clap::Args)]
 pub(crate) struct DemoArgs {
@@ -61,7 +61,7 @@ pub(crate) struct WatchArgs {
 
 /// `corridor demo`: the server and two edge agents on loopback, live.
 pub(crate) fn demo(args: DemoArgs) -> anyhow::Result<()> {
-    init_logging_quiet();
+    init_logging("warn");
     let duration = match args.duration {
         Some(d) if !(d.is_finite() && d > 0.0) => {
             anyhow::bail!("--duration must be a positive number of seconds")

@@ -12,11 +12,16 @@ pub(crate) mod tools;
 
 use anyhow::Context as _;
 
-/// What `--check` calls the configuration it read.
-pub(crate) fn config_name(path: Option<&std::path::Path>) -> String {
-    path.map_or("the default configuration".into(), |p| {
+/// What `--check` prints: the configuration it read (or the defaults), what
+/// would run, and each warning.
+pub(crate) fn print_check(path: Option<&std::path::Path>, summary: &str, warnings: &[String]) {
+    let name = path.map_or("the default configuration".into(), |p| {
         p.display().to_string()
-    })
+    });
+    println!("{name}: {summary}");
+    for warning in warnings {
+        println!("  warning: {warning}");
+    }
 }
 
 /// An error and its causes, each cause once: most of the workspace's errors
@@ -42,21 +47,12 @@ pub(crate) fn write_json(
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// Logs to stderr; `RUST_LOG` picks the level (default: info).
-pub(crate) fn init_logging() {
+/// Logs to stderr; `RUST_LOG` picks the level, `default` without it
+/// (`info` for the server and a node; `warn` for the demo, whose own lines
+/// are the output and whose logs only say what goes wrong).
+pub(crate) fn init_logging(default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
-}
-
-/// The demo's own lines are the output; logs only say what goes wrong
-/// (`RUST_LOG` overrides).
-pub(crate) fn init_logging_quiet() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

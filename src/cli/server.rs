@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::{config_name, init_logging};
+use super::{init_logging, print_check};
 use clap::Subcommand;
 
 #[derive(Debug, clap::Args)]
@@ -64,13 +64,10 @@ pub(crate) fn run(args: ServerArgs) -> anyhow::Result<()> {
     }
     if args.check {
         let summary = corridor_server::check(&config)?;
-        println!("{}: {summary}", config_name(args.config.as_deref()));
-        for warning in config.warnings() {
-            println!("  warning: {warning}");
-        }
+        print_check(args.config.as_deref(), &summary, &config.warnings());
         return Ok(());
     }
-    init_logging();
+    init_logging("info");
     corridor_server::run_blocking(config)?;
     Ok(())
 }
