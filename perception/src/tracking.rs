@@ -437,6 +437,7 @@ pub fn reversed(state: &State, cov: &Cov) -> (State, Cov) {
     (x, p)
 }
 
+#[cfg(test)]
 pub(crate) fn identity() -> Cov {
     let mut m = [[0.0; N]; N];
     for (i, row) in m.iter_mut().enumerate() {
@@ -445,6 +446,8 @@ pub(crate) fn identity() -> Cov {
     m
 }
 
+/// a · b
+#[cfg(test)]
 pub(crate) fn mul(a: &Cov, b: &Cov) -> Cov {
     let mut m = [[0.0; N]; N];
     for i in 0..N {
