@@ -91,6 +91,9 @@ struct Node {
     tx: mpsc::Sender<v1::NodeMessage>,
     rx: tonic::Streaming<v1::ServerMessage>,
     welcome: v1::Welcome,
+    /// The last clock probe's id, and the node's clock when its reply came.
+    probe_id: u64,
+    reply_node_ns: i64,
 }
 
 impl Node {
@@ -104,7 +107,13 @@ impl Node {
         match rx.message().await? {
             Some(v1::ServerMessage {
                 msg: Some(server_message::Msg::Welcome(welcome)),
-            }) => Ok(Self { tx, rx, welcome }),
+            }) => Ok(Self {
+                tx,
+                rx,
+                welcome,
+                probe_id: 0,
+                reply_node_ns: 0,
+            }),
             Some(v1::ServerMessage {
                 msg: Some(server_message::Msg::Error(e)),
             }) => {
@@ -158,19 +167,28 @@ impl Node {
 
     /// NTP-style probes until the server has a few samples.
     async fn sync_clock(&mut self, probes: u64) {
-        let mut prev_t3 = 0;
-        for id in 1..=probes {
+        self.probe(probes, node_now, Duration::ZERO).await;
+    }
+
+    /// `probes` more NTP-style probes, the node's clock read by `node_clock`
+    /// (each completes the one before it, as the agent's do), each sent
+    /// `uplink_delay` after it is stamped (a queue on the way).
+    async fn probe(&mut self, probes: u64, node_clock: impl Fn() -> i64, uplink_delay: Duration) {
+        for _ in 0..probes {
+            self.probe_id += 1;
+            let node_send_unix_ns = node_clock();
+            tokio::time::sleep(uplink_delay).await;
             self.send(node_message::Msg::ClockProbe(v1::ClockProbe {
-                probe_id: id,
-                node_send_unix_ns: node_now(),
-                previous_node_receive_unix_ns: prev_t3,
+                probe_id: self.probe_id,
+                node_send_unix_ns,
+                previous_node_receive_unix_ns: self.reply_node_ns,
             }))
             .await;
             let server_message::Msg::ClockSyncReply(r) = self.next_non_ack().await else {
                 panic!("expected a clock reply");
             };
-            prev_t3 = node_now();
-            assert_eq!(r.probe_id, id);
+            self.reply_node_ns = node_clock();
+            assert_eq!(r.probe_id, self.probe_id);
         }
     }
 }
@@ -733,6 +751,17 @@ async fn snapshot(ch: &Channel) -> v1::WorldSnapshot {
         .into_inner()
 }
 
+/// node-a as the Fleet service reports it.
+async fn node_a_status(ch: &Channel) -> v1::NodeStatus {
+    FleetClient::new(ch.clone())
+        .get_node(v1::GetNodeRequest {
+            node_id: "node-a".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+}
+
 /// Polls `done` every 100 ms; fails after `timeout`, naming `what`.
 async fn wait_until(what: &str, timeout: Duration, done: impl Fn() -> bool) {
     let until = std::time::Instant::now() + timeout;
@@ -1151,16 +1180,7 @@ async fn a_node_that_stops_sending_ages_out() {
     let ch = channel(server.grpc_addr).await;
     let node = synced_node_a(ch.clone()).await;
     let world = |ch: Channel| async move { snapshot(&ch).await.objects.len() };
-    let state = |ch: Channel| async move {
-        FleetClient::new(ch)
-            .get_node(v1::GetNodeRequest {
-                node_id: "node-a".into(),
-            })
-            .await
-            .unwrap()
-            .into_inner()
-            .state
-    };
+    let state = |ch: Channel| async move { node_a_status(&ch).await.state };
     for seq in 1..=5 {
         node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), seq)))
             .await;
@@ -1184,6 +1204,85 @@ async fn a_node_that_stops_sending_ages_out() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!(world(ch.clone()).await, 1);
     assert_eq!(state(ch.clone()).await, v1::NodeState::Connected as i32);
+    server.shutdown().await.unwrap();
+}
+
+/// A node whose clock steps 1.5 s forward while it streams (NTP setting it
+/// at boot, say): the server's offset follows at the second sample taken
+/// wholly after the step, although their round trips are longer than those
+/// before it (the min-delay filter alone would keep the old offset until the
+/// last of those left the window, 32 probes later); lists stamped by the new
+/// clock are placed right, and the step is counted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_node_clock_that_steps_is_followed_at_the_second_sample_after_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let mut node = synced_node_a(ch.clone()).await;
+    const STEP_NS: i64 = 1_500_000_000;
+    let stepped_now = || node_now() + STEP_NS;
+    node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), 1)))
+        .await;
+    node.ack_where(|a| a.highest_contiguous_sequence == 1).await;
+
+    // The first probe after the step completes the sample of the one before
+    // it, on the old clock; each later one completes a sample on the new
+    // clock, their uplink 20 ms slower.
+    let queued = Duration::from_millis(20);
+    node.probe(1, stepped_now, queued).await;
+    let before = node_a_status(&ch).await.clock_offset.unwrap();
+    assert!(
+        (before.offset_ns - NODE_CLOCK_BEHIND_NS).abs() < 5 * MS,
+        "{before:?}"
+    );
+    // Until then a list stamped by the new clock reads 1.5 s in the future.
+    node.send(node_message::Msg::ObjectList(walker(1.0, stepped_now(), 2)))
+        .await;
+    let server_message::Msg::Error(e) = node.next_non_ack().await else {
+        panic!("expected the stamp refused");
+    };
+    assert_eq!(e.reason, v1::ErrorReason::StampOutOfRange as i32, "{e:?}");
+    node.probe(1, stepped_now, queued).await;
+    let held = node_a_status(&ch).await.clock_offset.unwrap();
+    assert_eq!(held.offset_ns, before.offset_ns, "one sample is not a step");
+    node.probe(1, stepped_now, queued).await;
+    let offset = node_a_status(&ch).await.clock_offset.unwrap();
+    // within the sample's own bound (half its round trip; the 20 ms queue
+    // on one way biases it by 10 ms)
+    let error_ns = (offset.offset_ns - (NODE_CLOCK_BEHIND_NS - STEP_NS)).abs();
+    assert!(error_ns <= offset.uncertainty_ns + MS, "{offset:?}");
+    assert_eq!(offset.steps, 1);
+
+    // A walker at 1 m/s, each list 100 ms old, stamped by the new clock.
+    let t0 = now();
+    let truth_x = |t_ns: i64| 2.0 + (t_ns - t0) as f64 * 1e-9;
+    for seq in 3..=8 {
+        let capture = now() - 100 * MS;
+        let list = walker(
+            truth_x(capture),
+            capture - NODE_CLOCK_BEHIND_NS + STEP_NS,
+            seq,
+        );
+        node.send(node_message::Msg::ObjectList(list)).await;
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let ack = node.ack_where(|a| a.highest_contiguous_sequence == 8).await;
+    assert_eq!(ack.lists_rejected, 1, "{ack:?}");
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let snap = snapshot(&ch).await;
+    assert_eq!(snap.objects.len(), 1, "{snap:#?}");
+    let x = snap.objects[0].state.unwrap().x_m;
+    let expected = truth_x(snap.stamp_unix_ns);
+    assert!(
+        (x - expected).abs() < 0.03,
+        "served at {x:.3}, the walker is at {expected:.3}"
+    );
+    let m = corridor_server::metrics::render(&server.shared);
+    assert!(
+        m.lines()
+            .any(|l| l == "corridor_node_clock_steps_total{node=\"node-a\"} 1"),
+        "{m}"
+    );
     server.shutdown().await.unwrap();
 }
 

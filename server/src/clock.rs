@@ -35,13 +35,66 @@ impl ClockSample {
 
 /// Offset estimate: the sample with the smallest round trip among the last
 /// [`ClockSync::WINDOW`] (its error is at most half that round trip).
+///
+/// A node's clock can step (NTP setting it at boot, an operator, a reboot
+/// onto an unset clock): its samples then disagree with the estimate by more
+/// than their round trips and the clocks' drift allow ([`consistent`]), and
+/// the min-delay filter alone would keep the old offset until the last
+/// sample from before the step left the window, half a minute at one probe a
+/// second, stamping every list by the step meanwhile (or refusing them as
+/// out of range). So a sample that disagrees is held back; a second one that
+/// disagrees with the estimate as well but agrees with the first confirms a
+/// step, and the estimate restarts from the two. One sample that disagrees
+/// alone (a probe that straddled the step, or a glitch) is dropped.
 #[derive(Debug, Clone, Default)]
 pub struct ClockSync {
     samples: VecDeque<ClockSample>,
     pub probes: u64,
+    /// Steps of the node's clock found (the estimate restarted).
+    pub steps: u64,
+    /// A sample that disagreed with the estimate, held back until the next.
+    suspect: Option<ClockSample>,
+    /// Samples held back since the last one used.
+    held_in_row: u32,
     /// Probes answered, waiting for the node's receive instant:
     /// (probe id, t0, t1, t2).
     pending: VecDeque<(u64, i64, i64, i64)>,
+}
+
+/// How fast two clocks may drift apart without a step: Linux slews a clock
+/// by at most 500 ppm (`adjtimex`), and crystals drift by far less.
+const MAX_DRIFT: f64 = 500e-6;
+
+/// The smallest disagreement taken for a step, ns: below it a step moves a
+/// walker by under 0.5 cm and is not worth a restart.
+const MIN_STEP_NS: f64 = 2e6;
+
+/// Whether two samples can come from one clock offset (drifting at most
+/// [`MAX_DRIFT`]): each puts the offset within half its round trip of its
+/// own value.
+fn consistent(a: &ClockSample, b: &ClockSample) -> bool {
+    let apart_ns = (a.at_ns as f64 - b.at_ns as f64).abs();
+    let bound_ns = (a.round_trip_ns as f64 + b.round_trip_ns as f64) / 2.0
+        + MAX_DRIFT * apart_ns
+        + MIN_STEP_NS;
+    (a.offset_ns as f64 - b.offset_ns as f64).abs() <= bound_ns
+}
+
+/// After this many samples in a row that disagree with the estimate and
+/// with each other (a clock running away rather than stepping once), the
+/// estimate restarts from the newest.
+const MAX_HELD_IN_ROW: u32 = 4;
+
+/// What [`ClockSync::add`] made of a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SampleVerdict {
+    /// In the window.
+    Used,
+    /// Disagrees with the estimate: held back until the next sample.
+    Held,
+    /// Confirmed a step of the node's clock: the estimate restarted, moved by
+    /// this much, ns.
+    Stepped { by_ns: i64 },
 }
 
 impl ClockSync {
@@ -50,30 +103,67 @@ impl ClockSync {
 
     /// Records that probe `id` (sent at node time `t0`) arrived at `t1` and
     /// was answered at `t2`; completes the previous probe with its node
-    /// receive instant `prev_t3` (0 = none).
-    pub fn on_probe(&mut self, id: u64, t0: i64, t1: i64, t2: i64, prev_t3: i64) {
+    /// receive instant `prev_t3` (0 = none): what became of that sample, if
+    /// one was completed.
+    pub fn on_probe(
+        &mut self,
+        id: u64,
+        t0: i64,
+        t1: i64,
+        t2: i64,
+        prev_t3: i64,
+    ) -> Option<SampleVerdict> {
+        let mut verdict = None;
         if prev_t3 > 0
             && id > 0
             && let Some(pos) = self.pending.iter().position(|p| p.0 == id - 1)
         {
             let (_, p0, p1, p2) = self.pending[pos];
             if let Some(s) = ClockSample::from_instants(p0, p1, p2, prev_t3, t1) {
-                self.add(s);
+                verdict = Some(self.add(s));
             }
         }
         self.pending.push_back((id, t0, t1, t2));
         while self.pending.len() > 4 {
             self.pending.pop_front();
         }
+        verdict
+    }
+
+    /// Forgets the probes waiting for their node receive instant: a new
+    /// stream numbers its probes afresh, and an old stream's probe completed
+    /// with a new stream's instant would be a sample of neither.
+    pub fn new_stream(&mut self) {
+        self.pending.clear();
     }
 
     /// Adds a completed sample.
-    pub fn add(&mut self, s: ClockSample) {
+    pub fn add(&mut self, s: ClockSample) -> SampleVerdict {
         self.probes += 1;
+        let held = self.suspect.take();
+        if let Some(best) = self.best()
+            && !consistent(&s, &best)
+        {
+            self.held_in_row += 1;
+            let confirmed = held.filter(|first| consistent(&s, first));
+            if confirmed.is_none() && self.held_in_row < MAX_HELD_IN_ROW {
+                self.suspect = Some(s);
+                return SampleVerdict::Held;
+            }
+            self.samples.clear();
+            self.samples.extend(confirmed);
+            self.samples.push_back(s);
+            self.steps += 1;
+            self.held_in_row = 0;
+            let by_ns = self.offset_ns().saturating_sub(best.offset_ns);
+            return SampleVerdict::Stepped { by_ns };
+        }
+        self.held_in_row = 0;
         self.samples.push_back(s);
         while self.samples.len() > Self::WINDOW {
             self.samples.pop_front();
         }
+        SampleVerdict::Used
     }
 
     /// The min-delay sample, if any.
@@ -161,6 +251,116 @@ mod tests {
         let best = c.best().unwrap();
         assert_eq!(best.round_trip_ns, 2_000_000);
         assert_eq!(c.offset_ns(), offset);
+    }
+
+    /// A sample at `t_s` seconds of offset `offset_ns` whose round trip is
+    /// `rtt_ns`.
+    fn sample(t_s: i64, offset_ns: i64, rtt_ns: i64) -> ClockSample {
+        ClockSample {
+            offset_ns,
+            round_trip_ns: rtt_ns,
+            at_ns: t_s * 1_000_000_000,
+        }
+    }
+
+    #[test]
+    fn a_clock_step_is_followed_at_the_second_probe_after_it() {
+        let mut c = ClockSync::default();
+        for t in 0..40 {
+            let rtt = 200_000 + (t * 7919 % 13) * 10_000;
+            assert_eq!(c.add(sample(t, 3_000_000_000, rtt)), SampleVerdict::Used);
+        }
+        // The node's clock jumps 1.5 s forward: server - node falls by 1.5 s.
+        // The new samples' round trips are larger: the min-delay filter
+        // alone would keep 3 s for the whole window.
+        let after = 1_500_000_000;
+        assert_eq!(c.add(sample(40, after, 600_000)), SampleVerdict::Held);
+        assert_eq!(c.offset_ns(), 3_000_000_000, "one sample is not a step");
+        assert_eq!(
+            c.add(sample(41, after + 50_000, 500_000)),
+            SampleVerdict::Stepped {
+                by_ns: after + 50_000 - 3_000_000_000
+            }
+        );
+        assert_eq!(c.offset_ns(), after + 50_000);
+        assert_eq!(c.steps, 1);
+        assert_eq!(c.add(sample(42, after, 700_000)), SampleVerdict::Used);
+        assert_eq!(c.best().unwrap().round_trip_ns, 500_000);
+        assert_eq!(c.probes, 43);
+    }
+
+    #[test]
+    fn drift_and_slewing_are_not_steps() {
+        // 400 ppm, a clock NTP slews near the kernel's fastest rate, with the
+        // smallest round trip 31 probes old: 12.4 ms apart, no step.
+        let mut c = ClockSync::default();
+        for t in 0..200_i64 {
+            let rtt = if t % 32 == 0 { 100_000 } else { 900_000 };
+            let offset = 1_000_000_000 + t * 400_000;
+            assert_eq!(c.add(sample(t, offset, rtt)), SampleVerdict::Used, "t {t}");
+        }
+        assert_eq!(c.steps, 0);
+        // ... and the estimate is the newest smallest round trip's
+        assert_eq!(c.offset_ns(), 1_000_000_000 + 192 * 400_000);
+    }
+
+    #[test]
+    fn one_sample_that_disagrees_alone_is_dropped() {
+        let mut c = ClockSync::default();
+        for t in 0..10 {
+            c.add(sample(t, 5_000_000, 300_000));
+        }
+        // 80 ms off with the smallest round trip yet (a probe that
+        // straddled a glitch): held, then dropped by the next good one
+        assert_eq!(c.add(sample(10, 85_000_000, 50_000)), SampleVerdict::Held);
+        assert_eq!(c.add(sample(11, 5_000_000, 300_000)), SampleVerdict::Used);
+        assert_eq!(c.offset_ns(), 5_000_000);
+        assert_eq!(c.best().unwrap().round_trip_ns, 300_000);
+        // two that disagree with the estimate and with each other: no step
+        assert_eq!(c.add(sample(12, 85_000_000, 50_000)), SampleVerdict::Held);
+        assert_eq!(c.add(sample(13, -60_000_000, 50_000)), SampleVerdict::Held);
+        assert_eq!(c.add(sample(14, 5_000_000, 300_000)), SampleVerdict::Used);
+        assert_eq!((c.offset_ns(), c.steps), (5_000_000, 0));
+    }
+
+    #[test]
+    fn a_clock_that_runs_away_restarts_the_estimate_from_the_newest() {
+        // 5 % fast: each probe 50 ms further, never two that agree
+        let mut c = ClockSync::default();
+        c.add(sample(0, 0, 100_000));
+        for t in 1..MAX_HELD_IN_ROW as i64 {
+            assert_eq!(
+                c.add(sample(t, -t * 50_000_000, 100_000)),
+                SampleVerdict::Held
+            );
+        }
+        let t = i64::from(MAX_HELD_IN_ROW);
+        assert_eq!(
+            c.add(sample(t, -t * 50_000_000, 100_000)),
+            SampleVerdict::Stepped {
+                by_ns: -t * 50_000_000
+            }
+        );
+        assert_eq!((c.offset_ns(), c.steps), (-t * 50_000_000, 1));
+    }
+
+    #[test]
+    fn a_new_stream_completes_its_own_probes() {
+        let mut c = ClockSync::default();
+        // an old stream's three probes, the last two never completed
+        c.on_probe(1, 100, 200, 210, 0);
+        c.on_probe(2, 1_000, 1_100, 1_110, 300);
+        c.on_probe(3, 2_000, 2_100, 2_110, 1_200);
+        assert_eq!(c.probes, 2);
+        // the node reconnects 10 s later and numbers its probes from 1 again
+        c.new_stream();
+        let t = 10_000_000_000;
+        c.on_probe(1, t, t + 100, t + 110, 0);
+        c.on_probe(2, t + 1_000, t + 1_100, t + 1_110, t + 200);
+        assert_eq!(c.probes, 3);
+        // the sample is the new probe 1's: a 190 ns round trip, not 10 s
+        let newest = *c.samples.back().unwrap();
+        assert_eq!((newest.round_trip_ns, newest.offset_ns), (190, 5));
     }
 
     #[test]

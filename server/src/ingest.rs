@@ -15,6 +15,7 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status, Streaming};
 
 use crate::Shared;
+use crate::clock::SampleVerdict;
 use crate::convert::objects_from_proto;
 use crate::fusion_loop::FusionMsg;
 use crate::registry::{SeqVerdict, Session};
@@ -187,6 +188,7 @@ impl EdgeIngest for Ingest {
             });
             rt.ever_connected = true;
             rt.last_seen_unix_ns = now;
+            rt.clock.new_stream();
             rt.sequence.contiguous
         };
         tracing::info!(node = %hello.node_id, session = %session_id, "node connected");
@@ -365,7 +367,7 @@ impl NodeStream {
                 let mut rt = slot.lock();
                 rt.last_seen_unix_ns = now;
                 let t2 = crate::now_unix_ns();
-                rt.clock.on_probe(
+                let verdict = rt.clock.on_probe(
                     p.probe_id,
                     p.node_send_unix_ns,
                     now,
@@ -374,6 +376,14 @@ impl NodeStream {
                 );
                 rt.clock_updated_unix_ns = now;
                 let best = rt.clock.best();
+                drop(rt);
+                if let Some(SampleVerdict::Stepped { by_ns }) = verdict {
+                    tracing::warn!(
+                        node = %slot.entry.id,
+                        step_s = by_ns as f64 * 1e-9,
+                        "the node's clock stepped: its offset is estimated afresh"
+                    );
+                }
                 Some(msg(server_message::Msg::ClockSyncReply(
                     v1::ClockSyncReply {
                         probe_id: p.probe_id,

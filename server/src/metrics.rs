@@ -150,7 +150,7 @@ pub fn render(shared: &Shared) -> String {
         }
     }
     type NodeValue = fn(&corridor_proto::v1::NodeStatus) -> f64;
-    let per_node: [(&str, &str, &str, NodeValue); 5] = [
+    let per_node: [(&str, &str, &str, NodeValue); 6] = [
         (
             "corridor_ingest_objects_total",
             "counter",
@@ -170,6 +170,12 @@ pub fn render(shared: &Shared) -> String {
             |s| s.counters.unwrap_or_default().reconnects as f64,
         ),
         (
+            "corridor_node_clock_steps_total",
+            "counter",
+            "Steps of a node's clock found by its clock probes (the offset estimate restarted).",
+            |s| s.clock_offset.unwrap_or_default().steps as f64,
+        ),
+        (
             "corridor_node_connected",
             "gauge",
             "1 while the node has a stream open.",
@@ -185,7 +191,7 @@ pub fn render(shared: &Shared) -> String {
         (
             "corridor_node_clock_offset_seconds",
             "gauge",
-            "Node clock minus server clock, from the best clock probe.",
+            "Server clock minus node clock (added to a node stamp gives server time), from the best clock probe.",
             |s| s.clock_offset.unwrap_or_default().offset_ns as f64 * 1e-9,
         ),
     ];

@@ -172,6 +172,7 @@ impl NodeSlot {
                 min_round_trip_ns: best.map_or(0, |b| b.round_trip_ns),
                 probes: rt.clock.probes,
                 updated_unix_ns: rt.clock_updated_unix_ns,
+                steps: rt.clock.steps,
             }),
             counters: Some(v1::IngestCounters {
                 gaps: rt.sequence.gaps,

@@ -174,7 +174,8 @@ pub struct DelayStats {
     pub max_s: f64,
 }
 
-/// The node clock's offset from the server clock (node − server).
+/// The node clock's offset from the server clock: server − node, added to a
+/// node stamp to give server time (`corridor.v1.ClockOffset`).
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct ClockOffset {
     pub offset_s: f64,
@@ -182,6 +183,8 @@ pub struct ClockOffset {
     pub min_round_trip_s: f64,
     pub probes: u64,
     pub updated_unix_ns: i64,
+    /// Times the node's clock stepped and the estimate restarted.
+    pub steps: u64,
 }
 
 /// What ingest counted for a node.
@@ -274,6 +277,7 @@ impl Node {
                 min_round_trip_s: c.min_round_trip_ns as f64 * 1e-9,
                 probes: c.probes,
                 updated_unix_ns: c.updated_unix_ns,
+                steps: c.steps,
             },
             counters: IngestCounters {
                 lists_accepted: k.lists_accepted,
