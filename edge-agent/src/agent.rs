@@ -455,15 +455,20 @@ impl Frames {
         stats: &AgentStats,
         stop: &AtomicBool,
     ) -> Option<(u64, i64, NodeFrame, StageTimes)> {
-        let paced = |stats: &AgentStats| {
+        let paced = |stats: &AgentStats| loop {
             let (k, at) = trigger.next_after(node_now_ns());
+            if trigger.sleep_until(k).is_none() {
+                tracing::warn!(
+                    "the node clock was set back: frames follow its new time (the server re-estimates its offset)"
+                );
+                continue;
+            }
             if let Some(prev) = last_k
                 && k > prev + 1
             {
                 stats.frames_skipped.fetch_add(k - prev - 1, Relaxed);
             }
-            trigger.sleep_until(k);
-            (k, at)
+            break (k, at);
         };
         match self {
             Self::Sim(source, detector) => {

@@ -47,13 +47,25 @@ impl SoftTrigger {
     }
 
     /// Sleeps the thread until trigger `k` on the node clock and returns
-    /// how late it woke (ns, ≥ 0).
-    pub fn sleep_until(&self, k: u64) -> i64 {
+    /// how late it woke (ns, ≥ 0); `None` if the node clock was set back
+    /// meanwhile (NTP stepping it, an operator): trigger `k` is then more
+    /// than a period away, maybe hours, and the caller takes the next
+    /// trigger after the clock's new time instead of waiting for the clock
+    /// to come back to `k`.
+    pub fn sleep_until(&self, k: u64) -> Option<i64> {
+        self.sleep_until_on(k, node_now_ns)
+    }
+
+    /// [`Self::sleep_until`] on `clock`.
+    fn sleep_until_on(&self, k: u64, clock: impl Fn() -> i64) -> Option<i64> {
         let at = self.instant_ns(k);
         loop {
-            let now = node_now_ns();
+            let now = clock();
             if now >= at {
-                return now - at;
+                return Some(now - at);
+            }
+            if at - now > self.period_ns {
+                return None;
             }
             std::thread::sleep(Duration::from_nanos((at - now) as u64));
         }
@@ -81,7 +93,37 @@ mod tests {
     fn sleeping_wakes_at_or_after_the_instant() {
         let t = SoftTrigger::new(20_000_000);
         let (k, at) = t.next_after(node_now_ns());
-        let late = t.sleep_until(k);
+        let late = t.sleep_until(k).unwrap();
         assert!(late >= 0 && node_now_ns() >= at);
+    }
+
+    #[test]
+    fn a_clock_set_back_while_waiting_ends_the_wait() {
+        let t = SoftTrigger::new(100_000_000);
+        let (k, at) = t.next_after(5_000_000_000);
+        // 1 ms before the trigger, then the clock is set back an hour: the
+        // wait ends at once instead of lasting the hour
+        let reads = std::cell::Cell::new(0);
+        let clock = || {
+            reads.set(reads.get() + 1);
+            if reads.get() == 1 {
+                at - 1_000_000
+            } else {
+                at - 3_600_000_000_000
+            }
+        };
+        assert_eq!(t.sleep_until_on(k, clock), None);
+        assert_eq!(reads.get(), 2);
+        // a clock that reaches the trigger: how late it woke
+        let reads = std::cell::Cell::new(0);
+        let clock = || {
+            reads.set(reads.get() + 1);
+            if reads.get() == 1 {
+                at - 1_000_000
+            } else {
+                at + 2_000
+            }
+        };
+        assert_eq!(t.sleep_until_on(k, clock), Some(2_000));
     }
 }

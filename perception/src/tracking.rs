@@ -559,14 +559,19 @@ impl Tracker {
 
     /// Advances to `time_s` and incorporates this frame's measurements.
     /// Non-finite measurements are ignored; time never runs backwards (an
-    /// older frame is treated as simultaneous with the last).
+    /// older frame is treated as simultaneous with the last), except that a
+    /// frame more than [`CLOCK_SET_BACK_S`] older than the newest means the
+    /// clock was set back, and time restarts from it.
     pub fn step(&mut self, time_s: f64, measurements: &[Measurement]) {
         let dt = match self.last_time_s {
             Some(t) if time_s.is_finite() => (time_s - t).clamp(0.0, 5.0),
             _ => 0.0,
         };
         if time_s.is_finite() {
-            self.last_time_s = Some(self.last_time_s.map_or(time_s, |t| t.max(time_s)));
+            self.last_time_s = Some(match self.last_time_s {
+                Some(t) if time_s >= t - CLOCK_SET_BACK_S => t.max(time_s),
+                _ => time_s,
+            });
         }
         let cfg = self.config;
         for t in &mut self.tracks {
@@ -748,6 +753,13 @@ impl Tracker {
     }
 }
 
+/// A frame this much older than the newest one the tracker has seen, s, is
+/// not a frame out of order but a clock set back (NTP stepping a node's
+/// clock): [`Tracker::step`] restarts its time from it. Without this every
+/// frame until the clock came back to the newest would be simultaneous with
+/// it, and the tracks would stand still however the people walked.
+pub const CLOCK_SET_BACK_S: f64 = 1.0;
+
 /// Whether two class guesses may be the same object (`Unknown` fits any).
 #[must_use]
 pub fn compatible(track: TrackClass, meas: TrackClass) -> bool {
@@ -785,6 +797,30 @@ mod tests {
         assert!((s[0] - (1.0 + 1.2 * 2.9)).abs() < 0.05);
         assert_eq!(out[0].id, 1);
         assert!(out[0].existence_probability > 0.95);
+    }
+
+    #[test]
+    fn a_clock_set_back_restarts_time_and_the_walker_is_still_followed() {
+        let mut t = Tracker::new(TrackerConfig::default());
+        let x = |k: i32| 1.0 + 1.2 * f64::from(k) * 0.1;
+        for k in 0..20 {
+            t.step(1000.0 + f64::from(k) * 0.1, &[person_at(x(k), 2.0)]);
+        }
+        // the clock is set back 600 s; the walker walks on
+        for k in 20..40 {
+            t.step(400.0 + f64::from(k) * 0.1, &[person_at(x(k), 2.0)]);
+        }
+        let out: Vec<&Track> = t.reported().collect();
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].id, 1);
+        let s = out[0].state;
+        assert!((s[3] - 1.2).abs() < 0.1, "speed {}", s[3]);
+        assert!((s[0] - x(39)).abs() < 0.05, "x {} for {}", s[0], x(39));
+        // a frame a little out of order is still taken as simultaneous
+        let before = t.tracks()[0].state;
+        t.step(400.0 + 3.85, &[]);
+        let after = t.tracks()[0].state;
+        assert!(before.iter().zip(after).all(|(a, b)| (a - b).abs() < 1e-12));
     }
 
     fn bed_at(x: f64, y: f64) -> Measurement {
