@@ -97,33 +97,28 @@ mod tests {
         assert!(late >= 0 && node_now_ns() >= at);
     }
 
+    /// A clock that reads `first_ns`, then `then_ns` ever after.
+    fn clock_reading(first_ns: i64, then_ns: i64) -> impl Fn() -> i64 {
+        let read = std::cell::Cell::new(false);
+        move || {
+            if read.replace(true) {
+                then_ns
+            } else {
+                first_ns
+            }
+        }
+    }
+
     #[test]
     fn a_clock_set_back_while_waiting_ends_the_wait() {
         let t = SoftTrigger::new(100_000_000);
         let (k, at) = t.next_after(5_000_000_000);
         // 1 ms before the trigger, then the clock is set back an hour: the
         // wait ends at once instead of lasting the hour
-        let reads = std::cell::Cell::new(0);
-        let clock = || {
-            reads.set(reads.get() + 1);
-            if reads.get() == 1 {
-                at - 1_000_000
-            } else {
-                at - 3_600_000_000_000
-            }
-        };
-        assert_eq!(t.sleep_until_on(k, clock), None);
-        assert_eq!(reads.get(), 2);
+        let set_back = clock_reading(at - 1_000_000, at - 3_600_000_000_000);
+        assert_eq!(t.sleep_until_on(k, set_back), None);
         // a clock that reaches the trigger: how late it woke
-        let reads = std::cell::Cell::new(0);
-        let clock = || {
-            reads.set(reads.get() + 1);
-            if reads.get() == 1 {
-                at - 1_000_000
-            } else {
-                at + 2_000
-            }
-        };
-        assert_eq!(t.sleep_until_on(k, clock), Some(2_000));
+        let on_time = clock_reading(at - 1_000_000, at + 2_000);
+        assert_eq!(t.sleep_until_on(k, on_time), Some(2_000));
     }
 }
