@@ -402,7 +402,8 @@ pub struct Fuser {
     /// Global tracks besides the world's (each world object is one, seen at
     /// `world_ns`): those unseen for at most `coast_s`.
     coasting: Vec<GlobalTrack>,
-    world_ns: i64,
+    /// The last fusion instant (`None` before the first).
+    world_ns: Option<i64>,
     /// The global id each node track was last part of.
     by_source: HashMap<(NodeKey, u64), SourceId>,
     /// The previous cycle's `by_source`, emptied: its table is reused.
@@ -512,7 +513,7 @@ impl Fuser {
             config,
             latest: HashMap::default(),
             coasting: Vec::new(),
-            world_ns: 0,
+            world_ns: None,
             by_source: HashMap::default(),
             by_source_spare: HashMap::default(),
             next_id: 1,
@@ -570,9 +571,16 @@ impl Fuser {
         &self.world
     }
 
-    /// Fuses the newest lists at `t_ns` and assigns global ids. Call with
-    /// non-decreasing instants.
+    /// Fuses the newest lists at `t_ns` and assigns global ids. Instants
+    /// should not decrease: one before the last means the center's clock
+    /// was set back, and everything the fuser holds is moved back by as
+    /// much ([`Self::shift_instants`]).
     pub fn fuse(&mut self, t_ns: i64) -> CycleStats {
+        if let Some(last_ns) = self.world_ns
+            && t_ns < last_ns
+        {
+            self.shift_instants(t_ns - last_ns);
+        }
         let cfg = self.config;
         let mut stats = CycleStats::default();
         let stale_ns = (cfg.stale_after_s * 1e9) as i64;
@@ -649,6 +657,33 @@ impl Fuser {
         stats
     }
 
+    /// Moves every instant the fuser holds by `shift_ns` (the center's clock
+    /// was set back by that much): the held lists, the global tracks and the
+    /// node tracks' ids keep their ages. Left as they were, they would lie in
+    /// the future for as long as the step: held lists fresh and every newer
+    /// list superseded (the world frozen), node tracks never established,
+    /// coasting tracks never expiring.
+    fn shift_instants(&mut self, shift_ns: i64) {
+        let shift = |t: &mut i64| *t = t.saturating_add(shift_ns);
+        if let Some(t) = self.world_ns.as_mut() {
+            shift(t);
+        }
+        for list in self.latest.values_mut() {
+            shift(&mut list.capture_ns);
+        }
+        for t in &mut self.coasting {
+            shift(&mut t.first_seen_ns);
+            shift(&mut t.last_seen_ns);
+        }
+        for e in self.by_source.values_mut() {
+            shift(&mut e.seen_ns);
+            shift(&mut e.since_ns);
+        }
+        for o in &mut self.world {
+            shift(&mut o.first_seen_ns);
+        }
+    }
+
     fn assign_ids(&mut self, groups: &mut Vec<Group>, t_ns: i64) {
         let cfg = self.config;
         // 1. People to recently seen tracks by position (predicted to now,
@@ -661,10 +696,15 @@ impl Fuser {
         //    centre jumps as their visible sides change.
         // The global tracks: the world's, then the coasting ones (indices of
         // `predicted` and `track_ids`).
-        let seen = self
-            .world
-            .iter()
-            .map(|o| (o.id, o.class, &o.state, &o.covariance, self.world_ns));
+        let seen = self.world.iter().map(|o| {
+            (
+                o.id,
+                o.class,
+                &o.state,
+                &o.covariance,
+                self.world_ns.unwrap_or(t_ns),
+            )
+        });
         let coasting = self
             .coasting
             .iter()
@@ -806,7 +846,7 @@ impl Fuser {
         let coast_ns = (cfg.coast_s * 1e9) as i64;
         let keeps =
             |id: u64, last_seen_ns: i64| !taken.contains(&id) && t_ns - last_seen_ns <= coast_ns;
-        let world_ns = self.world_ns;
+        let world_ns = self.world_ns.unwrap_or(t_ns);
         let mut still: Vec<GlobalTrack> = self
             .world
             .iter()
@@ -869,7 +909,7 @@ impl Fuser {
             sources
         }));
         spare.truncate(self.world.len());
-        self.world_ns = t_ns;
+        self.world_ns = Some(t_ns);
     }
 }
 
@@ -2009,6 +2049,46 @@ mod tests {
         let off_m = (o.state[0] - 5.0).hypot(o.state[1] - 1.0);
         assert!(off_m < 1e-6, "{off_m} m off: {:?}", o.state);
         assert!(o.state[3] > 0.6 && o.state[3] < 1.4, "{:?}", o.state);
+    }
+
+    #[test]
+    fn a_center_clock_set_back_moves_what_the_fuser_holds_with_it() {
+        // Two nodes follow a walker at 1 m/s, each list 100 ms old, fused at
+        // 10 Hz for 2.5 s; then the center's clock is set back an hour, and
+        // after one cycle without lists (the server refuses them while it
+        // re-learns the nodes' offsets) they come stamped on the new clock.
+        const S: i64 = 1_000_000_000;
+        let mut f = Fuser::new(FusionConfig::default());
+        let walker = |node: NodeKey, capture_ns: i64, x: f64| {
+            list(
+                node,
+                capture_ns,
+                vec![person(u64::from(node) + 6, x, 0.0, 1.0, 0.05)],
+            )
+        };
+        let mut id = None;
+        for k in 0..35_i64 {
+            let back_ns = if k < 25 { 0 } else { 3600 * S };
+            let t = 1000 * S + k * 100 * MS - back_ns;
+            let x = (k - 1) as f64 * 0.1; // where it was at capture
+            if k != 25 {
+                for node in [1, 2] {
+                    let offer = f.offer(walker(node, t - 100 * MS, x));
+                    assert_eq!(offer, Offer::Accepted, "k {k}");
+                }
+            }
+            let stats = f.fuse(t);
+            assert_eq!((stats.fresh_nodes, stats.objects_out), (2, 1), "k {k}");
+            let o = &f.world()[0];
+            // the cycle after the step cannot know how long it has been: it
+            // serves the held lists as they were at the cycle before
+            let x_now = if k == 25 { 2.4 } else { k as f64 * 0.1 };
+            assert!((o.state[0] - x_now).abs() < 1e-6, "k {k}: {:?}", o.state);
+            assert_eq!(*id.get_or_insert(o.id), o.id, "k {k}: one global id");
+        }
+        // a list older than the one held is still superseded, on the new clock
+        let t = 1000 * S + 34 * 100 * MS - 3600 * S;
+        assert_eq!(f.offer(walker(1, t - 300 * MS, 3.0)), Offer::Superseded);
     }
 
     #[test]
