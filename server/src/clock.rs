@@ -50,7 +50,8 @@ impl ClockSample {
 pub struct ClockSync {
     samples: VecDeque<ClockSample>,
     pub probes: u64,
-    /// Steps of the node's clock found (the estimate restarted).
+    /// Steps of the offset found (the node's clock or the server's was set;
+    /// the estimate restarted).
     pub steps: u64,
     /// A sample that disagreed with the estimate, held back until the next.
     suspect: Option<ClockSample>,

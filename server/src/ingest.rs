@@ -381,7 +381,7 @@ impl NodeStream {
                     tracing::warn!(
                         node = %slot.entry.id,
                         step_s = by_ns as f64 * 1e-9,
-                        "the node's clock stepped: its offset is estimated afresh"
+                        "the offset to the node's clock stepped (its clock or this server's was set): estimated afresh"
                     );
                 }
                 Some(msg(server_message::Msg::ClockSyncReply(

@@ -172,7 +172,7 @@ pub fn render(shared: &Shared) -> String {
         (
             "corridor_node_clock_steps_total",
             "counter",
-            "Steps of a node's clock found by its clock probes (the offset estimate restarted).",
+            "Steps of the offset to a node's clock found by its clock probes (either clock set; the estimate restarted).",
             |s| s.clock_offset.unwrap_or_default().steps as f64,
         ),
         (

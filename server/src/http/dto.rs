@@ -183,7 +183,8 @@ pub struct ClockOffset {
     pub min_round_trip_s: f64,
     pub probes: u64,
     pub updated_unix_ns: i64,
-    /// Times the node's clock stepped and the estimate restarted.
+    /// Times the offset stepped (the node's clock or the server's was set)
+    /// and the estimate restarted.
     pub steps: u64,
 }
 
