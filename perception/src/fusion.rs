@@ -658,12 +658,13 @@ impl Fuser {
     }
 
     /// Moves every instant the fuser holds by `shift_ns` (the center's clock
-    /// was set back by that much): the held lists, the global tracks and the
-    /// node tracks' ids keep their ages. Left as they were, they would lie in
+    /// was set by that much; [`Self::fuse`] does it for a step back, a caller
+    /// that watches its clock for any step): the held lists, the global
+    /// tracks and the node tracks' ids keep their ages. Left as they were, they would lie in
     /// the future for as long as the step: held lists fresh and every newer
     /// list superseded (the world frozen), node tracks never established,
     /// coasting tracks never expiring.
-    fn shift_instants(&mut self, shift_ns: i64) {
+    pub fn shift_instants(&mut self, shift_ns: i64) {
         let shift = |t: &mut i64| *t = t.saturating_add(shift_ns);
         if let Some(t) = self.world_ns.as_mut() {
             shift(t);

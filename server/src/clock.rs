@@ -1,7 +1,73 @@
-//! Per-node clock offset (NTP-style, min-delay filtered) and delay
-//! statistics.
+//! Per-node clock offset (NTP-style, min-delay filtered), delay
+//! statistics, and the server's own clock watched for being set.
 
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering::Relaxed};
+use std::time::Instant;
+
+/// Steps of the server's own wall clock (NTP or an operator setting it),
+/// found by the fusion loop ([`ClockWatch`]) and followed by every node's
+/// offset estimate ([`ClockSync::follow_server`]): a node's samples from
+/// before a step are moved with it, so its offset stays right at once
+/// instead of being re-learned from new probes.
+#[derive(Debug, Default)]
+pub struct ServerClockSteps {
+    /// The steps found so far, summed, ns.
+    pub total_ns: AtomicI64,
+    /// How many.
+    pub count: AtomicU64,
+}
+
+impl ServerClockSteps {
+    /// Adds a step found.
+    pub fn record(&self, step_ns: i64) {
+        self.total_ns.fetch_add(step_ns, Relaxed);
+        self.count.fetch_add(1, Relaxed);
+    }
+
+    /// The steps found so far, summed, ns.
+    #[must_use]
+    pub fn total_ns(&self) -> i64 {
+        self.total_ns.load(Relaxed)
+    }
+}
+
+/// A difference between the wall clock's and the monotonic clock's advance
+/// over one fusion cycle taken for a step of the wall clock, ns (NTP slews
+/// at most 500 ppm: 50 µs over 100 ms).
+const SERVER_STEP_MIN_NS: i64 = 5_000_000;
+
+/// A wall-clock reading is paired with a monotonic one only if the two
+/// monotonic readings around it are this close, ns (a thread preempted
+/// between them would look like a step).
+const PAIR_WITHIN_NS: u128 = 1_000_000;
+
+/// Watches the wall clock against the monotonic clock, one reading a cycle.
+#[derive(Debug, Default)]
+pub struct ClockWatch {
+    last: Option<(i64, Instant)>,
+}
+
+impl ClockWatch {
+    /// Reads the wall clock with `wall` and returns it with the step found
+    /// since the last reading (wall advance − monotonic advance), if it is
+    /// more than [`SERVER_STEP_MIN_NS`].
+    pub fn read(&mut self, wall: impl Fn() -> i64) -> (i64, Option<i64>) {
+        let before = Instant::now();
+        let now_ns = wall();
+        let after = Instant::now();
+        if after.duration_since(before).as_nanos() > PAIR_WITHIN_NS {
+            return (now_ns, None); // not a pair to trust: the next one is
+        }
+        let step = self.last.and_then(|(last_ns, last)| {
+            let mono_ns = i64::try_from(before.duration_since(last).as_nanos()).ok()?;
+            let step = now_ns.saturating_sub(last_ns).saturating_sub(mono_ns);
+            (step.abs() > SERVER_STEP_MIN_NS).then_some(step)
+        });
+        self.last = Some((now_ns, before));
+        (now_ns, step)
+    }
+}
 
 /// One completed probe exchange.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -57,6 +123,9 @@ pub struct ClockSync {
     suspect: Option<ClockSample>,
     /// Samples held back since the last one used.
     held_in_row: u32,
+    /// The server's clock steps its samples have been moved by
+    /// ([`ServerClockSteps::total_ns`] when last followed).
+    server_steps_ns: i64,
     /// Probes answered, waiting for the node's receive instant:
     /// (probe id, t0, t1, t2).
     pending: VecDeque<(u64, i64, i64, i64)>,
@@ -129,6 +198,29 @@ impl ClockSync {
             self.pending.pop_front();
         }
         verdict
+    }
+
+    /// Moves the samples by the server's clock steps since the last call
+    /// (`total_ns` as [`ServerClockSteps::total_ns`]): server − node changed
+    /// by as much, and the node's clock did not. A sample taken after a step
+    /// but moved with it (the step is found up to a fusion cycle late)
+    /// disagrees with the rest and is held back, then dropped.
+    pub fn follow_server(&mut self, total_ns: i64) {
+        let by = total_ns.wrapping_sub(self.server_steps_ns);
+        if by == 0 {
+            return;
+        }
+        self.server_steps_ns = total_ns;
+        let shift = |s: &mut ClockSample| {
+            s.offset_ns = s.offset_ns.saturating_add(by);
+            s.at_ns = s.at_ns.saturating_add(by);
+        };
+        self.samples.iter_mut().for_each(shift);
+        self.suspect.iter_mut().for_each(shift);
+        for (_, _, t1, t2) in &mut self.pending {
+            *t1 = t1.saturating_add(by);
+            *t2 = t2.saturating_add(by);
+        }
     }
 
     /// Forgets the probes waiting for their node receive instant: a new
@@ -362,6 +454,46 @@ mod tests {
         // the sample is the new probe 1's: a 190 ns round trip, not 10 s
         let newest = *c.samples.back().unwrap();
         assert_eq!((newest.round_trip_ns, newest.offset_ns), (190, 5));
+    }
+
+    #[test]
+    fn a_wall_clock_set_is_found_against_the_monotonic_one() {
+        let mut w = ClockWatch::default();
+        let wall = crate::now_unix_ns;
+        assert_eq!(w.read(wall).1, None, "nothing to compare the first with");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        assert_eq!(w.read(wall).1, None, "a clock that runs is not set");
+        for set_ns in [2_000_000_000_i64, -3_600_000_000_000] {
+            let set = || crate::now_unix_ns() + set_ns;
+            let (now_ns, step) = w.read(set);
+            let step = step.expect("a step");
+            assert!((step - set_ns).abs() < 1_000_000, "{step} for {set_ns}");
+            assert!((now_ns - crate::now_unix_ns() - set_ns).abs() < 1_000_000);
+            // the clock runs on from there
+            assert_eq!(w.read(set).1, None);
+            // and back to the machine's for the next
+            w.read(wall);
+        }
+    }
+
+    #[test]
+    fn node_offsets_follow_the_servers_steps_without_a_step_of_their_own() {
+        let mut c = ClockSync::default();
+        for t in 0..10 {
+            c.add(sample(t, 3_000_000_000, 300_000));
+        }
+        c.follow_server(2_000_000_000);
+        assert_eq!(c.offset_ns(), 5_000_000_000);
+        // a sample taken after the step, on the server's new time
+        let mut next = sample(10, 5_000_000_000, 400_000);
+        next.at_ns += 2_000_000_000;
+        assert_eq!(c.add(next), SampleVerdict::Used);
+        c.follow_server(2_000_000_000); // nothing new
+        assert_eq!((c.offset_ns(), c.steps), (5_000_000_000, 0));
+        // set back an hour
+        c.follow_server(2_000_000_000 - 3_600_000_000_000);
+        assert_eq!(c.offset_ns(), 5_000_000_000 - 3_600_000_000_000);
+        assert_eq!(c.best().unwrap().round_trip_ns, 300_000);
     }
 
     #[test]

@@ -61,6 +61,8 @@ pub struct FusionLoop {
     /// Lists a node sent that a newer one had already replaced.
     pub superseded: Arc<Vec<std::sync::atomic::AtomicU64>>,
     pub metrics: Arc<crate::metrics::FusionMetrics>,
+    /// Where the steps of this server's clock found here are told.
+    pub server_clock_steps: Arc<crate::clock::ServerClockSteps>,
 }
 
 impl FusionLoop {
@@ -79,6 +81,7 @@ impl FusionLoop {
         let mut occupancy: Vec<(i64, ClassCounts)> =
             vec![(0, ClassCounts::default()); self.zones.len()];
         let occupancy_ns = self.occupancy_period.as_nanos().min(i64::MAX as u128) as i64;
+        let mut clock = crate::clock::ClockWatch::default();
         loop {
             tokio::select! {
                 msg = rx.recv() => match msg {
@@ -94,7 +97,18 @@ impl FusionLoop {
                 },
                 _ = tick.tick() => {
                     cycle += 1;
-                    let now = crate::now_unix_ns();
+                    let (now, step) = clock.read(crate::now_unix_ns);
+                    if let Some(step_ns) = step {
+                        // This server's clock was set: what fusion holds and
+                        // every node's offset move with it.
+                        self.fuser.shift_instants(step_ns);
+                        last_occupancy_ns = last_occupancy_ns.saturating_add(step_ns);
+                        self.server_clock_steps.record(step_ns);
+                        tracing::warn!(
+                            step_s = step_ns as f64 * 1e-9,
+                            "this server's clock was set: fusion and the nodes' clock offsets follow it"
+                        );
+                    }
                     let started = std::time::Instant::now();
                     let stats = self.fuser.fuse(now);
                     let fuse_ns = i64::try_from(started.elapsed().as_nanos()).unwrap_or(i64::MAX);

@@ -367,6 +367,7 @@ impl NodeStream {
                 let mut rt = slot.lock();
                 rt.last_seen_unix_ns = now;
                 let t2 = crate::now_unix_ns();
+                rt.clock.follow_server(shared.server_clock_steps.total_ns());
                 let verdict = rt.clock.on_probe(
                     p.probe_id,
                     p.node_send_unix_ns,
@@ -409,6 +410,7 @@ impl NodeStream {
                 let (verdict, offset) = {
                     let mut rt = slot.lock();
                     rt.last_seen_unix_ns = now;
+                    rt.clock.follow_server(shared.server_clock_steps.total_ns());
                     (rt.sequence.observe(seq, now), rt.clock.offset_ns())
                 };
                 match verdict {

@@ -52,9 +52,23 @@ pub const HTTP2_KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(5);
 /// Server clock, ns since the Unix epoch.
 #[must_use]
 pub fn now_unix_ns() -> i64 {
-    std::time::SystemTime::now()
+    let wall = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64)
+        .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64);
+    wall.saturating_add(CLOCK_SET_FOR_TESTS_NS.load(std::sync::atomic::Ordering::Relaxed))
+}
+
+/// Added to [`now_unix_ns`]: a fault injected in-process, a clock set while
+/// the server runs (the machine's clock cannot be set in a test). 0 but in
+/// tests, which run it in a process of their own.
+static CLOCK_SET_FOR_TESTS_NS: std::sync::atomic::AtomicI64 = std::sync::atomic::AtomicI64::new(0);
+
+/// Sets the server's clock `by_ns` from the machine's (see
+/// [`now_unix_ns`]): for tests of a clock set while the server runs, each
+/// in its own process, since the setting is the process's.
+#[doc(hidden)]
+pub fn set_clock_for_tests(by_ns: i64) {
+    CLOCK_SET_FOR_TESTS_NS.store(by_ns, std::sync::atomic::Ordering::Relaxed);
 }
 
 /// How long open client streams may run on after shutdown begins.
@@ -109,6 +123,9 @@ pub struct Shared {
     /// World-state subscriptions open now.
     pub subscribers: std::sync::atomic::AtomicU64,
     pub fusion_metrics: Arc<metrics::FusionMetrics>,
+    /// Steps of this server's clock found by the fusion loop, which node
+    /// offsets follow.
+    pub server_clock_steps: Arc<clock::ServerClockSteps>,
     /// The clients that may read, and what.
     pub auth: auth::ClientAuth,
     /// IngestErrors sent, by reason.
@@ -369,6 +386,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
             .collect(),
     );
     let fusion_metrics = Arc::new(metrics::FusionMetrics::default());
+    let server_clock_steps = Arc::new(clock::ServerClockSteps::default());
     let mut fuser = Fuser::new(config.fusion);
     fuser.start_ids_at(first_id);
     let writer = store.writer();
@@ -383,6 +401,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         occupancy_period: Duration::from_secs_f64(config.storage.occupancy_period_s),
         superseded: superseded.clone(),
         metrics: fusion_metrics.clone(),
+        server_clock_steps: server_clock_steps.clone(),
     };
     let fusion_task = tokio::spawn(fusion.run(fusion_rx, world_tx, shutdown_tx.subscribe()));
 
@@ -424,6 +443,7 @@ pub async fn start(config: ServerConfig) -> Result<RunningServer, ServerError> {
         superseded,
         subscribers: std::sync::atomic::AtomicU64::new(0),
         fusion_metrics,
+        server_clock_steps,
         auth,
         ingest_errors: metrics::ReasonCounts::default(),
     });

@@ -261,6 +261,17 @@ pub fn render(shared: &Shared) -> String {
     );
     header(
         &mut out,
+        "corridor_server_clock_steps_total",
+        "counter",
+        "Times this server's clock was set while it ran (fusion and the nodes' offsets followed).",
+    );
+    let _ = writeln!(
+        out,
+        "corridor_server_clock_steps_total {}",
+        shared.server_clock_steps.count.load(Relaxed)
+    );
+    header(
+        &mut out,
         "corridor_world_objects",
         "gauge",
         "Objects in the world after the latest fusion cycle.",

@@ -1,0 +1,85 @@
+//! The center's own clock set while it runs (NTP stepping it, an operator):
+//! fusion and every node's clock offset follow the step at once, so the world
+//! goes on with the same people, in the right places, under the same ids.
+//!
+//! The server's clock is set with `corridor_server::set_clock_for_tests`,
+//! which is the process's: this file is a test binary of its own, and its one
+//! test sets the clock forward, then back.
+
+#[path = "common/node.rs"]
+mod node;
+
+use std::time::Duration;
+
+use corridor_proto::v1::node_message;
+
+use node::*;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_clock_set_forward_or_back_changes_nothing_robots_see() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    let mut node = synced_node_a(ch.clone()).await;
+
+    // A walker at 1 m/s along +x, at x = 2 m at `t0` of the machine's clock;
+    // node-a streams it at 10 Hz, each list 100 ms old, and probes every
+    // 500 ms, as the agent does.
+    let t0 = machine_now();
+    let truth_x = |machine_ns: i64| 2.0 + (machine_ns - t0) as f64 * 1e-9;
+    let mut seq = 0;
+    let mut id = None;
+    // forward 2 s (past fusion.stale_after_s), then back an hour
+    for (set_ns, label) in [
+        (0, "as set"),
+        (2_000_000_000, "forward"),
+        (-3_600_000_000_000, "back"),
+    ] {
+        corridor_server::set_clock_for_tests(set_ns);
+        // a fusion cycle (20 Hz) finds the step before the next list comes
+        // (one converted before it would be refused or left out as stale)
+        tokio::time::sleep(Duration::from_millis(120)).await;
+        for k in 0..12 {
+            seq += 1;
+            let capture = machine_now() - 100 * MS;
+            let list = walker(truth_x(capture), capture - NODE_CLOCK_BEHIND_NS, seq);
+            node.send(node_message::Msg::ObjectList(list)).await;
+            if k % 5 == 4 {
+                node.probe(1, node_now, Duration::ZERO).await;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let snap = snapshot(&ch).await;
+            let [o] = &snap.objects[..] else {
+                panic!("{label}, list {k}: one walker, not {:#?}", snap.objects);
+            };
+            let x = o.state.unwrap().x_m;
+            let expected = truth_x(snap.stamp_unix_ns - set_ns);
+            assert!(
+                (x - expected).abs() < 0.05,
+                "{label}, list {k}: served at x = {x:.3}, the walker is at {expected:.3}"
+            );
+            assert_eq!(*id.get_or_insert(o.id), o.id, "{label}, list {k}: one id");
+        }
+        let status = node_a_status(&ch).await;
+        let offset = status.clock_offset.unwrap();
+        assert!(
+            (offset.offset_ns - (NODE_CLOCK_BEHIND_NS + set_ns)).abs() < 5 * MS,
+            "{label}: {offset:?}"
+        );
+        assert_eq!(offset.steps, 0, "{label}: the node's clock did not step");
+        let counters = status.counters.unwrap();
+        assert_eq!(counters.lists_rejected, 0, "{label}: {counters:?}");
+    }
+    let m = corridor_server::metrics::render(&server.shared);
+    assert!(
+        m.lines()
+            .any(|l| l == "corridor_server_clock_steps_total 2"),
+        "{m}"
+    );
+    let ack = node
+        .ack_where(|a| a.highest_contiguous_sequence == seq)
+        .await;
+    assert_eq!((ack.gaps, ack.lists_rejected), (0, 0), "{ack:?}");
+    corridor_server::set_clock_for_tests(0);
+    server.shutdown().await.unwrap();
+}
