@@ -1,10 +1,14 @@
 //! The center's own clock set while it runs (NTP stepping it, an operator):
 //! fusion and every node's clock offset follow the step at once, so the world
-//! goes on with the same people, in the right places, under the same ids.
+//! goes on with the same people, in the right places, under the same ids. A
+//! jump forward past `fusion.stale_after_s` is not followed (it may be the
+//! machine resuming from suspend, whose lists are as old as it says): the
+//! world waits for fresh lists, placed right once the node's offset is
+//! re-learned.
 //!
 //! The server's clock is set with `corridor_server::set_clock_for_tests`,
 //! which is the process's: this file is a test binary of its own, and its one
-//! test sets the clock forward, then back.
+//! test sets the clock forward, back, and far forward.
 
 #[path = "common/node.rs"]
 mod node;
@@ -29,10 +33,10 @@ async fn a_server_clock_set_forward_or_back_changes_nothing_robots_see() {
     let truth_x = |machine_ns: i64| 2.0 + (machine_ns - t0) as f64 * 1e-9;
     let mut seq = 0;
     let mut id = None;
-    // forward 2 s (past fusion.stale_after_s), then back an hour
+    // forward 0.6 s, then back an hour
     for (set_ns, label) in [
         (0, "as set"),
-        (2_000_000_000, "forward"),
+        (600 * MS, "forward"),
         (-3_600_000_000_000, "back"),
     ] {
         corridor_server::set_clock_for_tests(set_ns);
@@ -80,6 +84,52 @@ async fn a_server_clock_set_forward_or_back_changes_nothing_robots_see() {
         .ack_where(|a| a.highest_contiguous_sequence == seq)
         .await;
     assert_eq!((ack.gaps, ack.lists_rejected), (0, 0), "{ack:?}");
+
+    // Far forward (5 s, past stale_after_s): not followed. The held lists
+    // are stale and the node's lists read 5 s old, until its probes re-learn
+    // its offset (a step of its own, at the second sample after it); then
+    // the walker is back where it is.
+    let set_ns = -3_600_000_000_000 + 5_000_000_000;
+    corridor_server::set_clock_for_tests(set_ns);
+    tokio::time::sleep(Duration::from_millis(120)).await;
+    assert!(
+        snapshot(&ch).await.objects.is_empty(),
+        "stale lists left out"
+    );
+    for _ in 0..3 {
+        seq += 1;
+        let capture = machine_now() - 100 * MS;
+        let list = walker(truth_x(capture), capture - NODE_CLOCK_BEHIND_NS, seq);
+        node.send(node_message::Msg::ObjectList(list)).await;
+        node.probe(1, node_now, Duration::ZERO).await;
+    }
+    let offset = node_a_status(&ch).await.clock_offset.unwrap();
+    assert!(
+        (offset.offset_ns - (NODE_CLOCK_BEHIND_NS + set_ns)).abs() < 5 * MS,
+        "far forward: {offset:?}"
+    );
+    assert_eq!(offset.steps, 1, "far forward: re-learned as a step");
+    seq += 1;
+    let capture = machine_now() - 100 * MS;
+    let list = walker(truth_x(capture), capture - NODE_CLOCK_BEHIND_NS, seq);
+    node.send(node_message::Msg::ObjectList(list)).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let snap = snapshot(&ch).await;
+    let [o] = &snap.objects[..] else {
+        panic!("far forward: one walker, not {:#?}", snap.objects);
+    };
+    let expected = truth_x(snap.stamp_unix_ns - set_ns);
+    let x = o.state.unwrap().x_m;
+    assert!(
+        (x - expected).abs() < 0.05,
+        "far forward: at {x:.3}, not {expected:.3}"
+    );
+    let m = corridor_server::metrics::render(&server.shared);
+    assert!(
+        m.lines()
+            .any(|l| l == "corridor_server_clock_steps_total 2"),
+        "{m}"
+    );
     corridor_server::set_clock_for_tests(0);
     server.shutdown().await.unwrap();
 }

@@ -98,16 +98,29 @@ impl FusionLoop {
                 _ = tick.tick() => {
                     cycle += 1;
                     let (now, step) = clock.read(crate::now_unix_ns);
-                    if let Some(step_ns) = step {
+                    let stale_ns = (self.fuser.config.stale_after_s * 1e9) as i64;
+                    match step {
                         // This server's clock was set: what fusion holds and
                         // every node's offset move with it.
-                        self.fuser.shift_instants(step_ns);
-                        last_occupancy_ns = last_occupancy_ns.saturating_add(step_ns);
-                        self.server_clock_steps.record(step_ns);
-                        tracing::warn!(
+                        Some(step_ns) if step_ns <= stale_ns => {
+                            self.fuser.shift_instants(step_ns);
+                            last_occupancy_ns = last_occupancy_ns.saturating_add(step_ns);
+                            self.server_clock_steps.record(step_ns);
+                            tracing::warn!(
+                                step_s = step_ns as f64 * 1e-9,
+                                "this server's clock was set: fusion and the nodes' clock offsets follow it"
+                            );
+                        }
+                        // Or the machine resumed from suspend, when the
+                        // monotonic clock stands still while the world moves
+                        // on: what fusion holds is as old as the wall clock
+                        // says, and is left to go stale rather than served
+                        // as fresh.
+                        Some(step_ns) => tracing::warn!(
                             step_s = step_ns as f64 * 1e-9,
-                            "this server's clock was set: fusion and the nodes' clock offsets follow it"
-                        );
+                            "the wall clock ran ahead of the monotonic clock (set forward, or a resume from suspend): not followed; the nodes' offsets are re-learned from their probes"
+                        ),
+                        None => {}
                     }
                     let started = std::time::Instant::now();
                     let stats = self.fuser.fuse(now);
@@ -116,7 +129,6 @@ impl FusionLoop {
                     self.metrics.add_duplicates(stats.duplicates);
                     let objects = self.fuser.world().to_vec();
                     let captures: HashMap<u32, i64> = self.fuser.nodes().collect();
-                    let stale_ns = (self.fuser.config.stale_after_s * 1e9) as i64;
                     let (mut contributing, mut stale): (Vec<u32>, Vec<u32>) =
                         captures.keys().partition(|n| now - captures[n] <= stale_ns);
                     contributing.sort_unstable();
