@@ -15,7 +15,9 @@ mod node;
 
 use std::time::Duration;
 
+use corridor_proto::v1;
 use corridor_proto::v1::node_message;
+use corridor_proto::v1::world_state_client::WorldStateClient;
 
 use node::*;
 
@@ -130,6 +132,21 @@ async fn a_server_clock_set_forward_or_back_changes_nothing_robots_see() {
             .any(|l| l == "corridor_server_clock_steps_total 2"),
         "{m}"
     );
+    // The history of the first id reads back whole and in stamp order (the
+    // samples from before the step back stamped an hour after the rest, as
+    // the clock then said).
+    let history = WorldStateClient::new(ch.clone())
+        .get_track_history(v1::TrackHistoryRequest {
+            track_id: id.unwrap(),
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let stamps: Vec<i64> = history.samples.iter().map(|s| s.stamp_unix_ns).collect();
+    assert!(stamps.is_sorted(), "{stamps:?}");
+    let after_step = stamps.iter().filter(|&&t| t <= now()).count();
+    assert!(after_step >= 5 && after_step < stamps.len(), "{stamps:?}");
     corridor_server::set_clock_for_tests(0);
     server.shutdown().await.unwrap();
 }
