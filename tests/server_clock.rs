@@ -22,15 +22,15 @@ use corridor_proto::v1::world_state_client::WorldStateClient;
 use node::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_server_clock_set_forward_or_back_changes_nothing_robots_see() {
+async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() {
     let dir = tempfile::tempdir().unwrap();
     let server = corridor_server::start(config(dir.path())).await.unwrap();
     let ch = channel(server.grpc_addr).await;
     let mut node = synced_node_a(ch.clone()).await;
 
     // A walker at 1 m/s along +x, at x = 2 m at `t0` of the machine's clock;
-    // node-a streams it at 10 Hz, each list 100 ms old, and probes every
-    // 500 ms, as the agent does.
+    // node-a streams it at 10 Hz, each list 100 ms old, with a clock probe
+    // after every fifth list.
     let t0 = machine_now();
     let truth_x = |machine_ns: i64| 2.0 + (machine_ns - t0) as f64 * 1e-9;
     let mut seq = 0;
