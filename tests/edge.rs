@@ -12,6 +12,7 @@ use corridor_edge_agent::config::{EdgeConfig, NodeSection, UplinkSection};
 use corridor_edge_agent::{AgentStats, run};
 use corridor_proto::v1;
 use corridor_proto::v1::fleet_client::FleetClient;
+use corridor_proto::v1::world_state_client::WorldStateClient;
 
 #[path = "common/proxy.rs"]
 mod proxy;
@@ -226,7 +227,31 @@ async fn the_agent_reconnects_and_delivers_what_it_buffered() {
 
     // A graceful stop (SIGTERM, as a service manager sends it) while the
     // agent streams: a clean exit, the last fusion cycles stored, and the
-    // whole history in corridor.db (no write-ahead log left).
+    // whole history in corridor.db (no write-ahead log left). First the new
+    // server must be fusing fresh lists: the buffered ones it acknowledged
+    // are too old to fuse, and a stop before the first fresh one would find
+    // nothing newer stored than what the killed server wrote.
+    let mut world = WorldStateClient::connect(addr.clone()).await.unwrap();
+    let fused = Instant::now();
+    while world
+        .get_snapshot(v1::SnapshotRequest::default())
+        .await
+        .unwrap()
+        .into_inner()
+        .objects
+        .is_empty()
+    {
+        assert!(
+            fused.elapsed() < Duration::from_secs(30),
+            "no fresh world after the restart"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // ... and one commit interval on, storing them
+    tokio::time::sleep(Duration::from_secs_f64(
+        corridor_server::store::COMMIT_INTERVAL_S,
+    ))
+    .await;
     let stop_unix_ns = corridor_server::now_unix_ns();
     let sent = Command::new("kill")
         .args(["-TERM", &server.id().to_string()])
