@@ -247,11 +247,8 @@ async fn the_agent_reconnects_and_delivers_what_it_buffered() {
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    // ... and one commit interval on, storing them
-    tokio::time::sleep(Duration::from_secs_f64(
-        corridor_server::store::COMMIT_INTERVAL_S,
-    ))
-    .await;
+    // ... for a few cycles (the newest of which only the stop's flush stores)
+    tokio::time::sleep(Duration::from_millis(500)).await;
     let stop_unix_ns = corridor_server::now_unix_ns();
     let sent = Command::new("kill")
         .args(["-TERM", &server.id().to_string()])
