@@ -181,14 +181,12 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
     };
     assert_eq!(e.reason, v1::ErrorReason::StampOutOfRange as i32);
     // Each refusal is counted by its reason in /metrics.
-    let m = corridor_server::metrics::render(&server.shared);
-    assert!(
-        m.contains("corridor_ingest_errors_total{reason=\"non_finite\"} 1"),
-        "{m}"
-    );
-    assert!(
-        m.contains("corridor_ingest_errors_total{reason=\"stamp_out_of_range\"} 2"),
-        "{m}"
+    assert_metrics_have(
+        &server,
+        &[
+            "corridor_ingest_errors_total{reason=\"non_finite\"} 1",
+            "corridor_ingest_errors_total{reason=\"stamp_out_of_range\"} 2",
+        ],
     );
     node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), seq)))
         .await;
@@ -869,15 +867,15 @@ async fn hostile_lists_are_refused_counted_and_lose_nothing_else() {
             .iter()
             .all(|o| o.state.unwrap().x_m.is_finite())
     );
-    let m = corridor_server::metrics::render(&server.shared);
-    for line in [
-        "corridor_ingest_errors_total{reason=\"too_large\"} 2",
-        "corridor_ingest_errors_total{reason=\"unknown_enum\"} 1",
-        "corridor_ingest_errors_total{reason=\"superseded\"} 1",
-        "corridor_ingest_sequence_gaps_total{node=\"node-a\"} 1",
-    ] {
-        assert!(m.contains(line), "{line} not in\n{m}");
-    }
+    assert_metrics_have(
+        &server,
+        &[
+            "corridor_ingest_errors_total{reason=\"too_large\"} 2",
+            "corridor_ingest_errors_total{reason=\"unknown_enum\"} 1",
+            "corridor_ingest_errors_total{reason=\"superseded\"} 1",
+            "corridor_ingest_sequence_gaps_total{node=\"node-a\"} 1",
+        ],
+    );
     server.shutdown().await.unwrap();
 }
 
@@ -1043,11 +1041,9 @@ async fn a_node_clock_that_steps_is_followed_at_the_second_sample_after_it() {
         (x - expected).abs() < 0.03,
         "served at {x:.3}, the walker is at {expected:.3}"
     );
-    let m = corridor_server::metrics::render(&server.shared);
-    assert!(
-        m.lines()
-            .any(|l| l == "corridor_node_clock_steps_total{node=\"node-a\"} 1"),
-        "{m}"
+    assert_metrics_have(
+        &server,
+        &["corridor_node_clock_steps_total{node=\"node-a\"} 1"],
     );
     server.shutdown().await.unwrap();
 }

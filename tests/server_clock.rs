@@ -76,12 +76,7 @@ async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() 
         let counters = status.counters.unwrap();
         assert_eq!(counters.lists_rejected, 0, "{label}: {counters:?}");
     }
-    let m = corridor_server::metrics::render(&server.shared);
-    assert!(
-        m.lines()
-            .any(|l| l == "corridor_server_clock_steps_total 2"),
-        "{m}"
-    );
+    assert_metrics_have(&server, &["corridor_server_clock_steps_total 2"]);
     let ack = node
         .ack_where(|a| a.highest_contiguous_sequence == seq)
         .await;
@@ -126,12 +121,7 @@ async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() 
         (x - expected).abs() < 0.05,
         "far forward: at {x:.3}, not {expected:.3}"
     );
-    let m = corridor_server::metrics::render(&server.shared);
-    assert!(
-        m.lines()
-            .any(|l| l == "corridor_server_clock_steps_total 2"),
-        "{m}"
-    );
+    assert_metrics_have(&server, &["corridor_server_clock_steps_total 2"]);
     // The history of the first id reads back whole and in stamp order (the
     // samples from before the step back stamped an hour after the rest, as
     // the clock then said).

@@ -267,3 +267,11 @@ pub async fn node_a_status(ch: &Channel) -> v1::NodeStatus {
         .unwrap()
         .into_inner()
 }
+
+/// `/metrics` of `server` has each of `lines`, whole.
+pub fn assert_metrics_have(server: &corridor_server::RunningServer, lines: &[&str]) {
+    let m = corridor_server::metrics::render(&server.shared);
+    for line in lines {
+        assert!(m.lines().any(|l| l == *line), "{line} not in\n{m}");
+    }
+}
