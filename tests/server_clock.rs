@@ -86,18 +86,38 @@ async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() 
     // are stale and the node's lists read 5 s old, until its probes re-learn
     // its offset (a step of its own, at the second sample after it); then
     // the walker is back where it is.
+    // A list is late across the jump (seq + 2 comes before it, seq + 1
+    // after): its gap's wait is timed by a clock no one sets, so acks
+    // during it do not give the gap up as 5 s old, and the late list fills it.
     let set_ns = -3_600_000_000_000 + 5_000_000_000;
+    let list_at = |seq| {
+        let capture = machine_now() - 100 * MS;
+        walker(truth_x(capture), capture - NODE_CLOCK_BEHIND_NS, seq)
+    };
+    let accepted = ack.lists_accepted;
+    node.send(node_message::Msg::ObjectList(list_at(seq + 2)))
+        .await;
+    node.ack_where(|a| a.lists_accepted == accepted + 1).await;
     corridor_server::set_clock_for_tests(set_ns);
-    tokio::time::sleep(Duration::from_millis(120)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
     assert!(
         snapshot(&ch).await.objects.is_empty(),
         "stale lists left out"
     );
+    node.send(node_message::Msg::ObjectList(list_at(seq + 1)))
+        .await;
+    seq += 2;
+    let ack = node
+        .ack_where(|a| a.highest_contiguous_sequence == seq)
+        .await;
+    assert_eq!(
+        (ack.gaps, ack.duplicates),
+        (0, 0),
+        "late list across the jump: {ack:?}"
+    );
     for _ in 0..3 {
         seq += 1;
-        let capture = machine_now() - 100 * MS;
-        let list = walker(truth_x(capture), capture - NODE_CLOCK_BEHIND_NS, seq);
-        node.send(node_message::Msg::ObjectList(list)).await;
+        node.send(node_message::Msg::ObjectList(list_at(seq))).await;
         node.probe(1, node_now, Duration::ZERO).await;
     }
     let offset = node_a_status(&ch).await.clock_offset.unwrap();
@@ -107,9 +127,7 @@ async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() 
     );
     assert_eq!(offset.steps, 1, "far forward: re-learned as a step");
     seq += 1;
-    let capture = machine_now() - 100 * MS;
-    let list = walker(truth_x(capture), capture - NODE_CLOCK_BEHIND_NS, seq);
-    node.send(node_message::Msg::ObjectList(list)).await;
+    node.send(node_message::Msg::ObjectList(list_at(seq))).await;
     tokio::time::sleep(Duration::from_millis(100)).await;
     let snap = snapshot(&ch).await;
     let [o] = &snap.objects[..] else {

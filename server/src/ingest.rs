@@ -343,7 +343,7 @@ impl NodeStream {
     fn ack(&self) -> v1::ServerMessage {
         let slot = &self.shared.nodes[self.key as usize];
         let mut rt = slot.lock();
-        rt.sequence.advance(crate::now_unix_ns());
+        rt.sequence.advance(crate::monotonic_ns());
         msg(server_message::Msg::Ack(v1::Ack {
             highest_contiguous_sequence: rt.sequence.contiguous,
             lists_accepted: rt.counters.lists_accepted,
@@ -411,7 +411,10 @@ impl NodeStream {
                     let mut rt = slot.lock();
                     rt.last_seen_unix_ns = now;
                     rt.clock.follow_server(shared.server_clock_steps.total_ns());
-                    (rt.sequence.observe(seq, now), rt.clock.offset_ns())
+                    (
+                        rt.sequence.observe(seq, crate::monotonic_ns()),
+                        rt.clock.offset_ns(),
+                    )
                 };
                 match verdict {
                     SeqVerdict::Duplicate => {

@@ -58,6 +58,16 @@ pub fn now_unix_ns() -> i64 {
     wall.saturating_add(CLOCK_SET_FOR_TESTS_NS.load(std::sync::atomic::Ordering::Relaxed))
 }
 
+/// A clock no one sets: ns since this process first asked. For waits and
+/// timeouts, which a step of the wall clock ([`now_unix_ns`]) must neither
+/// cut short nor stretch.
+#[must_use]
+pub fn monotonic_ns() -> i64 {
+    static START: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+    let start = *START.get_or_init(std::time::Instant::now);
+    start.elapsed().as_nanos().min(i64::MAX as u128) as i64
+}
+
 /// Added to [`now_unix_ns`]: a fault injected in-process, a clock set while
 /// the server runs (the machine's clock cannot be set in a test). 0 but in
 /// tests, which run it in a process of their own.

@@ -26,7 +26,8 @@ pub enum SeqVerdict {
 pub struct SequenceTracker {
     /// Every sequence up to this one is settled.
     pub contiguous: u64,
-    /// Received above `contiguous`: sequence → arrival, server clock.
+    /// Received above `contiguous`: sequence → arrival,
+    /// [`crate::monotonic_ns`].
     pending: BTreeMap<u64, i64>,
     max_seen: u64,
     started: bool,
@@ -71,13 +72,10 @@ impl SequenceTracker {
     }
 
     /// Moves `contiguous` over what is settled, giving up gaps older than
-    /// [`GAP_TIMEOUT_NS`]. Arrivals later than `now_ns` (the server's clock
-    /// was set back) count from `now_ns`: a gap then waits its timeout once
-    /// more, not for as long as the step.
+    /// [`GAP_TIMEOUT_NS`]. `now_ns`, as every instant given here, is
+    /// [`crate::monotonic_ns`]: the server's wall clock set back or forward
+    /// neither holds a gap for as long as the step nor gives it up at once.
     pub fn advance(&mut self, now_ns: i64) {
-        for arrived in self.pending.values_mut() {
-            *arrived = (*arrived).min(now_ns);
-        }
         while let Some((&first, &arrived)) = self.pending.first_key_value() {
             if first == self.contiguous + 1 {
                 self.contiguous = first;
@@ -229,15 +227,6 @@ mod tests {
         s.advance(11 + GAP_TIMEOUT_NS);
         assert_eq!((s.contiguous, s.gaps), (104, 1));
         assert_eq!(s.observe(103, 12 + GAP_TIMEOUT_NS), SeqVerdict::Duplicate);
-        // 105 never comes, and the server's clock is set back an hour: the
-        // gap is given up a timeout after the step, not an hour later
-        let t = 20 + GAP_TIMEOUT_NS;
-        s.observe(106, t);
-        let back = t - 3_600_000_000_000;
-        s.advance(back);
-        assert_eq!(s.contiguous, 104);
-        s.advance(back + GAP_TIMEOUT_NS + 1);
-        assert_eq!((s.contiguous, s.gaps), (106, 2));
         let mut r = SequenceTracker::resume(50);
         assert_eq!(r.observe(50, 0), SeqVerdict::Duplicate);
         assert_eq!(
