@@ -451,11 +451,12 @@ impl Frames {
     fn next(
         &mut self,
         trigger: SoftTrigger,
-        last_k: Option<u64>,
+        pacing: &mut Pacing,
         stats: &AgentStats,
         stop: &AtomicBool,
     ) -> Option<(u64, i64, NodeFrame, StageTimes)> {
-        let paced = |stats: &AgentStats| loop {
+        let last_k = pacing.last_k;
+        let paced = |stats: &AgentStats, pacing: &mut Pacing| loop {
             let (k, at) = trigger.next_after(node_now_ns());
             if trigger.sleep_until(k).is_none() {
                 tracing::warn!(
@@ -463,16 +464,27 @@ impl Frames {
                 );
                 continue;
             }
-            if let Some(prev) = last_k
-                && k > prev + 1
-            {
-                stats.frames_skipped.fetch_add(k - prev - 1, Relaxed);
+            let woke = Instant::now();
+            if let (Some(prev), Some(prev_woke)) = (pacing.last_k, pacing.last_woke) {
+                let elapsed = woke
+                    .duration_since(prev_woke)
+                    .as_nanos()
+                    .min(i64::MAX as u128);
+                let (missed, step_ns) = trigger.missed_between(prev, k, elapsed as i64);
+                stats.frames_skipped.fetch_add(missed, Relaxed);
+                if step_ns > 0 {
+                    tracing::warn!(
+                        step_s = step_ns as f64 * 1e-9,
+                        "the node clock was set forward: frames follow its new time (the server re-estimates its offset)"
+                    );
+                }
             }
+            pacing.last_woke = Some(woke);
             break (k, at);
         };
         match self {
             Self::Sim(source, detector) => {
-                let (k, at) = paced(stats);
+                let (k, at) = paced(stats, pacing);
                 let t0 = Instant::now();
                 let mut frame = {
                     let _span = tracing::debug_span!("capture", k).entered();
@@ -502,14 +514,14 @@ impl Frames {
                 Some((k, at, frame, times))
             }
             Self::Replay(stream) => {
-                let (k, at) = paced(stats);
+                let (k, at) = paced(stats, pacing);
                 let t0 = Instant::now();
                 let mut frame = stream.next_frame()?;
                 restamp(&mut frame, at);
                 Some((k, at, frame, decoded(t0)))
             }
             Self::Live(lidar) => {
-                let (k, _) = paced(stats);
+                let (k, _) = paced(stats, pacing);
                 let t0 = Instant::now();
                 let mut warned = Instant::now();
                 loop {
@@ -540,6 +552,15 @@ impl Frames {
     }
 }
 
+/// The frames taken so far, as the next one's trigger needs them.
+#[derive(Debug, Default)]
+struct Pacing {
+    /// The last frame's trigger index.
+    last_k: Option<u64>,
+    /// When the thread last woke for a trigger.
+    last_woke: Option<Instant>,
+}
+
 /// Capture time of a recorded frame read since `t0`.
 fn decoded(t0: Instant) -> StageTimes {
     StageTimes {
@@ -558,9 +579,9 @@ fn capture_loop(
     stop: &AtomicBool,
 ) {
     let mut done = 0_u64;
-    let mut last_k: Option<u64> = None;
+    let mut pacing = Pacing::default();
     while !stop.load(Relaxed) && max_frames.is_none_or(|f| done < f) {
-        let Some((k, at, frame, before)) = frames.next(trigger, last_k, stats, stop) else {
+        let Some((k, at, frame, before)) = frames.next(trigger, &mut pacing, stats, stop) else {
             tracing::info!("end of the recording");
             return;
         };
@@ -583,7 +604,7 @@ fn capture_loop(
         }
         stats.last_frame_index.store(k, Relaxed);
         stats.frames.fetch_add(1, Relaxed);
-        last_k = Some(k);
+        pacing.last_k = Some(k);
         done += 1;
         if lists.blocking_send(list).is_err() {
             return; // the uplink ended

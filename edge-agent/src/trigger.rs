@@ -56,6 +56,25 @@ impl SoftTrigger {
         self.sleep_until_on(k, node_now_ns)
     }
 
+    /// Of the triggers strictly between `prev` and `k`, those the capture
+    /// thread missed (it ran late), given `elapsed_ns` between waking for
+    /// `prev` and for `k` on a clock no one sets; and the node clock's step
+    /// forward (ns, 0 if none) that put the others there, which are no
+    /// frames missed (an hour's step is not 36 000 of them).
+    #[must_use]
+    pub fn missed_between(&self, prev: u64, k: u64, elapsed_ns: i64) -> (u64, i64) {
+        let by_clock = k.saturating_sub(prev).saturating_sub(1);
+        // both wakes lie within a sleep's overshoot after their triggers
+        let periods = (elapsed_ns.max(0) + self.period_ns / 2) / self.period_ns;
+        let by_time = (periods.max(1) - 1) as u64;
+        if by_clock > by_time + 1 {
+            let step = (by_clock - by_time) as i64;
+            (by_time, step.saturating_mul(self.period_ns))
+        } else {
+            (by_clock, 0)
+        }
+    }
+
     /// [`Self::sleep_until`] on `clock`.
     fn sleep_until_on(&self, k: u64, clock: impl Fn() -> i64) -> Option<i64> {
         let at = self.instant_ns(k);
@@ -95,6 +114,28 @@ mod tests {
         let (k, at) = t.next_after(node_now_ns());
         let late = t.sleep_until(k).unwrap();
         assert!(late >= 0 && node_now_ns() >= at);
+    }
+
+    #[test]
+    fn a_step_forward_is_no_missed_frames() {
+        let t = SoftTrigger::new(100_000_000);
+        // on time, or a sleep's overshoot late
+        assert_eq!(t.missed_between(10, 11, 100_000_000), (0, 0));
+        assert_eq!(t.missed_between(10, 11, 100_300_000), (0, 0));
+        // a frame that took 2.5 periods: the two triggers it ran over
+        assert_eq!(t.missed_between(10, 13, 300_000_000), (2, 0));
+        // the node clock set an hour forward between two frames on time
+        assert_eq!(
+            t.missed_between(10, 36_011, 100_000_000),
+            (0, 36_000 * 100_000_000)
+        );
+        // and while a frame ran over a period
+        assert_eq!(
+            t.missed_between(10, 36_012, 200_000_000),
+            (1, 36_000 * 100_000_000)
+        );
+        // a set back misses nothing
+        assert_eq!(t.missed_between(36_011, 12, 100_000_000), (0, 0));
     }
 
     /// A clock that reads `first_ns`, then `then_ns` ever after.
