@@ -339,8 +339,9 @@ fn status_line(
 ) -> String {
     let shared = &server.shared;
     let now = corridor_server::now_unix_ns();
-    let stale = (shared.config.fusion.stale_after_s * 1e9) as i64;
-    let statuses: Vec<v1::NodeStatus> = shared.nodes.iter().map(|n| n.status(now, stale)).collect();
+    let statuses: Vec<v1::NodeStatus> = (0..shared.nodes.len())
+        .map(|key| shared.node_status(key, now))
+        .collect();
     let connected = statuses
         .iter()
         .filter(|s| s.state == v1::NodeState::Connected as i32)

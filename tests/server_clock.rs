@@ -81,6 +81,11 @@ async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() 
         .ack_where(|a| a.highest_contiguous_sequence == seq)
         .await;
     assert_eq!((ack.gaps, ack.lists_rejected), (0, 0), "{ack:?}");
+    // No list for over stale_after_s (1 s): the node is stale, although the
+    // lists from before the step back had been stamped an hour ahead.
+    tokio::time::sleep(Duration::from_millis(1300)).await;
+    let state = node_a_status(&ch).await.state;
+    assert_eq!(state, v1::NodeState::Stale as i32, "after the step back");
 
     // Far forward (5 s, past stale_after_s): not followed. The held lists
     // are stale and the node's lists read 5 s old, until its probes re-learn

@@ -464,7 +464,7 @@ impl NodeStream {
                     rt.counters.lists_accepted += 1;
                     rt.counters.objects_received += n_objects;
                     rt.delay.add(age_s);
-                    rt.last_capture_unix_ns = rt.last_capture_unix_ns.max(capture);
+                    rt.captured(capture, shared.server_clock_steps.total_ns());
                     if age_s > shared.config.fusion.stale_after_s {
                         rt.counters.too_late += 1;
                     }

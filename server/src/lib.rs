@@ -151,6 +151,21 @@ impl Shared {
             .map(|n| n.entry.id.clone())
             .unwrap_or_default()
     }
+
+    /// What the Fleet service, `/metrics` and the dashboard say of the node
+    /// with `key` at `now_ns`, server clock.
+    ///
+    /// # Panics
+    /// If `key` is no node's.
+    #[must_use]
+    pub fn node_status(&self, key: usize, now_ns: i64) -> v1::NodeStatus {
+        let stale_ns = (self.config.fusion.stale_after_s * 1e9) as i64;
+        let mut s = self.nodes[key].status(now_ns, stale_ns, self.server_clock_steps.total_ns());
+        if let (Some(c), Some(extra)) = (s.counters.as_mut(), self.superseded.get(key)) {
+            c.out_of_order += extra.load(std::sync::atomic::Ordering::Relaxed);
+        }
+        s
+    }
 }
 
 /// A server that is running; [`RunningServer::shutdown`] stops it cleanly.

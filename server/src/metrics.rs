@@ -114,18 +114,11 @@ fn header(out: &mut String, name: &str, kind: &str, help: &str) {
 #[must_use]
 pub fn render(shared: &Shared) -> String {
     let now = crate::now_unix_ns();
-    let stale_ns = (shared.config.fusion.stale_after_s * 1e9) as i64;
     let nodes: Vec<_> = shared
         .nodes
         .iter()
         .enumerate()
-        .map(|(i, n)| {
-            let mut s = n.status(now, stale_ns);
-            if let (Some(c), Some(extra)) = (s.counters.as_mut(), shared.superseded.get(i)) {
-                c.out_of_order += extra.load(Relaxed);
-            }
-            (label(&n.entry.id), s)
-        })
+        .map(|(i, n)| (label(&n.entry.id), shared.node_status(i, now)))
         .collect();
     let mut out = String::with_capacity(4096);
 

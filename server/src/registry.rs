@@ -108,12 +108,37 @@ pub struct NodeRuntime {
     pub session: Option<Session>,
     pub ever_connected: bool,
     pub last_seen_unix_ns: i64,
+    /// The newest capture instant of a list accepted, server clock as it
+    /// read when the list came: [`Self::last_capture_now`] gives it on the
+    /// clock as it reads now.
     pub last_capture_unix_ns: i64,
+    /// The server clock's steps, summed, when `last_capture_unix_ns` was set
+    /// ([`crate::clock::ServerClockSteps::total_ns`]).
+    pub last_capture_steps_ns: i64,
     pub clock: ClockSync,
     pub clock_updated_unix_ns: i64,
     pub delay: DelayStats,
     pub counters: v1::IngestCounters,
     pub sequence: SequenceTracker,
+}
+
+impl NodeRuntime {
+    /// The newest capture instant on the server clock that the steps
+    /// summing to `steps_ns` have set: an instant from before the clock was
+    /// set back an hour is an hour earlier now (the fuser's lists are moved
+    /// alike), not an hour ahead of every list to come.
+    #[must_use]
+    pub fn last_capture_now(&self, steps_ns: i64) -> i64 {
+        self.last_capture_unix_ns
+            .saturating_add(steps_ns.wrapping_sub(self.last_capture_steps_ns))
+    }
+
+    /// Records a list captured at `capture_ns`, server clock after the
+    /// steps summing to `steps_ns`.
+    pub fn captured(&mut self, capture_ns: i64, steps_ns: i64) {
+        self.last_capture_unix_ns = self.last_capture_now(steps_ns).max(capture_ns);
+        self.last_capture_steps_ns = steps_ns;
+    }
 }
 
 /// One configured node.
@@ -135,12 +160,12 @@ impl NodeSlot {
 
     /// The node's status as the Fleet service reports it.
     #[must_use]
-    pub fn status(&self, now_ns: i64, stale_after_ns: i64) -> v1::NodeStatus {
+    pub fn status(&self, now_ns: i64, stale_after_ns: i64, steps_ns: i64) -> v1::NodeStatus {
         let rt = self.lock();
         let state = match (&rt.session, rt.ever_connected) {
             (_, false) => v1::NodeState::NeverSeen,
             (None, true) => v1::NodeState::Disconnected,
-            (Some(_), true) if now_ns - rt.last_capture_unix_ns > stale_after_ns => {
+            (Some(_), true) if now_ns - rt.last_capture_now(steps_ns) > stale_after_ns => {
                 v1::NodeState::Stale
             }
             (Some(_), true) => v1::NodeState::Connected,

@@ -486,13 +486,9 @@ impl v1::fleet_server::Fleet for FleetService {
             .authorize(request.metadata(), Access::Operator)?;
         let level = request.into_inner().level_name;
         let now = crate::now_unix_ns();
-        let stale = (self.shared.config.fusion.stale_after_s * 1e9) as i64;
-        let nodes = self
-            .shared
-            .nodes
-            .iter()
-            .filter(|n| level.is_empty() || n.level_name == level)
-            .map(|n| self.status(n, now, stale))
+        let nodes = (self.shared.nodes.iter().enumerate())
+            .filter(|(_, n)| level.is_empty() || n.level_name == level)
+            .map(|(key, _)| self.shared.node_status(key, now))
             .collect();
         Ok(Response::new(v1::ListNodesResponse {
             nodes,
@@ -511,25 +507,9 @@ impl v1::fleet_server::Fleet for FleetService {
         let Some(&key) = self.shared.node_index.get(&id) else {
             return Err(Status::not_found(format!("node `{id}` is not configured")));
         };
-        let stale = (self.shared.config.fusion.stale_after_s * 1e9) as i64;
-        Ok(Response::new(self.status(
-            &self.shared.nodes[key as usize],
-            crate::now_unix_ns(),
-            stale,
-        )))
-    }
-}
-
-impl FleetService {
-    fn status(&self, n: &crate::registry::NodeSlot, now: i64, stale: i64) -> v1::NodeStatus {
-        let mut s = n.status(now, stale);
-        if let (Some(c), Some(&key)) =
-            (s.counters.as_mut(), self.shared.node_index.get(&n.entry.id))
-        {
-            c.out_of_order +=
-                self.shared.superseded[key as usize].load(std::sync::atomic::Ordering::Relaxed);
-        }
-        s
+        Ok(Response::new(
+            self.shared.node_status(key as usize, crate::now_unix_ns()),
+        ))
     }
 }
 
