@@ -106,7 +106,8 @@ async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() 
         .await;
     node.ack_where(|a| a.lists_accepted == accepted + 1).await;
     corridor_server::set_clock_for_tests(set_ns);
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    // (an ack tick or two, well inside the gap's 1 s)
+    tokio::time::sleep(Duration::from_millis(150)).await;
     assert!(
         snapshot(&ch).await.objects.is_empty(),
         "stale lists left out"
