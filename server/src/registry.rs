@@ -226,6 +226,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_last_capture_moves_with_the_server_clock() {
+        const HOUR_NS: i64 = 3_600_000_000_000;
+        let mut rt = NodeRuntime::default();
+        rt.captured(10 * HOUR_NS, 0);
+        // the clock set back an hour: that capture was an hour earlier on
+        // the clock as it reads now, and a list after the step is newer
+        assert_eq!(rt.last_capture_now(-HOUR_NS), 9 * HOUR_NS);
+        rt.captured(9 * HOUR_NS + 5, -HOUR_NS);
+        assert_eq!(rt.last_capture_now(-HOUR_NS), 9 * HOUR_NS + 5);
+        // an older list (out of order) leaves the newest as it is
+        rt.captured(9 * HOUR_NS, -HOUR_NS);
+        assert_eq!(rt.last_capture_now(-HOUR_NS), 9 * HOUR_NS + 5);
+    }
+
+    #[test]
     fn duplicates_gaps_and_reordering() {
         let mut s = SequenceTracker::default();
         assert_eq!(
