@@ -486,7 +486,11 @@ impl v1::fleet_server::Fleet for FleetService {
             .authorize(request.metadata(), Access::Operator)?;
         let level = request.into_inner().level_name;
         let now = crate::now_unix_ns();
-        let nodes = (self.shared.nodes.iter().enumerate())
+        let nodes = self
+            .shared
+            .nodes
+            .iter()
+            .enumerate()
             .filter(|(_, n)| level.is_empty() || n.level_name == level)
             .map(|(key, _)| self.shared.node_status(key, now))
             .collect();
