@@ -1398,16 +1398,9 @@ fn intersect<const K: usize>(
         }
     }
     let mi = invert(&m)?;
-    let bm = mul(&rb, &mi);
-    let am = mul(&ra, &mi);
-    let mut p = mul(&bm, &ra);
-    for i in 0..K {
-        for j in i + 1..K {
-            let v = 0.5 * (p[i][j] + p[j][i]);
-            p[i][j] = v;
-            p[j][i] = v;
-        }
-    }
+    let bm = tracking::mul(&rb, &mi);
+    let am = tracking::mul(&ra, &mi);
+    let p = tracking::symmetrize(tracking::mul(&bm, &ra));
     let mut x = [0.0; K];
     for i in 0..K {
         x[i] = (0..K)
@@ -1415,17 +1408,6 @@ fn intersect<const K: usize>(
             .sum();
     }
     x.iter().all(|v| v.is_finite()).then_some((x, p))
-}
-
-/// a · b
-fn mul<const K: usize>(a: &[[f64; K]; K], b: &[[f64; K]; K]) -> [[f64; K]; K] {
-    let mut m = [[0.0; K]; K];
-    for i in 0..K {
-        for j in 0..K {
-            m[i][j] = (0..K).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    m
 }
 
 /// The covariance without the terms that couple the position (x, y) with
@@ -1455,10 +1437,7 @@ fn regularize<const K: usize>(p: &[[f64; K]; K]) -> [[f64; K]; K] {
 /// Gauss–Jordan inverse with partial pivoting.
 fn invert<const K: usize>(m: &[[f64; K]; K]) -> Option<[[f64; K]; K]> {
     let mut a = *m;
-    let mut inv = [[0.0; K]; K];
-    for i in 0..K {
-        inv[i][i] = 1.0;
-    }
+    let mut inv = tracking::identity::<K>();
     for col in 0..K {
         let pivot = (col..K).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
         if a[pivot][col].abs().is_nan() || a[pivot][col].abs() <= 1e-15 {
@@ -2096,8 +2075,8 @@ mod tests {
     fn one_inversion_ci_equals_the_information_form() {
         let a = [1.0, 2.0, 0.3, 1.0, 0.1];
         let b = [1.1, 1.9, 0.2, 1.2, 0.0];
-        let mut pa = tracking::identity();
-        let mut pb = tracking::identity();
+        let mut pa = tracking::identity::<N>();
+        let mut pb = tracking::identity::<N>();
         for i in 0..N {
             pa[i][i] = 0.01 * (i + 1) as f64;
             pb[i][i] = 0.03 / (i + 1) as f64;
@@ -2155,7 +2134,7 @@ mod tests {
 
     #[test]
     fn invert_is_an_inverse() {
-        let mut m = tracking::identity();
+        let mut m = tracking::identity::<N>();
         m[0][1] = 0.3;
         m[1][0] = 0.3;
         m[2][4] = -0.2;

@@ -437,9 +437,9 @@ pub fn reversed(state: &State, cov: &Cov) -> (State, Cov) {
     (x, p)
 }
 
-#[cfg(test)]
-pub(crate) fn identity() -> Cov {
-    let mut m = [[0.0; N]; N];
+/// The `K` × `K` identity.
+pub(crate) fn identity<const K: usize>() -> [[f64; K]; K] {
+    let mut m = [[0.0; K]; K];
     for (i, row) in m.iter_mut().enumerate() {
         row[i] = 1.0;
     }
@@ -447,12 +447,11 @@ pub(crate) fn identity() -> Cov {
 }
 
 /// a · b
-#[cfg(test)]
-pub(crate) fn mul(a: &Cov, b: &Cov) -> Cov {
-    let mut m = [[0.0; N]; N];
-    for i in 0..N {
-        for j in 0..N {
-            m[i][j] = (0..N).map(|k| a[i][k] * b[k][j]).sum();
+pub(crate) fn mul<const K: usize>(a: &[[f64; K]; K], b: &[[f64; K]; K]) -> [[f64; K]; K] {
+    let mut m = [[0.0; K]; K];
+    for i in 0..K {
+        for j in 0..K {
+            m[i][j] = (0..K).map(|k| a[i][k] * b[k][j]).sum();
         }
     }
     m
@@ -470,9 +469,10 @@ pub(crate) fn mul_t(a: &Cov, b: &Cov) -> Cov {
     m
 }
 
-pub(crate) fn symmetrize(mut p: Cov) -> Cov {
-    for i in 0..N {
-        for j in i + 1..N {
+/// `p` with each pair of off-diagonal terms replaced by their mean.
+pub(crate) fn symmetrize<const K: usize>(mut p: [[f64; K]; K]) -> [[f64; K]; K] {
+    for i in 0..K {
+        for j in i + 1..K {
             let v = 0.5 * (p[i][j] + p[j][i]);
             p[i][j] = v;
             p[j][i] = v;
