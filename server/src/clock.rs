@@ -42,6 +42,9 @@ const SERVER_STEP_MIN_NS: i64 = 5_000_000;
 /// between them would look like a step).
 const PAIR_WITHIN_NS: u128 = 1_000_000;
 
+/// Readings [`ClockWatch::read`] takes to find one that pairs.
+const PAIR_TRIES: usize = 3;
+
 /// Watches the wall clock against the monotonic clock, one reading a cycle.
 #[derive(Debug, Default)]
 pub struct ClockWatch {
@@ -53,12 +56,34 @@ impl ClockWatch {
     /// since the last reading (wall advance − monotonic advance), if it is
     /// more than [`SERVER_STEP_MIN_NS`].
     pub fn read(&mut self, wall: impl Fn() -> i64) -> (i64, Option<i64>) {
-        let before = Instant::now();
-        let now_ns = wall();
-        let after = Instant::now();
-        if after.duration_since(before).as_nanos() > PAIR_WITHIN_NS {
-            return (now_ns, None); // not a pair to trust: the next one is
+        self.read_on(wall, Instant::now)
+    }
+
+    /// [`Self::read`] with the monotonic clock read by `mono`. A reading
+    /// the thread was preempted in is taken again, up to
+    /// [`PAIR_TRIES`] times; if none pairs, the watch forgets its last pair
+    /// and finds no step until the next two that do, since a step back
+    /// meanwhile is followed by [`corridor_perception::fusion::Fuser::fuse`]
+    /// itself, and counting it again later would move fusion twice.
+    fn read_on(
+        &mut self,
+        wall: impl Fn() -> i64,
+        mut mono: impl FnMut() -> Instant,
+    ) -> (i64, Option<i64>) {
+        let mut paired = None;
+        let mut now_ns = 0;
+        for _ in 0..PAIR_TRIES {
+            let before = mono();
+            now_ns = wall();
+            if mono().duration_since(before).as_nanos() <= PAIR_WITHIN_NS {
+                paired = Some(before);
+                break;
+            }
         }
+        let Some(before) = paired else {
+            self.last = None;
+            return (now_ns, None);
+        };
         let step = self.last.and_then(|(last_ns, last)| {
             let mono_ns = i64::try_from(before.duration_since(last).as_nanos()).ok()?;
             let step = now_ns.saturating_sub(last_ns).saturating_sub(mono_ns);
@@ -474,6 +499,37 @@ mod tests {
             // and back to the machine's for the next
             w.read(wall);
         }
+    }
+
+    #[test]
+    fn a_reading_that_does_not_pair_is_taken_again_or_forgotten() {
+        let t0 = Instant::now();
+        let ms = |k: u64| t0 + std::time::Duration::from_millis(k);
+        // monotonic reads in order; each pair of them brackets one wall read
+        let monotonic = |reads: Vec<Instant>| {
+            let mut reads = reads.into_iter();
+            move || reads.next().unwrap()
+        };
+        let mut w = ClockWatch::default();
+        assert_eq!(w.read_on(|| 0, monotonic(vec![ms(0), ms(0)])).1, None);
+        // preempted twice, then a pair: the wall's 2 s step is found
+        let reads = vec![ms(100), ms(105), ms(106), ms(110), ms(110), ms(110)];
+        let (now_ns, step) = w.read_on(|| 2_110_000_000, monotonic(reads));
+        assert_eq!((now_ns, step), (2_110_000_000, Some(2_000_000_000)));
+        // preempted every time: no step, and the last pair is forgotten
+        let reads = vec![ms(200), ms(205), ms(205), ms(210), ms(210), ms(215)];
+        assert_eq!(w.read_on(|| 1_000, monotonic(reads)).1, None);
+        // so the next pair is compared with nothing, though the wall went
+        // back meanwhile (which fusion has followed by itself)
+        assert_eq!(
+            w.read_on(|| 1_100, monotonic(vec![ms(300), ms(300)])).1,
+            None
+        );
+        assert_eq!(
+            w.read_on(|| 101_001_100, monotonic(vec![ms(400), ms(400)]))
+                .1,
+            None
+        );
     }
 
     #[test]
