@@ -17,7 +17,9 @@
 //!    on the squared Mahalanobis distance of their positions, gated (χ², 2
 //!    dof, and a Euclidean bound); only pairs near each other are compared
 //!    (a grid over the floor), and association runs per connected group, so
-//!    a cycle costs about O(objects);
+//!    a cycle costs about O(objects); two views the world has held as one
+//!    object for a second also join if they agree as captured
+//!    ([`views_join`]);
 //! 3. associated objects are **fused by covariance intersection**, which is
 //!    consistent whatever the (unknown) correlation between the nodes'
 //!    estimates: their filters saw the same person move. Positions are fused
@@ -456,6 +458,13 @@ struct Item {
     /// The global id this node track has been part of for at least
     /// [`ESTABLISHED_S`], if any.
     prior_id: Option<u64>,
+    /// The view as captured (its position covariance floored as the
+    /// predicted one's is).
+    captured: Position,
+    /// The global id this node track was part of in the last cycle, if it
+    /// had been for at least [`ESTABLISHED_S`] (whether or not the view is
+    /// still where that id's object has gone: see [`views_join`]).
+    held_id: Option<u64>,
 }
 
 /// The global id a node track was last part of ([`Fuser::by_source`]).
@@ -625,6 +634,10 @@ impl Fuser {
                 let covariance = floor_position(covariance, cfg.min_sd_m(o.class));
                 let view = Position::of(&state, &covariance);
                 let gate_m = cfg.view_gate_m(o.class, o.class);
+                let known = self
+                    .by_source
+                    .get(&(list.node, o.local_id))
+                    .filter(|e| t_ns - e.since_ns >= established_ns);
                 items.push(Item {
                     node: list.node,
                     local_id: o.local_id,
@@ -633,13 +646,15 @@ impl Fuser {
                     dims_m: [o.length_m, o.width_m, o.height_m],
                     state,
                     covariance,
-                    prior_id: self
-                        .by_source
-                        .get(&(list.node, o.local_id))
-                        .filter(|e| {
-                            t_ns - e.since_ns >= established_ns
-                                && e.still_holds(&view, t_ns, gate_m, &cfg)
-                        })
+                    prior_id: known
+                        .filter(|e| e.still_holds(&view, t_ns, gate_m, &cfg))
+                        .map(|e| e.id),
+                    captured: Position::of(
+                        &o.state,
+                        &floor_position(o.covariance, cfg.min_sd_m(o.class)),
+                    ),
+                    held_id: known
+                        .filter(|e| Some(e.seen_ns) == self.world_ns)
                         .map(|e| e.id),
                 });
             }
@@ -1133,6 +1148,37 @@ fn mark_duplicates(
     count
 }
 
+/// Whether two views of different nodes are of one object: within the gates
+/// at the fusion instant, with what their node tracks' histories say
+/// ([`history_cost`]); or, where both node tracks were parts of one global
+/// object in the last cycle and had been for at least [`ESTABLISHED_S`],
+/// within the gates as captured. Predicting a view carries its node's
+/// motion estimate forward, and a track whose velocity went wrong (a
+/// walker's track that jumped, a bed's that lags) drifts from the other
+/// node's view by the prediction alone: the object the world has known as
+/// one for a second is not split for that (BENCHMARKS, Table III,
+/// "Held together"). A pair linked only so is joined where it is a
+/// component of its own; in a larger one, assignment judges it at the
+/// fusion instant.
+fn views_join(a: &Item, b: &Item, cfg: &FusionConfig) -> bool {
+    if !compatible(a.class, b.class) {
+        return false;
+    }
+    let gate_m = cfg.view_gate_m(a.class, b.class);
+    let at_instant = gated_distance(
+        &Position::of(&a.state, &a.covariance),
+        &Position::of(&b.state, &b.covariance),
+        gate_m,
+        cfg,
+    )
+    .is_some_and(|d2| d2 + history_cost(a.prior_id, b.prior_id) <= cfg.gate_chi2);
+    at_instant
+        || (a.held_id.is_some()
+            && a.held_id == b.held_id
+            && gated_distance(&a.captured, &b.captured, gate_m, cfg)
+                .is_some_and(|d2| d2 - SAME_OBJECT_BONUS <= cfg.gate_chi2))
+}
+
 /// Groups the items: pairs within the gates (different nodes) form connected
 /// components; inside one, nodes join in key order, each by Hungarian
 /// assignment to the groups built so far.
@@ -1161,16 +1207,7 @@ fn associate(
             if j <= i || items[j].node == it.node {
                 return;
             }
-            let b = &items[j];
-            if compatible(it.class, b.class)
-                && gated_distance(
-                    &Position::of(&it.state, &it.covariance),
-                    &Position::of(&b.state, &b.covariance),
-                    cfg.view_gate_m(it.class, b.class),
-                    cfg,
-                )
-                .is_some_and(|d2| d2 + history_cost(it.prior_id, b.prior_id) <= cfg.gate_chi2)
-            {
+            if views_join(it, &items[j], cfg) {
                 let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
                 if ri != rj {
                     parent[ri.max(rj)] = ri.min(rj);
@@ -1541,6 +1578,45 @@ mod tests {
         assert_eq!(count(0.3, gate), 1, "one person seen from two sides");
         assert_eq!(count(gate + 0.1, gate), 2, "two people side by side");
         assert_eq!(count(gate + 0.1, gate + 0.2), 1, "a wider gate joins them");
+    }
+
+    #[test]
+    fn a_view_whose_velocity_went_wrong_stays_with_the_object_it_has_been_part_of() {
+        // Two nodes see a walker at 1 m/s along x, node 2's view 0.45 m to
+        // its side; each list is fused 100 ms after its capture. In the last
+        // cycle node 2's track reads 4 m/s away from node 1's view (a track
+        // that jumped): predicted to the fusion instant the views are 0.86 m
+        // apart, past the view gate; as captured they are 0.45 m apart.
+        let objects_at_the_end = |cycles: i64| {
+            let mut f = Fuser::new(FusionConfig::default());
+            for k in 0..cycles {
+                let t = k * 100 * MS;
+                let x = 0.1 * k as f64;
+                let mut two = person(21, x, 0.45, 1.0, 0.15);
+                if k == cycles - 1 {
+                    two.state[2] = std::f64::consts::FRAC_PI_2;
+                    two.state[3] = 4.0;
+                }
+                f.offer(list(1, t - 100 * MS, vec![person(11, x, 0.0, 1.0, 0.15)]));
+                f.offer(list(2, t - 100 * MS, vec![two]));
+                f.fuse(t);
+                if k < cycles - 1 {
+                    assert_eq!(f.world().len(), 1, "k = {k}: {:?}", f.world());
+                }
+            }
+            f.world().len()
+        };
+        assert_eq!(objects_at_the_end(16), 1, "one object for 1.5 s stays one");
+        assert_eq!(
+            objects_at_the_end(6),
+            2,
+            "after 0.5 s the prediction decides"
+        );
+        assert_eq!(
+            objects_at_the_end(1),
+            2,
+            "views with no history: two objects"
+        );
     }
 
     #[test]
