@@ -2,11 +2,10 @@
 //! fusion and every node's clock offset follow the step at once, so the world
 //! goes on with the same people, in the right places, under the same ids; a
 //! node's staleness follows it too, and a sequence gap waits on a clock no
-//! one sets. A
-//! jump forward past `fusion.stale_after_s` is not followed (it may be the
-//! machine resuming from suspend, whose lists are as old as it says): the
-//! world waits for fresh lists, placed right once the node's offset is
-//! re-learned.
+//! one sets. A jump forward past `fusion.stale_after_s` is not followed (it
+//! may be the machine resuming from suspend, whose lists are as old as it
+//! says): the world waits for fresh lists, placed right once the node's
+//! offset is re-learned.
 //!
 //! The server's clock is set with `corridor_server::set_clock_for_tests`,
 //! which is the process's: this file is a test binary of its own, and its one
