@@ -462,6 +462,15 @@ async fn a_recording_replays_as_fast_as_possible_and_in_real_time() {
     let counters = nodes[0].counters.unwrap();
     assert_eq!(counters.lists_accepted, 40, "{counters:?}");
     assert_eq!(counters.lists_rejected, 0, "{counters:?}");
+    // Each list says how long the node's perception took, on its monotonic
+    // clock: not from the replay's stamps, which are set back by the
+    // recording's length (3 s) when it goes as fast as possible.
+    let processing = nodes[0].processing.unwrap();
+    assert_eq!(processing.count, 40, "{processing:?}");
+    assert!(
+        processing.p50_s > 0.0 && processing.max_s < 1.0,
+        "{processing:?}"
+    );
     server.shutdown().await.unwrap();
 }
 

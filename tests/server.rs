@@ -46,11 +46,15 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
     for _ in 0..20 {
         seq += 1;
         let capture_server = now() - 150 * MS;
-        let list = walker(
-            truth_x(capture_server),
-            capture_server - NODE_CLOCK_BEHIND_NS,
-            seq,
-        );
+        let list = v1::ObjectList {
+            // 10 of the 150 ms were the node's perception
+            processing_ns: 10 * MS,
+            ..walker(
+                truth_x(capture_server),
+                capture_server - NODE_CLOCK_BEHIND_NS,
+                seq,
+            )
+        };
         node.send(node_message::Msg::ObjectList(list)).await;
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
@@ -143,6 +147,9 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
     let delay = status.delay.unwrap();
     assert_eq!(delay.count, 20);
     assert!((delay.mean_s - 0.15).abs() < 0.02, "{delay:?}");
+    let processing = status.processing.unwrap();
+    assert_eq!(processing.count, 20);
+    assert!((processing.max_s - 0.010).abs() < 1e-12, "{processing:?}");
     assert_eq!(status.counters.unwrap().lists_accepted, 20);
     let nodes = FleetClient::new(ch.clone())
         .list_nodes(v1::ListNodesRequest::default())
@@ -180,21 +187,33 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
         panic!("expected an IngestError");
     };
     assert_eq!(e.reason, v1::ErrorReason::StampOutOfRange as i32);
+    // A duration below zero is refused.
+    let backwards = v1::ObjectList {
+        processing_ns: -MS,
+        ..walker(1.0, node_now(), seq + 4)
+    };
+    node.send(node_message::Msg::ObjectList(backwards)).await;
+    let server_message::Msg::Error(e) = node.next_non_ack().await else {
+        panic!("expected an IngestError");
+    };
+    assert_eq!(e.reason, v1::ErrorReason::OutOfBounds as i32);
+    assert!(e.message.contains("processing_ns"), "{}", e.message);
     // Each refusal is counted by its reason in /metrics.
     assert_metrics_have(
         &server,
         &[
             "corridor_ingest_errors_total{reason=\"non_finite\"} 1",
             "corridor_ingest_errors_total{reason=\"stamp_out_of_range\"} 2",
+            "corridor_ingest_errors_total{reason=\"out_of_bounds\"} 1",
         ],
     );
     node.send(node_message::Msg::ObjectList(walker(1.0, node_now(), seq)))
         .await;
-    seq += 3;
+    seq += 4;
     // An ack reports the duplicate and the highest contiguous sequence.
     let ack = node.ack_where(|a| a.duplicates == 1).await;
     assert_eq!(ack.highest_contiguous_sequence, seq);
-    assert_eq!(ack.lists_rejected, 3);
+    assert_eq!(ack.lists_rejected, 4);
 
     // A subscriber gets a stream of fresh snapshots.
     let mut sub = world

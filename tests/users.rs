@@ -188,6 +188,13 @@ fn rest_api(api: &Api, grpc: &str, robot: &str, dir: &Path) {
     for n in nodes {
         assert_eq!(n["state"], "connected", "{n}");
         assert!(n["delay"]["count"].as_u64().unwrap() > 0, "{n}");
+        // the node's perception is part of the delay
+        let processing_s = n["processing"]["p50_s"].as_f64().unwrap();
+        assert!(n["processing"]["count"].as_u64().unwrap() > 0, "{n}");
+        assert!(
+            processing_s > 0.0 && processing_s < n["delay"]["max_s"].as_f64().unwrap(),
+            "{n}"
+        );
         assert!(n["clock_offset"]["probes"].as_u64().unwrap() > 0, "{n}");
         assert!(n["coverage_radius_m"].as_f64().unwrap() > 0.0, "{n}");
     }
@@ -419,6 +426,11 @@ fn metrics(api: &Api, dir: &Path) {
             .find(|s| s[1]["node"] == node && s[1]["stat"] == "p99")
             .unwrap();
         assert!(delay[2].as_f64().unwrap() > 0.0, "{delay}");
+        let processing = samples("corridor_node_processing_seconds")
+            .into_iter()
+            .find(|s| s[1]["node"] == node && s[1]["stat"] == "p50")
+            .unwrap();
+        assert!(processing[2].as_f64().unwrap() > 0.0, "{processing}");
     }
     assert_eq!(m["corridor_fusion_cycle_seconds"]["type"], "histogram");
     let count = samples("corridor_fusion_cycle_seconds")
@@ -760,9 +772,12 @@ fn dashboard_in_a_browser(api: &Api) {
     assert_eq!(seen["coverage"], 2, "{seen}");
     for row in seen["node_rows"].as_array().unwrap() {
         assert_eq!(row[1], "connected", "{row}");
+        let ms = |cell: &str| cell.parse::<f64>().unwrap_or_else(|_| panic!("{row}"));
+        let delay = row[2].as_str().unwrap().split(" / ").map(ms);
+        assert_eq!(delay.count(), 2, "delay p50 / p99 shown: {row}");
         assert!(
-            row[2].as_str().unwrap().ends_with(" ms"),
-            "delay shown: {row}"
+            ms(row[3].as_str().unwrap()) > 0.0,
+            "perception shown: {row}"
         );
     }
     let occ = &seen["occupancy_rows"][0];

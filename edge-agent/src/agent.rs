@@ -522,7 +522,6 @@ impl Frames {
             }
             Self::Live(lidar) => {
                 let (k, _) = paced(stats, pacing);
-                let t0 = Instant::now();
                 let mut warned = Instant::now();
                 loop {
                     if stop.load(Relaxed) {
@@ -530,7 +529,9 @@ impl Frames {
                     }
                     if let Some(frame) = lidar.take(Duration::from_millis(200)) {
                         let at = frame.capture_unix_ns;
-                        return Some((k, at, frame, decoded(t0)));
+                        // the receiver thread assembled the revolution; the
+                        // wait for it is not the node's work
+                        return Some((k, at, frame, StageTimes::default()));
                     }
                     if warned.elapsed() > Duration::from_secs(5) {
                         tracing::warn!(addr = %lidar.local_addr, "no LiDAR revolution for 5 s");
@@ -594,7 +595,9 @@ fn capture_loop(
             node_capture_unix_ns: at,
             node_send_unix_ns: 0,
             frame_id: "map".into(),
-            processing_ns: node_now_ns() - at,
+            // on the monotonic clock, so a clock step or a replay's stamps
+            // (set back by the recording's length) do not count
+            processing_ns: (out.times.total_ms() * 1e6).round() as i64,
             frame_index: k,
             objects: out.objects,
         };

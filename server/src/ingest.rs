@@ -457,6 +457,15 @@ impl NodeStream {
                         ),
                     );
                 }
+                if list.processing_ns < 0 {
+                    return reject(
+                        v1::ErrorReason::OutOfBounds,
+                        format!(
+                            "processing_ns is {}: a duration is >= 0 (0: not measured)",
+                            list.processing_ns
+                        ),
+                    );
+                }
                 let age_s = now.saturating_sub(capture) as f64 * 1e-9;
                 let n_objects = objects.len() as u64;
                 {
@@ -464,6 +473,9 @@ impl NodeStream {
                     rt.counters.lists_accepted += 1;
                     rt.counters.objects_received += n_objects;
                     rt.delay.add(age_s);
+                    if list.processing_ns > 0 {
+                        rt.processing.add(list.processing_ns as f64 * 1e-9);
+                    }
                     rt.captured(capture, shared.server_clock_steps.total_ns());
                     if age_s > shared.config.fusion.stale_after_s {
                         rt.counters.too_late += 1;

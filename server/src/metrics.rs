@@ -194,24 +194,31 @@ pub fn render(shared: &Shared) -> String {
             let _ = writeln!(out, "{name}{{node=\"{id}\"}} {}", value(s));
         }
     }
-    header(
-        &mut out,
-        "corridor_node_delay_seconds",
-        "gauge",
-        "Network delay of the node's lists (capture to arrival, clock-corrected), over a recent window.",
-    );
-    for (id, s) in &nodes {
-        let d = s.delay.unwrap_or_default();
-        for (stat, v) in [
-            ("mean", d.mean_s),
-            ("p50", d.p50_s),
-            ("p99", d.p99_s),
-            ("max", d.max_s),
-        ] {
-            let _ = writeln!(
-                out,
-                "corridor_node_delay_seconds{{node=\"{id}\",stat=\"{stat}\"}} {v}"
-            );
+    type NodeStats = fn(&corridor_proto::v1::NodeStatus) -> Option<corridor_proto::v1::DelayStats>;
+    let per_node_stats: [(&str, &str, NodeStats); 2] = [
+        (
+            "corridor_node_delay_seconds",
+            "Delay of the node's lists (capture to arrival, clock-corrected: its perception and the network), over a recent window.",
+            |s| s.delay,
+        ),
+        (
+            "corridor_node_processing_seconds",
+            "The node's perception per list (capture to list, as the node reports it), over the same window.",
+            |s| s.processing,
+        ),
+    ];
+    for (name, help, stats) in per_node_stats {
+        header(&mut out, name, "gauge", help);
+        for (id, s) in &nodes {
+            let d = stats(s).unwrap_or_default();
+            for (stat, v) in [
+                ("mean", d.mean_s),
+                ("p50", d.p50_s),
+                ("p99", d.p99_s),
+                ("max", d.max_s),
+            ] {
+                let _ = writeln!(out, "{name}{{node=\"{id}\",stat=\"{stat}\"}} {v}");
+            }
         }
     }
     let view = shared.world.borrow().clone();

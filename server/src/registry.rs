@@ -117,7 +117,10 @@ pub struct NodeRuntime {
     pub last_capture_steps_ns: i64,
     pub clock: ClockSync,
     pub clock_updated_unix_ns: i64,
+    /// Capture to arrival, clock-corrected.
     pub delay: DelayStats,
+    /// The part of it the node spent on perception, as the lists report it.
+    pub processing: DelayStats,
     pub counters: v1::IngestCounters,
     pub sequence: SequenceTracker,
 }
@@ -194,6 +197,7 @@ impl NodeSlot {
             last_seen_unix_ns: rt.last_seen_unix_ns,
             connected_since_unix_ns: rt.session.as_ref().map_or(0, |s| s.since_unix_ns),
             delay: Some(rt.delay.to_proto()),
+            processing: Some(rt.processing.to_proto()),
             clock_offset: Some(v1::ClockOffset {
                 offset_ns: best.map_or(0, |b| b.offset_ns),
                 uncertainty_ns: best.map_or(0, |b| b.round_trip_ns / 2),

@@ -204,8 +204,9 @@ async function refreshNodes() {
       const cells = [
         n.id,
         n.state.replace("_", " "),
-        n.delay.count ? `${ms(n.delay.p50_s)} / ${ms(n.delay.p99_s)} ms` : "–",
-        n.clock_offset.probes ? `${(n.clock_offset.offset_s * 1000).toFixed(1)} ± ${(n.clock_offset.uncertainty_s * 1000).toFixed(1)} ms` : "–",
+        n.delay.count ? `${ms(n.delay.p50_s)} / ${ms(n.delay.p99_s)}` : "–",
+        n.processing.count ? ms(n.processing.p50_s) : "–",
+        n.clock_offset.probes ? `${(n.clock_offset.offset_s * 1000).toFixed(1)} ± ${(n.clock_offset.uncertainty_s * 1000).toFixed(1)}` : "–",
         `${n.counters.lists_accepted}`,
       ];
       cells.forEach((c, i) => {

@@ -174,6 +174,19 @@ pub struct DelayStats {
     pub max_s: f64,
 }
 
+impl From<v1::DelayStats> for DelayStats {
+    fn from(d: v1::DelayStats) -> Self {
+        Self {
+            count: d.count,
+            mean_s: d.mean_s,
+            sd_s: d.sd_s,
+            p50_s: d.p50_s,
+            p99_s: d.p99_s,
+            max_s: d.max_s,
+        }
+    }
+}
+
 /// The node clock's offset from the server clock: server − node, added to a
 /// node stamp to give server time (`corridor.v1.ClockOffset`).
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -222,7 +235,12 @@ pub struct Node {
     pub coverage_radius_m: f64,
     pub last_seen_unix_ns: i64,
     pub connected_since_unix_ns: i64,
+    /// Capture to arrival, clock-corrected: the node's perception and the
+    /// network.
     pub delay: DelayStats,
+    /// The node's perception per list, as its lists report it (count 0:
+    /// none reported).
+    pub processing: DelayStats,
     pub clock_offset: ClockOffset,
     pub counters: IngestCounters,
     pub highest_contiguous_sequence: u64,
@@ -252,7 +270,6 @@ impl Node {
     #[must_use]
     pub fn from_status(s: v1::NodeStatus, coverage_radius_m: f64) -> Self {
         let node = s.node.unwrap_or_default();
-        let d = s.delay.unwrap_or_default();
         let c = s.clock_offset.unwrap_or_default();
         let k = s.counters.unwrap_or_default();
         Self {
@@ -264,14 +281,8 @@ impl Node {
             coverage_radius_m,
             last_seen_unix_ns: s.last_seen_unix_ns,
             connected_since_unix_ns: s.connected_since_unix_ns,
-            delay: DelayStats {
-                count: d.count,
-                mean_s: d.mean_s,
-                sd_s: d.sd_s,
-                p50_s: d.p50_s,
-                p99_s: d.p99_s,
-                max_s: d.max_s,
-            },
+            delay: s.delay.unwrap_or_default().into(),
+            processing: s.processing.unwrap_or_default().into(),
             clock_offset: ClockOffset {
                 offset_s: c.offset_ns as f64 * 1e-9,
                 uncertainty_s: c.uncertainty_ns as f64 * 1e-9,
