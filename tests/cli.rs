@@ -557,6 +557,60 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
     }
     // 40 frames at 150 ms: compensation's gain in Avg. DE is far beyond noise
     assert_eq!(comparisons[2]["verdict"], "better", "{}", v["comparisons"]);
+    // how it was scored and resampled travels with it
+    assert_eq!(v["gate_m"], 0.5);
+    assert_eq!(v["bootstrap"]["block_frames"], 30);
+    assert_eq!(v["bootstrap"]["over_seeds"], false);
+
+    // the differences drawn from the file: an interval per metric, on the
+    // side of zero its verdict says
+    let file = dir.path().join("delay.json");
+    std::fs::write(&file, v.to_string()).unwrap();
+    let drawn = dir.path().join("differences.svg");
+    let out = corridor()
+        .args(["eval", "differences"])
+        .arg(&file)
+        .arg("--out")
+        .arg(&drawn)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let picture = std::fs::read_to_string(&drawn).unwrap();
+    assert_eq!(
+        picture.matches(r#"class="interval""#).count(),
+        3,
+        "{picture}"
+    );
+    assert!(
+        picture.contains(r#"data-metric="avg_de_m" data-verdict="better""#),
+        "{picture}"
+    );
+    assert!(picture.contains("delay.json, gate 0.5 m"), "{picture}");
+    let rows_only = dir.path().join("rows.json");
+    std::fs::write(&rows_only, serde_json::json!({ "rows": rows }).to_string()).unwrap();
+    let (file, rows_only, drawn) = (
+        file.to_str().unwrap(),
+        rows_only.to_str().unwrap(),
+        drawn.to_str().unwrap(),
+    );
+    assert_refused(
+        &["eval", "differences", rows_only, "--out", drawn],
+        "has no `comparisons`: give the --json of `corridor eval delay`",
+    );
+    assert_refused(
+        &[
+            "eval",
+            "differences",
+            file,
+            "--out",
+            drawn,
+            "--label",
+            "a",
+            "--label",
+            "b",
+        ],
+        "2 --label for 1 file(s)",
+    );
     assert_refused(
         &[
             "eval",

@@ -36,7 +36,7 @@ pub const RESAMPLES: usize = 2000;
 pub const CONFIDENCE: f64 = 0.95;
 
 /// How the bootstrap resamples.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct Bootstrap {
     /// Frames per block (>= 1).
     pub block_frames: usize,
@@ -62,7 +62,7 @@ impl Default for Bootstrap {
 }
 
 /// What a difference's interval says.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Verdict {
     /// The interval excludes zero on delay-aware's good side.
@@ -88,7 +88,7 @@ impl Verdict {
 }
 
 /// The metrics compared, in output order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Metric {
     Precision,
@@ -123,8 +123,9 @@ impl Metric {
     }
 }
 
-/// Delay-aware minus baseline in one metric of one (scenario, delay).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+/// Delay-aware minus baseline in one metric of one (scenario, delay); the
+/// `comparisons` of `eval delay --json` (read back by `eval differences`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Comparison {
     pub scenario: String,
     pub delay_ms: f64,

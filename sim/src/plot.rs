@@ -161,6 +161,9 @@ pub fn frame_svg(renderer: &Renderer, k: u64) -> String {
     s
 }
 
+/// One colour per series (a scenario, a seed set), in turn.
+const COLOURS: [&str; 6] = ["#c03", "#36c", "#393", "#c80", "#639", "#088"];
+
 /// Table III as a picture (`corridor eval delay --svg`): precision, recall
 /// and Avg. DE against the mean delay, one panel each; one colour per
 /// scenario, the baseline dashed and delay-aware solid. Each panel's value
@@ -173,7 +176,6 @@ pub fn table3_svg(rows: &[crate::eval_delay::DelayRow]) -> String {
     const LEFT: f64 = 70.0;
     const TOP: f64 = 50.0;
     const GAP: f64 = 40.0;
-    const COLOURS: [&str; 6] = ["#c03", "#36c", "#393", "#c80", "#639", "#088"];
     type Metric = fn(&crate::eval_delay::DelayRow) -> f64;
     let metrics: [(&str, Metric); 3] = [
         ("precision", |r| r.precision),
@@ -312,6 +314,213 @@ pub fn table3_svg(rows: &[crate::eval_delay::DelayRow]) -> String {
     s
 }
 
+/// One `eval delay --json` file's differences for [`differences_svg`].
+#[derive(Debug, Clone)]
+pub struct DifferenceSet {
+    /// What the legend calls it (e.g. "seeds 1–32, gate 0.5 m").
+    pub label: String,
+    pub comparisons: Vec<crate::paired::Comparison>,
+}
+
+/// The differences under Table III as a picture (`corridor eval
+/// differences`): delay-aware − baseline with its 95 % interval, one panel
+/// per metric, one row per (scenario, delay), one colour per set (a seed set
+/// or a gate: one `eval delay --json` file each). A filled point is beyond
+/// noise, an open one within it. Each panel's axis spans zero and every
+/// interval; precision and recall read in units of 10⁻⁴.
+#[must_use]
+pub fn differences_svg(sets: &[DifferenceSet]) -> String {
+    use crate::paired::{Metric, Verdict};
+    const PANEL_W: f64 = 280.0;
+    const LEFT: f64 = 190.0;
+    const TOP: f64 = 76.0;
+    const GAP: f64 = 30.0;
+    const LANE_H: f64 = 12.0;
+    // the (scenario, delay) rows, in the order the files give them
+    let mut cells: Vec<(&str, f64)> = Vec::new();
+    for c in sets.iter().flat_map(|s| &s.comparisons) {
+        if !cells
+            .iter()
+            .any(|&(n, d)| n == c.scenario && d.to_bits() == c.delay_ms.to_bits())
+        {
+            cells.push((&c.scenario, c.delay_ms));
+        }
+    }
+    let row_h = LANE_H * sets.len().max(1) as f64 + 8.0;
+    let plot_h = row_h * cells.len().max(1) as f64;
+    let width = LEFT + 3.0 * PANEL_W + 2.0 * GAP + 20.0;
+    let legend_y = TOP + plot_h + 48.0;
+    let height = legend_y + 18.0 * (sets.len() as f64 + 1.0);
+    let mut s = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" font-family="sans-serif" font-size="12"><rect width="100%" height="100%" fill="white"/>"#
+    );
+    let _ = write!(
+        s,
+        r#"<text x="{:.1}" y="22" text-anchor="middle" font-size="14">Delay-aware − baseline, 95 % intervals (filled: beyond noise; open: within it)</text>"#,
+        width / 2.0
+    );
+    for (r, &(scenario, delay_ms)) in cells.iter().enumerate() {
+        let y0 = TOP + row_h * r as f64;
+        if r % 2 == 1 {
+            let _ = write!(
+                s,
+                r##"<rect x="{:.1}" y="{y0:.1}" width="{:.1}" height="{row_h:.1}" fill="#f4f4f4"/>"##,
+                LEFT - 180.0,
+                width - LEFT + 170.0
+            );
+        }
+        let _ = write!(
+            s,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="end">{} · {delay_ms} ms</text>"#,
+            LEFT - 10.0,
+            y0 + row_h / 2.0 + 4.0,
+            xml_escape(scenario)
+        );
+    }
+    for (p, metric) in Metric::ALL.into_iter().enumerate() {
+        let x0 = LEFT + p as f64 * (PANEL_W + GAP);
+        let (unit, title) = match metric {
+            Metric::Precision => (1e4, "precision (×10⁻⁴)"),
+            Metric::Recall => (1e4, "recall (×10⁻⁴)"),
+            Metric::AvgDeM => (1.0, "Avg. DE (m)"),
+        };
+        let better = if metric.higher_is_better() {
+            "delay-aware better →"
+        } else {
+            "← delay-aware better"
+        };
+        let of = |c: &&crate::paired::Comparison| c.metric == metric;
+        let values: Vec<f64> = sets
+            .iter()
+            .flat_map(|set| set.comparisons.iter().filter(of))
+            .flat_map(|c| [c.ci_low, c.ci_high, c.difference])
+            .filter(|v| v.is_finite())
+            .map(|v| v * unit)
+            .chain([0.0])
+            .collect();
+        let (lo, hi) = values
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let pad = ((hi - lo) * 0.08).max(if unit > 1.0 { 0.5 } else { 0.005 });
+        let (lo, hi) = (lo - pad, hi + pad);
+        let x = |v: f64| x0 + PANEL_W * (v * unit - lo) / (hi - lo);
+        let _ = write!(
+            s,
+            r##"<text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="13">{title}</text><text x="{:.1}" y="{:.1}" text-anchor="middle" fill="#555">{better}</text>"##,
+            x0 + PANEL_W / 2.0,
+            TOP - 26.0,
+            x0 + PANEL_W / 2.0,
+            TOP - 10.0
+        );
+        let step = nice_step((hi - lo) / 6.0);
+        let decimals = if step >= 1.0 {
+            0
+        } else {
+            (-step.log10().floor()) as usize
+        };
+        let mut t = (lo / step).ceil() * step;
+        while t <= hi {
+            let xx = x0 + PANEL_W * (t - lo) / (hi - lo);
+            let label = if t.abs() < step * 1e-6 {
+                "0".to_owned()
+            } else {
+                // a minus sign, not a hyphen
+                format!("{t:+.decimals$}").replacen('-', "−", 1)
+            };
+            let _ = write!(
+                s,
+                r##"<line x1="{xx:.1}" y1="{TOP}" x2="{xx:.1}" y2="{:.1}" stroke="#ddd"/><text x="{xx:.1}" y="{:.1}" text-anchor="middle">{label}</text>"##,
+                TOP + plot_h,
+                TOP + plot_h + 16.0
+            );
+            t += step;
+        }
+        let _ = write!(
+            s,
+            r##"<rect x="{x0:.1}" y="{TOP}" width="{PANEL_W}" height="{plot_h:.1}" fill="none" stroke="#999"/><line class="zero" x1="{z:.1}" y1="{TOP}" x2="{z:.1}" y2="{:.1}" stroke="#333"/>"##,
+            TOP + plot_h,
+            z = x(0.0)
+        );
+        for (i, set) in sets.iter().enumerate() {
+            let colour = COLOURS[i % COLOURS.len()];
+            for c in set.comparisons.iter().filter(of) {
+                let Some(r) = cells
+                    .iter()
+                    .position(|&(n, d)| n == c.scenario && d.to_bits() == c.delay_ms.to_bits())
+                else {
+                    continue;
+                };
+                if ![c.ci_low, c.ci_high, c.difference]
+                    .iter()
+                    .all(|v| v.is_finite())
+                {
+                    continue;
+                }
+                let y = TOP + row_h * r as f64 + 4.0 + LANE_H * (i as f64 + 0.5);
+                let fill = if matches!(c.verdict, Verdict::Better | Verdict::Worse) {
+                    colour
+                } else {
+                    "white"
+                };
+                let _ = write!(
+                    s,
+                    r#"<g class="interval" data-set="{i}" data-scenario="{}" data-delay="{}" data-metric="{}" data-verdict="{}"><line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="{colour}" stroke-width="2"/><circle cx="{:.1}" cy="{y:.1}" r="3.5" fill="{fill}" stroke="{colour}"/><title>{}: {}, {} ms, {}: {:+.2} [{:+.2}, {:+.2}] {}</title></g>"#,
+                    xml_escape(&c.scenario),
+                    c.delay_ms,
+                    metric.name(),
+                    c.verdict.name(),
+                    x(c.ci_low),
+                    x(c.ci_high),
+                    x(c.difference),
+                    xml_escape(&set.label),
+                    xml_escape(&c.scenario),
+                    c.delay_ms,
+                    title,
+                    c.difference * unit,
+                    c.ci_low * unit,
+                    c.ci_high * unit,
+                    c.verdict.name()
+                );
+            }
+        }
+    }
+    for (i, set) in sets.iter().enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        let yy = legend_y + 18.0 * i as f64;
+        let _ = write!(
+            s,
+            r#"<line x1="{LEFT}" y1="{yy:.1}" x2="{:.1}" y2="{yy:.1}" stroke="{colour}" stroke-width="2"/><circle cx="{:.1}" cy="{yy:.1}" r="3.5" fill="{colour}" stroke="{colour}"/><text x="{:.1}" y="{:.1}">{}</text>"#,
+            LEFT + 30.0,
+            LEFT + 15.0,
+            LEFT + 38.0,
+            yy + 4.0,
+            xml_escape(&set.label)
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+/// 1, 2 or 5 times a power of ten, at least `raw` (> 0).
+fn nice_step(raw: f64) -> f64 {
+    if !(raw.is_finite() && raw > 0.0) {
+        return 1.0;
+    }
+    let p = 10_f64.powf(raw.log10().floor());
+    let f = raw / p;
+    p * if f <= 1.0 {
+        1.0
+    } else if f <= 2.0 {
+        2.0
+    } else if f <= 5.0 {
+        5.0
+    } else {
+        10.0
+    }
+}
+
 /// `text` as XML character data or an attribute value.
 fn xml_escape(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
@@ -427,6 +636,128 @@ mod tests {
             svg.contains("nine-people, baseline, 150 ms: 0.2000"),
             "{svg}"
         );
+    }
+
+    fn comparison(
+        scenario: &str,
+        delay_ms: f64,
+        metric: crate::paired::Metric,
+        (difference, ci_low, ci_high): (f64, f64, f64),
+    ) -> crate::paired::Comparison {
+        use crate::paired::Verdict;
+        let verdict = if ci_low > 0.0 {
+            if metric.higher_is_better() {
+                Verdict::Better
+            } else {
+                Verdict::Worse
+            }
+        } else if ci_high < 0.0 {
+            if metric.higher_is_better() {
+                Verdict::Worse
+            } else {
+                Verdict::Better
+            }
+        } else {
+            Verdict::WithinNoise
+        };
+        crate::paired::Comparison {
+            scenario: scenario.into(),
+            delay_ms,
+            metric,
+            baseline: 0.99,
+            delay_aware: 0.99 + difference,
+            difference,
+            ci_low,
+            ci_high,
+            verdict,
+        }
+    }
+
+    #[test]
+    fn differences_draw_an_interval_per_set_cell_and_metric_on_the_side_of_zero_it_lies() {
+        use crate::paired::Metric;
+        let cells = [
+            ("nine-people", 50.0),
+            ("nine-people", 150.0),
+            ("ward <3>", 50.0),
+        ];
+        // set 0: precision and recall within noise, Avg. DE better (lower)
+        // set 1: precision and recall better, Avg. DE better
+        let set = |label: &str, shift: f64| DifferenceSet {
+            label: label.into(),
+            comparisons: cells
+                .iter()
+                .flat_map(|&(n, d)| {
+                    [
+                        comparison(n, d, Metric::Precision, (shift, shift - 2e-4, shift + 2e-4)),
+                        comparison(n, d, Metric::Recall, (shift, shift - 2e-4, shift + 2e-4)),
+                        comparison(n, d, Metric::AvgDeM, (-0.1, -0.11, -0.09)),
+                    ]
+                })
+                .collect(),
+        };
+        let svg = differences_svg(&[set("seeds 1–32, gate 0.5 m", 0.0), set("gate 0.3 m", 5e-4)]);
+        let doc = roxmltree::Document::parse(&svg).expect("well-formed SVG");
+        let intervals: Vec<_> = doc
+            .descendants()
+            .filter(|n| n.attribute("class") == Some("interval"))
+            .collect();
+        assert_eq!(intervals.len(), 2 * 3 * 3);
+        let zeros: Vec<f64> = doc
+            .descendants()
+            .filter(|n| n.attribute("class") == Some("zero"))
+            .map(|n| n.attribute("x1").unwrap().parse().unwrap())
+            .collect();
+        assert_eq!(zeros.len(), 3, "a zero line per panel");
+        for g in &intervals {
+            let panel = ["precision", "recall", "avg_de_m"]
+                .iter()
+                .position(|m| g.attribute("data-metric") == Some(*m))
+                .unwrap();
+            let zero = zeros[panel];
+            let line = g.children().find(|n| n.has_tag_name("line")).unwrap();
+            let circle = g.children().find(|n| n.has_tag_name("circle")).unwrap();
+            let at = |n: roxmltree::Node<'_, '_>, a: &str| -> f64 {
+                n.attribute(a).unwrap().parse().unwrap()
+            };
+            let (x1, x2, cx) = (at(line, "x1"), at(line, "x2"), at(circle, "cx"));
+            assert!(x1 < cx && cx < x2, "the point inside its interval");
+            let open = circle.attribute("fill") == Some("white");
+            match (g.attribute("data-set"), panel) {
+                (_, 2) => assert!(x2 < zero && !open, "lower error: left of zero, filled"),
+                (Some("0"), _) => assert!(
+                    x1 < zero && zero < x2 && open,
+                    "within noise: open, across zero"
+                ),
+                _ => assert!(zero < x1 && !open, "better: right of zero, filled"),
+            }
+        }
+        // every row is labelled, a recording's name escaped
+        assert!(svg.contains("ward &lt;3&gt; · 50 ms"), "{svg}");
+        assert!(
+            intervals
+                .iter()
+                .any(|g| g.attribute("data-scenario") == Some("ward <3>"))
+        );
+        assert!(svg.contains("seeds 1–32, gate 0.5 m"));
+    }
+
+    #[test]
+    fn axis_steps_are_one_two_or_five_times_a_power_of_ten() {
+        for (raw, step) in [
+            (0.3, 0.5),
+            (1.2, 2.0),
+            (7.0, 10.0),
+            (40.0, 50.0),
+            (1e-3, 1e-3),
+        ] {
+            assert!(
+                (nice_step(raw) - step).abs() < step * 1e-9,
+                "{raw}: {}",
+                nice_step(raw)
+            );
+        }
+        assert!((nice_step(0.0) - 1.0).abs() < 1e-12);
     }
 
     #[test]

@@ -49,6 +49,22 @@ pub(crate) enum EvalCommand {
         #[command(flatten)]
         common: EvalArgs,
     },
+    /// Draws the differences that `eval delay --json` files hold
+    /// (delay-aware − baseline with its interval, per scenario, delay and
+    /// metric), one colour per file: several seed sets, or two gates, side
+    /// by side.
+    Differences {
+        /// `eval delay --json` outputs (a file's legend: its seeds and gate).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// The SVG to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// The legend of each file, in order (repeatable; a file without
+        /// one is named by its seeds and gate).
+        #[arg(long)]
+        label: Vec<String>,
+    },
 }
 
 /// Which simulated scenes an evaluation runs.
@@ -333,7 +349,12 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                 if let Some(path) = json {
                     write_json(
                         &path,
-                        &serde_json::json!({ "rows": rows, "comparisons": comparisons }),
+                        &serde_json::json!({
+                            "rows": rows,
+                            "comparisons": comparisons,
+                            "gate_m": gate,
+                            "bootstrap": bootstrap,
+                        }),
                     )?;
                 }
                 return Ok(());
@@ -374,11 +395,74 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             if let Some(path) = json {
                 let mut v = seeded_json(&rows, &seed, &seed_rows);
                 v["comparisons"] = serde_json::to_value(&comparisons)?;
+                v["gate_m"] = gate.into();
+                v["bootstrap"] = serde_json::to_value(bootstrap)?;
                 write_json(&path, &v)?;
             }
         }
+        EvalCommand::Differences { files, out, label } => {
+            anyhow::ensure!(
+                label.len() <= files.len(),
+                "{} --label for {} file(s): one per file at most",
+                label.len(),
+                files.len()
+            );
+            let mut sets = files
+                .iter()
+                .map(|f| difference_set(f))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            for (set, label) in sets.iter_mut().zip(label) {
+                set.label = label;
+            }
+            std::fs::write(&out, corridor_sim::plot::differences_svg(&sets))
+                .with_context(|| format!("writing {}", out.display()))?;
+        }
     }
     Ok(())
+}
+
+/// An `eval delay --json` file's comparisons, labelled by its seeds and
+/// gate (or by its name, where it does not say them).
+fn difference_set(path: &std::path::Path) -> anyhow::Result<corridor_sim::plot::DifferenceSet> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let comparisons = v.get("comparisons").cloned().with_context(|| {
+        format!(
+            "{} has no `comparisons`: give the --json of `corridor eval delay`",
+            path.display()
+        )
+    })?;
+    let comparisons: Vec<corridor_sim::paired::Comparison> = serde_json::from_value(comparisons)
+        .with_context(|| format!("the comparisons in {}", path.display()))?;
+    let seeds: Vec<u64> = v
+        .get("seeds")
+        .and_then(|s| serde_json::from_value(s.clone()).ok())
+        .unwrap_or_default();
+    let run = seeds.len() > 1 && seeds.windows(2).all(|w| w[1] == w[0] + 1);
+    let mut label = match (seeds.first(), seeds.last()) {
+        (Some(a), Some(b)) if run => format!("seeds {a}–{b}"),
+        (Some(_), _) => format!(
+            "seed{} {}",
+            if seeds.len() > 1 { "s" } else { "" },
+            seeds
+                .iter()
+                .map(u64::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        _ => path
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+    };
+    if let Some(gate) = v.get("gate_m").and_then(serde_json::Value::as_f64) {
+        label.push_str(&format!(", gate {gate} m"));
+    }
+    if v["bootstrap"]["over_seeds"] == true {
+        label.push_str(", seeds resampled");
+    }
+    Ok(corridor_sim::plot::DifferenceSet { label, comparisons })
 }
 
 /// The most seeds one evaluation runs.
