@@ -203,7 +203,7 @@ pub fn render(shared: &Shared) -> String {
         ),
         (
             "corridor_node_processing_seconds",
-            "The node's perception per list (capture to list, as the node reports it), over the same window.",
+            "The node's perception per list (reading the frame to the list, as the node reports it), over the same window.",
             |s| s.processing,
         ),
     ];
