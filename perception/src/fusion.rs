@@ -18,8 +18,8 @@
 //!    dof, and a Euclidean bound); only pairs near each other are compared
 //!    (a grid over the floor), and association runs per connected group, so
 //!    a cycle costs about O(objects); two views the world has held as one
-//!    object for a second also join if they agree as captured
-//!    ([`views_join`]);
+//!    object for a second, and two views of a bed or a robot, also join if
+//!    they agree as captured ([`views_join`]);
 //! 3. associated objects are **fused by covariance intersection**, which is
 //!    consistent whatever the (unknown) correlation between the nodes'
 //!    estimates: their filters saw the same person move. Positions are fused
@@ -320,8 +320,7 @@ impl FusionConfig {
     }
 
     fn pair_gate_m(&self, a: TrackClass, b: TrackClass, person_m: f64) -> f64 {
-        let large = |c| matches!(c, TrackClass::Bed | TrackClass::Robot);
-        if large(a) || large(b) {
+        if driven(a) || driven(b) {
             self.bed_gate_m
         } else {
             person_m
@@ -1150,33 +1149,45 @@ fn mark_duplicates(
 
 /// Whether two views of different nodes are of one object: within the gates
 /// at the fusion instant, with what their node tracks' histories say
-/// ([`history_cost`]); or, where both node tracks were parts of one global
-/// object in the last cycle and had been for at least [`ESTABLISHED_S`],
-/// within the gates as captured. Predicting a view carries its node's
-/// motion estimate forward, and a track whose velocity went wrong (a
-/// walker's track that jumped, a bed's that lags) drifts from the other
+/// ([`history_cost`]); or within the gates as captured, where
+/// - both node tracks were parts of one global object in the last cycle and
+///   had been for at least [`ESTABLISHED_S`] (with the same-id bonus), or
+/// - both are beds or robots ([`driven`]; with the histories' cost).
+///
+/// Predicting a view carries its node's motion estimate forward, and a
+/// track whose velocity went wrong (a walker's track that jumped, a bed's
+/// that lags as the part of it a node sees slides) drifts from the other
 /// node's view by the prediction alone: the object the world has known as
-/// one for a second is not split for that (BENCHMARKS, Table III,
-/// "Held together"). A pair linked only so is joined where it is a
-/// component of its own; in a larger one, assignment judges it at the
-/// fusion instant.
+/// one for a second is not split for that (BENCHMARKS, Table III, "Held
+/// together"), nor is a bed or robot, which is pushed or driven and does
+/// not swerve within a delay, so that its two views parting only once
+/// predicted say that their velocities disagree, not that there are two
+/// ("Driven objects as captured"). A pair linked only as captured is joined
+/// where it is a component of its own; in a larger one, assignment judges it
+/// at the fusion instant.
 fn views_join(a: &Item, b: &Item, cfg: &FusionConfig) -> bool {
     if !compatible(a.class, b.class) {
         return false;
     }
     let gate_m = cfg.view_gate_m(a.class, b.class);
-    let at_instant = gated_distance(
+    let within = |pa: &Position, pb: &Position, cost: f64| {
+        gated_distance(pa, pb, gate_m, cfg).is_some_and(|d2| d2 + cost <= cfg.gate_chi2)
+    };
+    let history = history_cost(a.prior_id, b.prior_id);
+    within(
         &Position::of(&a.state, &a.covariance),
         &Position::of(&b.state, &b.covariance),
-        gate_m,
-        cfg,
-    )
-    .is_some_and(|d2| d2 + history_cost(a.prior_id, b.prior_id) <= cfg.gate_chi2);
-    at_instant
-        || (a.held_id.is_some()
-            && a.held_id == b.held_id
-            && gated_distance(&a.captured, &b.captured, gate_m, cfg)
-                .is_some_and(|d2| d2 - SAME_OBJECT_BONUS <= cfg.gate_chi2))
+        history,
+    ) || (a.held_id.is_some()
+        && a.held_id == b.held_id
+        && within(&a.captured, &b.captured, -SAME_OBJECT_BONUS))
+        || (driven(a.class) && driven(b.class) && within(&a.captured, &b.captured, history))
+}
+
+/// Beds and robots: pushed or driven, predicted at constant velocity, gated
+/// with [`FusionConfig::bed_gate_m`].
+fn driven(class: TrackClass) -> bool {
+    matches!(class, TrackClass::Bed | TrackClass::Robot)
 }
 
 /// Groups the items: pairs within the gates (different nodes) form connected
@@ -1616,6 +1627,34 @@ mod tests {
             objects_at_the_end(1),
             2,
             "views with no history: two objects"
+        );
+    }
+
+    #[test]
+    fn a_beds_two_views_that_part_only_once_predicted_stay_one_bed() {
+        // A bed pushed at 0.75 m/s along x; node 2's track of it sits 0.75 m
+        // behind node 1's and lags at 0.1 m/s. Both lists are fused 200 ms
+        // after their capture, with no history: as captured the views are
+        // within the gates, predicted they are 0.88 m apart, past them.
+        let objects = |class: TrackClass| {
+            let view = |id: u64, x: f64, speed: f64| {
+                let mut o = person(id, x, 0.0, speed, 0.15);
+                o.class = class;
+                o.covariance[4][4] = 0.0;
+                o
+            };
+            let mut f = Fuser::new(FusionConfig::default());
+            f.offer(list(1, 0, vec![view(11, 5.0, 0.75)]));
+            f.offer(list(2, 0, vec![view(21, 4.25, 0.1)]));
+            f.fuse(200 * MS);
+            f.world().len()
+        };
+        assert_eq!(objects(TrackClass::Bed), 1, "a bed does not swerve");
+        assert_eq!(objects(TrackClass::Robot), 1);
+        assert_eq!(
+            objects(TrackClass::Person),
+            2,
+            "two walkers may part: the prediction decides"
         );
     }
 
