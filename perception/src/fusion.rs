@@ -1173,15 +1173,24 @@ fn views_join(a: &Item, b: &Item, cfg: &FusionConfig) -> bool {
     let within = |pa: &Position, pb: &Position, cost: f64| {
         gated_distance(pa, pb, gate_m, cfg).is_some_and(|d2| d2 + cost <= cfg.gate_chi2)
     };
-    let history = history_cost(a.prior_id, b.prior_id);
-    within(
+    let at_instant = gated_distance(
         &Position::of(&a.state, &a.covariance),
         &Position::of(&b.state, &b.covariance),
-        history,
-    ) || (a.held_id.is_some()
-        && a.held_id == b.held_id
-        && within(&a.captured, &b.captured, -SAME_OBJECT_BONUS))
-        || (driven(a.class) && driven(b.class) && within(&a.captured, &b.captured, history))
+        gate_m,
+        cfg,
+    )
+    .is_some_and(|d2| d2 + history_cost(a.prior_id, b.prior_id) <= cfg.gate_chi2);
+    at_instant
+        || (a.held_id.is_some()
+            && a.held_id == b.held_id
+            && within(&a.captured, &b.captured, -SAME_OBJECT_BONUS))
+        || (driven(a.class)
+            && driven(b.class)
+            && within(
+                &a.captured,
+                &b.captured,
+                history_cost(a.prior_id, b.prior_id),
+            ))
 }
 
 /// Beds and robots: pushed or driven, predicted at constant velocity, gated
