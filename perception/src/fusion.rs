@@ -1170,27 +1170,19 @@ fn views_join(a: &Item, b: &Item, cfg: &FusionConfig) -> bool {
         return false;
     }
     let gate_m = cfg.view_gate_m(a.class, b.class);
-    let within = |pa: &Position, pb: &Position, cost: f64| {
-        gated_distance(pa, pb, gate_m, cfg).is_some_and(|d2| d2 + cost <= cfg.gate_chi2)
+    // the cost on top of d², taken only for a pair within the bounds
+    let within = |pa: &Position, pb: &Position, cost: &dyn Fn() -> f64| {
+        gated_distance(pa, pb, gate_m, cfg).is_some_and(|d2| d2 + cost() <= cfg.gate_chi2)
     };
-    let at_instant = gated_distance(
+    let history = || history_cost(a.prior_id, b.prior_id);
+    within(
         &Position::of(&a.state, &a.covariance),
         &Position::of(&b.state, &b.covariance),
-        gate_m,
-        cfg,
-    )
-    .is_some_and(|d2| d2 + history_cost(a.prior_id, b.prior_id) <= cfg.gate_chi2);
-    at_instant
-        || (a.held_id.is_some()
-            && a.held_id == b.held_id
-            && within(&a.captured, &b.captured, -SAME_OBJECT_BONUS))
-        || (driven(a.class)
-            && driven(b.class)
-            && within(
-                &a.captured,
-                &b.captured,
-                history_cost(a.prior_id, b.prior_id),
-            ))
+        &history,
+    ) || (a.held_id.is_some()
+        && a.held_id == b.held_id
+        && within(&a.captured, &b.captured, &|| -SAME_OBJECT_BONUS))
+        || (driven(a.class) && driven(b.class) && within(&a.captured, &b.captured, &history))
 }
 
 /// Beds and robots: pushed or driven, predicted at constant velocity, gated

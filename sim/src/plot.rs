@@ -337,12 +337,14 @@ pub fn differences_svg(sets: &[DifferenceSet]) -> String {
     const GAP: f64 = 30.0;
     const LANE_H: f64 = 12.0;
     // the (scenario, delay) rows, in the order the files give them
+    let row_of = |cells: &[(&str, f64)], c: &crate::paired::Comparison| {
+        cells
+            .iter()
+            .position(|&(n, d)| n == c.scenario && d.to_bits() == c.delay_ms.to_bits())
+    };
     let mut cells: Vec<(&str, f64)> = Vec::new();
     for c in sets.iter().flat_map(|s| &s.comparisons) {
-        if !cells
-            .iter()
-            .any(|&(n, d)| n == c.scenario && d.to_bits() == c.delay_ms.to_bits())
-        {
+        if row_of(&cells, c).is_none() {
             cells.push((&c.scenario, c.delay_ms));
         }
     }
@@ -446,10 +448,7 @@ pub fn differences_svg(sets: &[DifferenceSet]) -> String {
         for (i, set) in sets.iter().enumerate() {
             let colour = COLOURS[i % COLOURS.len()];
             for c in set.comparisons.iter().filter(of) {
-                let Some(r) = cells
-                    .iter()
-                    .position(|&(n, d)| n == c.scenario && d.to_bits() == c.delay_ms.to_bits())
-                else {
+                let Some(r) = row_of(&cells, c) else {
                     continue;
                 };
                 if ![c.ci_low, c.ci_high, c.difference]
