@@ -70,6 +70,22 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
     )
 }
 
+/// A server in this process on [`config`], its data in a fresh temporary
+/// folder (removed when this is dropped), and a channel to its gRPC port.
+pub struct Center {
+    pub server: corridor_server::RunningServer,
+    pub ch: Channel,
+    pub dir: tempfile::TempDir,
+}
+
+/// Starts a [`Center`].
+pub async fn center() -> Center {
+    let dir = tempfile::tempdir().unwrap();
+    let server = corridor_server::start(config(dir.path())).await.unwrap();
+    let ch = channel(server.grpc_addr).await;
+    Center { server, ch, dir }
+}
+
 pub async fn channel(addr: std::net::SocketAddr) -> Channel {
     Channel::from_shared(format!("http://{addr}"))
         .unwrap()
@@ -237,6 +253,16 @@ pub fn walker(x_m: f64, capture_node_ns: i64, sequence: u64) -> v1::ObjectList {
         }],
         ..Default::default()
     }
+}
+
+/// `o` as another track `id` of its list, `dx_m`, `dy_m` away.
+pub fn moved(o: &v1::TrackedObject, id: u64, dx_m: f64, dy_m: f64) -> v1::TrackedObject {
+    let mut o = o.clone();
+    o.id = id;
+    let s = o.state.as_mut().unwrap();
+    s.x_m += dx_m;
+    s.y_m += dy_m;
+    o
 }
 
 /// node-a, connected, its clock synced by five probes.
