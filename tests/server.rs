@@ -26,7 +26,7 @@ use node::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_restart() {
-    let Center { server, ch, dir } = center().await;
+    let (server, ch, dir) = center().await;
 
     let mut node = Node::connect(ch.clone(), "node-a", "token-of-node-a")
         .await
@@ -333,11 +333,7 @@ async fn a_delayed_walker_is_served_where_it_is_now_and_its_history_survives_a_r
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn wrong_credentials_are_refused_with_the_right_codes() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     let code = |r: Result<Node, tonic::Status>| r.err().map(|s| s.code());
     assert_eq!(
         code(Node::connect(ch.clone(), "node-a", "not-the-token").await),
@@ -367,11 +363,7 @@ async fn wrong_credentials_are_refused_with_the_right_codes() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn health_and_reflection_are_served() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     let mut health = tonic_health::pb::health_client::HealthClient::new(ch.clone());
     for service in corridor_proto::SERVICES {
         let r = health
@@ -590,7 +582,7 @@ async fn stream_at_10_hz(ch: Channel, list: impl Fn(u64) -> v1::ObjectList + Sen
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_locked_database_loses_history_not_the_world() {
     use sqlx::Connection as _;
-    let Center { server, ch, dir } = center().await;
+    let (server, ch, dir) = center().await;
     stream_at_10_hz(ch.clone(), |seq| {
         walker(1.0 + seq as f64 * 0.1, node_now(), seq)
     })
@@ -665,11 +657,7 @@ async fn a_locked_database_loses_history_not_the_world() {
 /// how many snapshots it missed and gets a fresh one.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_subscriber_that_stops_reading_slows_nobody() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     // 300 people on a grid: each snapshot is tens of kB, so a reader that
     // stops soon fills the HTTP/2 window and the server must skip for it.
     stream_at_10_hz(ch.clone(), |seq| {
@@ -765,11 +753,7 @@ async fn a_subscriber_that_stops_reading_slows_nobody() {
 /// stream of one node takes over from the first.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn hostile_lists_are_refused_counted_and_lose_nothing_else() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     let mut node = synced_node_a(ch.clone()).await;
     let refusal = |m: server_message::Msg| match m {
         server_message::Msg::Error(e) => e,
@@ -958,11 +942,7 @@ async fn a_full_disk_loses_history_not_the_world() {
 /// when it sends again it is back.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_node_that_stops_sending_ages_out() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     let node = synced_node_a(ch.clone()).await;
     let world = |ch: Channel| async move { snapshot(&ch).await.objects.len() };
     let state = |ch: Channel| async move { node_a_status(&ch).await.state };
@@ -1000,11 +980,7 @@ async fn a_node_that_stops_sending_ages_out() {
 /// clock are placed right, and the step is counted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_node_clock_that_steps_is_followed_at_the_second_sample_after_it() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     let mut node = synced_node_a(ch.clone()).await;
     const STEP_NS: i64 = 1_500_000_000;
     let stepped_now = || node_now() + STEP_NS;
@@ -1077,11 +1053,7 @@ async fn a_node_clock_that_steps_is_followed_at_the_second_sample_after_it() {
 /// a second object.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_nodes_two_tracks_of_one_body_are_one_object_and_counted() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     stream_at_10_hz(ch.clone(), |seq| {
         let mut list = walker(1.0, node_now(), seq);
         let body = list.objects[0].clone();

@@ -24,11 +24,7 @@ use node::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_clock_set_is_followed_at_once_and_a_far_jump_forward_is_not() {
-    let Center {
-        server,
-        ch,
-        dir: _dir,
-    } = center().await;
+    let (server, ch, _dir) = center().await;
     let mut node = synced_node_a(ch.clone()).await;
 
     // A walker at 1 m/s along +x, at x = 2 m at `t0` of the machine's clock;

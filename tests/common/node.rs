@@ -70,20 +70,13 @@ polygon = [[0.0, -5.0], [26.0, -5.0], [26.0, 5.0], [0.0, 5.0]]
     )
 }
 
-/// A server in this process on [`config`], its data in a fresh temporary
-/// folder (removed when this is dropped), and a channel to its gRPC port.
-pub struct Center {
-    pub server: corridor_server::RunningServer,
-    pub ch: Channel,
-    pub dir: tempfile::TempDir,
-}
-
-/// Starts a [`Center`].
-pub async fn center() -> Center {
+/// A server in this process on [`config`], a channel to its gRPC port, and
+/// its data's temporary folder (removed when that is dropped: keep it bound).
+pub async fn center() -> (corridor_server::RunningServer, Channel, tempfile::TempDir) {
     let dir = tempfile::tempdir().unwrap();
     let server = corridor_server::start(config(dir.path())).await.unwrap();
     let ch = channel(server.grpc_addr).await;
-    Center { server, ch, dir }
+    (server, ch, dir)
 }
 
 pub async fn channel(addr: std::net::SocketAddr) -> Channel {
