@@ -1022,17 +1022,11 @@ fn eval_delay_on_two_nodes_bags_scores_as_the_simulator() {
     for c in &configs {
         cmd.arg("--node-config").arg(c);
     }
-    let out = cmd
-        .arg("--labels")
-        .arg(dir.path().join("labels.csv"))
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::succeeds(
+        cmd.arg("--labels")
+            .arg(dir.path().join("labels.csv"))
+            .arg("--json")
+            .arg(&json),
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(

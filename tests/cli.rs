@@ -113,26 +113,21 @@ fn cluster_dbscan_on_a_pcd_equals_scikit_learn() {
     }
     std::fs::write(&pcd, text).unwrap();
     let labels = dir.path().join("labels.csv");
-    let out = corridor()
-        .args([
-            "cluster",
-            "--method",
-            "dbscan",
-            "--eps",
-            "0.3",
-            "--min-pts",
-            "4",
-            "--input",
-        ])
-        .arg(&pcd)
-        .arg("--labels")
-        .arg(&labels)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    common::succeeds(
+        corridor()
+            .args([
+                "cluster",
+                "--method",
+                "dbscan",
+                "--eps",
+                "0.3",
+                "--min-pts",
+                "4",
+                "--input",
+            ])
+            .arg(&pcd)
+            .arg("--labels")
+            .arg(&labels),
     );
     let got: Vec<i64> = std::fs::read_to_string(&labels)
         .unwrap()
@@ -177,17 +172,12 @@ fn cluster_scanline_runs_on_an_exported_scan() {
         .output()
         .unwrap();
     assert!(out.status.success());
-    let out = corridor()
-        .args(["cluster", "--input"])
-        .arg(&pcd)
-        .arg("--labels")
-        .arg(&labels)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::succeeds(
+        corridor()
+            .args(["cluster", "--input"])
+            .arg(&pcd)
+            .arg("--labels")
+            .arg(&labels),
     );
     let summary = String::from_utf8_lossy(&out.stdout);
     assert!(summary.contains("clusters (scan-pattern)"), "{summary}");
@@ -200,26 +190,21 @@ fn bench_clustering_writes_a_plot_and_timings() {
     let dir = tempfile::tempdir().unwrap();
     let svg = dir.path().join("t.svg");
     let json = dir.path().join("t.json");
-    let out = corridor()
-        .args([
-            "bench",
-            "clustering",
-            "--points",
-            "2000,4000",
-            "--repeats",
-            "1",
-            "--quiet",
-            "--svg",
-        ])
-        .arg(&svg)
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    common::succeeds(
+        corridor()
+            .args([
+                "bench",
+                "clustering",
+                "--points",
+                "2000,4000",
+                "--repeats",
+                "1",
+                "--quiet",
+                "--svg",
+            ])
+            .arg(&svg)
+            .arg("--json")
+            .arg(&json),
     );
     let text = std::fs::read_to_string(&svg).unwrap();
     assert_eq!(text.matches("<polyline").count(), 2);
@@ -869,6 +854,21 @@ fn edge_and_demo_refuse_bad_settings_clearly() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
 }
 
+/// `corridor token hash` with `line` on its standard input.
+fn token_hash(line: &str) -> std::process::Output {
+    use std::io::Write as _;
+    use std::process::Stdio;
+    let mut child = corridor()
+        .args(["token", "hash"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    writeln!(child.stdin.take().unwrap(), "{line}").unwrap();
+    child.wait_with_output().unwrap()
+}
+
 #[test]
 fn token_new_and_hash_agree() {
     let out = corridor().args(["token", "new"]).output().expect("runs");
@@ -886,17 +886,7 @@ fn token_new_and_hash_agree() {
         .find_map(|l| l.strip_prefix("token_sha256 \""))
         .and_then(|l| l.split('"').next())
         .expect("a digest line");
-    let mut child = corridor()
-        .args(["token", "hash"])
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write as _;
-        writeln!(child.stdin.take().unwrap(), "{token}").unwrap();
-    }
-    let hashed = child.wait_with_output().unwrap();
+    let hashed = token_hash(&token);
     assert!(hashed.status.success());
     assert_eq!(String::from_utf8_lossy(&hashed.stdout).trim(), digest);
     // The digest is what the server accepts in place of the token.
@@ -904,17 +894,7 @@ fn token_new_and_hash_agree() {
     let c = corridor_server::config::ServerConfig::parse(&config).unwrap();
     assert!(c.nodes[0].secret().matches(&token));
     // Too short to be a token.
-    let mut child = corridor()
-        .args(["token", "hash"])
-        .stdin(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write as _;
-        writeln!(child.stdin.take().unwrap(), "short").unwrap();
-    }
-    let short = child.wait_with_output().unwrap();
+    let short = token_hash("short");
     assert!(!short.status.success());
     assert!(String::from_utf8_lossy(&short.stderr).contains("at least 8"));
 }
@@ -923,26 +903,21 @@ fn token_new_and_hash_agree() {
 fn bench_pipeline_times_every_stage() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("pipeline.json");
-    let out = corridor()
-        .args([
-            "bench",
-            "pipeline",
-            "-q",
-            "--scenario",
-            "four-people",
-            "--node",
-            "node-b",
-            "--frames",
-            "4",
-        ])
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::succeeds(
+        corridor()
+            .args([
+                "bench",
+                "pipeline",
+                "-q",
+                "--scenario",
+                "four-people",
+                "--node",
+                "node-b",
+                "--frames",
+                "4",
+            ])
+            .arg("--json")
+            .arg(&json),
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -958,16 +933,11 @@ fn bench_pipeline_times_every_stage() {
         assert!(b[stage]["p99_ms"].as_f64().unwrap() > 0.0, "{b}");
     }
     // a node setting, as eval takes it: one rule off, or a bad value named
-    let off = corridor()
-        .args(["bench", "pipeline", "-q", "--scenario", "three-people-bed"])
-        .args(["--frames", "1", "--perception"])
-        .arg("local.large.partial_side_evidence=false")
-        .output()
-        .expect("runs");
-    assert!(
-        off.status.success(),
-        "{}",
-        String::from_utf8_lossy(&off.stderr)
+    common::succeeds(
+        corridor()
+            .args(["bench", "pipeline", "-q", "--scenario", "three-people-bed"])
+            .args(["--frames", "1", "--perception"])
+            .arg("local.large.partial_side_evidence=false"),
     );
     assert_refused(
         &[
@@ -1033,31 +1003,26 @@ fn bench_server_measures_storage_occupancy_and_ingest() {
 fn bench_load_runs_both_servers_and_reports() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("load.json");
-    let out = corridor()
-        .args([
-            "bench",
-            "load",
-            "--nodes",
-            "2",
-            "--objects",
-            "5",
-            "--subscribers",
-            "3",
-            "--duration",
-            "1",
-            "--sample-every-cycles",
-            "2",
-            "--commit-interval-s",
-            "0.25",
-        ])
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .expect("runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::succeeds(
+        corridor()
+            .args([
+                "bench",
+                "load",
+                "--nodes",
+                "2",
+                "--objects",
+                "5",
+                "--subscribers",
+                "3",
+                "--duration",
+                "1",
+                "--sample-every-cycles",
+                "2",
+                "--commit-interval-s",
+                "0.25",
+            ])
+            .arg("--json")
+            .arg(&json),
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("corridor / baseline server CPU"), "{text}");

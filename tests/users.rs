@@ -304,61 +304,24 @@ fn rest_api(api: &Api, grpc: &str, robot: &str, dir: &Path) {
     );
 
     // Bad requests: JSON errors with the gRPC code, nothing served wrong.
-    assert_error(
-        &api.get("/api/v1/world?class=cat"),
-        400,
-        "INVALID_ARGUMENT",
-        "`cat`",
-    );
-    assert_error(
-        &api.get("/api/v1/world?circle=1,nan,3"),
-        400,
-        "INVALID_ARGUMENT",
-        "circle",
-    );
-    assert_error(
-        &api.get("/api/v1/world?horizon_s=60"),
-        400,
-        "INVALID_ARGUMENT",
-        "prediction instant",
-    );
-    assert_error(
-        &api.get("/api/v1/world?colour=red"),
-        400,
-        "INVALID_ARGUMENT",
-        "colour",
-    );
-    assert_error(
-        &api.get("/api/v1/zones/nope/occupancy"),
-        404,
-        "NOT_FOUND",
-        "nope",
-    );
-    assert_error(
-        &api.get("/api/v1/zones/area-1/occupancy?bucket=10ms"),
-        400,
-        "INVALID_ARGUMENT",
-        "bucket",
-    );
-    assert_error(
-        &api.get("/api/v1/tracks/99999999/history"),
-        404,
-        "NOT_FOUND",
-        "99999999",
-    );
-    assert_error(
-        &api.get("/api/v1/tracks/abc/history"),
-        400,
-        "INVALID_ARGUMENT",
-        "",
-    );
-    assert_error(&api.get("/api/v1/nodes/ghost"), 404, "NOT_FOUND", "ghost");
-    assert_error(
-        &api.get("/api/v2/anything"),
-        404,
-        "NOT_FOUND",
-        "openapi.json",
-    );
+    for (path, says) in [
+        ("/api/v1/world?class=cat", "`cat`"),
+        ("/api/v1/world?circle=1,nan,3", "circle"),
+        ("/api/v1/world?horizon_s=60", "prediction instant"),
+        ("/api/v1/world?colour=red", "colour"),
+        ("/api/v1/zones/area-1/occupancy?bucket=10ms", "bucket"),
+        ("/api/v1/tracks/abc/history", "abc"),
+    ] {
+        assert_error(&api.get(path), 400, "INVALID_ARGUMENT", says);
+    }
+    for (path, says) in [
+        ("/api/v1/zones/nope/occupancy", "nope"),
+        ("/api/v1/tracks/99999999/history", "99999999"),
+        ("/api/v1/nodes/ghost", "ghost"),
+        ("/api/v2/anything", "openapi.json"),
+    ] {
+        assert_error(&api.get(path), 404, "NOT_FOUND", says);
+    }
 }
 
 /// The OpenAPI document passes openapi-spec-validator, and real answers
@@ -522,30 +485,25 @@ fn event_stream(api: &Api, robot: &str) {
 
 /// `corridor watch`: the Rust example client.
 fn rust_watch(grpc: &str, robot: &str) {
-    let out = common::corridor()
-        .args([
-            "watch",
-            "--server",
-            &format!("http://{grpc}"),
-            "--token",
-            robot,
-        ])
-        .args([
-            "--region",
-            "13,0,20",
-            "--classes",
-            "person",
-            "--count",
-            "3",
-            "--rate-hz",
-            "5",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::succeeds(
+        common::corridor()
+            .args([
+                "watch",
+                "--server",
+                &format!("http://{grpc}"),
+                "--token",
+                robot,
+            ])
+            .args([
+                "--region",
+                "13,0,20",
+                "--classes",
+                "person",
+                "--count",
+                "3",
+                "--rate-hz",
+                "5",
+            ]),
     );
     let text = String::from_utf8_lossy(&out.stdout);
     let lines: Vec<&str> = text.lines().collect();
@@ -584,16 +542,11 @@ fn python_clients(grpc: &str, robot: &str, operator: &str, dir: &Path) {
     let Some(py) = common::python() else { return };
     let stubs = dir.join("stubs");
     let clients = repo_root().join("clients/python");
-    let gen_out = Command::new(&py)
-        .arg(clients.join("generate.py"))
-        .arg("--out")
-        .arg(&stubs)
-        .output()
-        .unwrap();
-    assert!(
-        gen_out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&gen_out.stderr)
+    common::succeeds(
+        Command::new(&py)
+            .arg(clients.join("generate.py"))
+            .arg("--out")
+            .arg(&stubs),
     );
     assert!(stubs.join("corridor/v1/world_pb2_grpc.py").exists());
 

@@ -21,6 +21,17 @@ pub fn run_ok(args: &[&std::ffi::OsStr]) -> Output {
     out
 }
 
+/// Runs `cmd`, asserting success (its standard error in the message).
+pub fn succeeds(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("the command runs");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
