@@ -728,6 +728,79 @@ fn eval_rows(what: &str, args: &[&str]) -> Vec<serde_json::Value> {
     v["rows"].as_array().unwrap().clone()
 }
 
+/// The example site with a third node: every eval runs on it, the JSON
+/// names it, and a bad site file is refused with what is wrong.
+#[test]
+fn evals_run_on_a_site_file_and_refuse_a_bad_one() {
+    let example = common::repo_root().join("docs/examples/site-three-nodes.toml");
+    let site = example.to_str().unwrap();
+    let (text, v) = eval_delay(&["--site", site, "--frames", "30"]);
+    assert!(
+        text.starts_with(&format!("site {site}: 3 node(s)")),
+        "{text}"
+    );
+    assert_eq!(v["site"], site);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "{v}");
+    for r in rows {
+        // four people, each seen by up to three nodes, and never twice
+        assert!(r["precision"].as_f64().unwrap() >= 0.95, "{r}");
+        assert!(r["recall"].as_f64().unwrap() >= 0.8, "{r}");
+    }
+    let (_, hall) = eval_delay(&["--frames", "30"]);
+    assert_eq!(hall["site"], "built-in hospital hall");
+    let scenes = [
+        "--scenario",
+        "four-people",
+        "--frames",
+        "10",
+        "--site",
+        site,
+    ];
+    for what in ["local", "segmentation"] {
+        let nodes: std::collections::BTreeSet<String> = eval_rows(what, &scenes)
+            .iter()
+            .map(|r| r["node"].as_str().unwrap().to_owned())
+            .collect();
+        assert_eq!(
+            nodes.iter().map(String::as_str).collect::<Vec<_>>(),
+            ["node-a", "node-b", "node-c"],
+            "eval {what}"
+        );
+    }
+
+    // no walls: an open floor, its extent the walkable area's and the node's
+    let dir = tempfile::tempdir().unwrap();
+    let node = "[[nodes]]\nid = \"n1\"\nx_m = 0.5\ny_m = 5\nyaw_rad = 0\n";
+    let open = dir.path().join("open-floor.toml");
+    let area = "walkable = [{ min = [1, 1], max = [9, 9] }]";
+    std::fs::write(&open, format!("walls = []\n{area}\n{node}")).unwrap();
+    let (text, _) = eval_delay(&["--site", open.to_str().unwrap(), "--frames", "5"]);
+    assert!(text.contains("1 node(s)"), "{text}");
+    let bad = dir.path().join("no-floor.toml");
+    std::fs::write(&bad, format!("walls = []\nwalkable = []\n{node}")).unwrap();
+    let bad = bad.to_str().unwrap();
+    for (args, says) in [
+        (vec!["eval", "delay", "--site", bad], "no walkable area"),
+        (vec!["eval", "local", "--site", bad], "no-floor.toml"),
+        (vec!["eval", "delay", "--site", "/no/site.toml"], "reading"),
+    ] {
+        assert_refused(&args, says);
+    }
+    let bag = [
+        "--node-config",
+        "n.toml",
+        "--labels",
+        "l.csv",
+        "--site",
+        site,
+    ];
+    for what in ["delay", "local"] {
+        let args = [&["eval", what][..], &bag].concat();
+        assert_refused(&args, "--site is for the simulated scenes");
+    }
+}
+
 #[test]
 fn evals_take_the_simulated_nodes_settings_and_refuse_bad_ones() {
     let four = ["--scenario", "four-people", "--frames", "20"];

@@ -61,7 +61,7 @@ pub fn table2_methods(base: &LocalConfig) -> Vec<(&'static str, LocalConfig)> {
 /// Learns a node's ROI from `frames` scans of the empty site.
 ///
 /// # Errors
-/// Never for a valid site (the bounds come from its walls).
+/// Where the site's extent ([`Site::extent_m`]) is too large for a grid.
 pub fn learn_roi(
     site: &Site,
     rig: &LidarRig,
@@ -78,14 +78,7 @@ pub fn learn_roi(
                 .collect()
         })
         .collect();
-    let xs = site.walls.iter().flat_map(|w| [w.from[0], w.to[0]]);
-    let ys = site.walls.iter().flat_map(|w| [w.from[1], w.to[1]]);
-    let (min_x, max_x) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-        (a.min(x), b.max(x))
-    });
-    let (min_y, max_y) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
-        (a.min(y), b.max(y))
-    });
+    let ([min_x, min_y], [max_x, max_y]) = site.extent_m();
     let band = HeightBand::default();
     let grid = RoiGrid::learn_background(
         scans.iter().map(Vec::as_slice),
@@ -170,8 +163,7 @@ pub fn eval_local(
         let renderer = Renderer::new(scene, RenderOptions::default());
         for (n, node) in site.nodes.iter().enumerate() {
             let rig = renderer.rig(n);
-            let roi =
-                learn_roi(site, rig, ROI_LEARN_FRAMES, seed).expect("site walls bound the grid");
+            let roi = learn_roi(site, rig, ROI_LEARN_FRAMES, seed)?;
             let cameras = node.cameras();
             let frames = (0..frames).map(|k| {
                 let nf = renderer.node_frame(n, k);

@@ -139,8 +139,7 @@ fn run_local(
     let mut truth: Vec<HashMap<u64, Labeled>> = vec![HashMap::new(); frames as usize];
     for (n, node) in site.nodes.iter().enumerate() {
         let rig = renderer.rig(n);
-        let roi = learn_roi(site, rig, crate::eval::ROI_LEARN_FRAMES, seed)
-            .expect("site walls bound the grid");
+        let roi = learn_roi(site, rig, crate::eval::ROI_LEARN_FRAMES, seed)?;
         let pipe = LocalPipeline {
             geometry: rig.geometry.clone(),
             lidar_to_map: rig.lidar_to_map,

@@ -114,8 +114,7 @@ pub fn eval_segmentation(
         let renderer = Renderer::new(scene, RenderOptions::default());
         for (n, node) in site.nodes.iter().enumerate() {
             let rig = renderer.rig(n);
-            let roi = learn_roi(site, rig, crate::eval::ROI_LEARN_FRAMES, seed)
-                .expect("site walls bound the grid");
+            let roi = learn_roi(site, rig, crate::eval::ROI_LEARN_FRAMES, seed)?;
             let methods = table2_methods(local);
             let pipes: Vec<LocalPipeline> = methods
                 .iter()

@@ -67,6 +67,9 @@ pub enum ScenarioError {
         "no route fits the walkable area for actor {0}; make the area larger or the scene smaller"
     )]
     NoRoute(u32),
+    /// A node's region of interest could not be learned over the site.
+    #[error("learning a node's region of interest over the site: {0}")]
+    Roi(#[from] corridor_perception::roi::RoiError),
 }
 
 impl ScenarioSpec {

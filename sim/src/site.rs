@@ -415,6 +415,32 @@ impl Site {
         Ok(())
     }
 
+    /// The floor's bounding box, `([min_x, min_y], [max_x, max_y])` in
+    /// metres: its walls, pillars, walkable areas and nodes (finite for a
+    /// valid site, which has a walkable area).
+    #[must_use]
+    pub fn extent_m(&self) -> ([f64; 2], [f64; 2]) {
+        let walls = self.walls.iter().flat_map(|w| [w.from, w.to]);
+        let pillars = self.pillars.iter().flat_map(|p| {
+            let r = p.radius_m;
+            [
+                [p.center[0] - r, p.center[1] - r],
+                [p.center[0] + r, p.center[1] + r],
+            ]
+        });
+        let walkable = self.walkable.iter().flat_map(|r| [r.min, r.max]);
+        let nodes = self.nodes.iter().map(|n| [n.x_m, n.y_m]);
+        walls.chain(pillars).chain(walkable).chain(nodes).fold(
+            ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
+            |(lo, hi), p| {
+                (
+                    [lo[0].min(p[0]), lo[1].min(p[1])],
+                    [hi[0].max(p[0]), hi[1].max(p[1])],
+                )
+            },
+        )
+    }
+
     /// Distance from a floor point to the nearest pillar surface or wall.
     #[must_use]
     pub fn clearance_m(&self, p: Vec2) -> f64 {
@@ -460,6 +486,17 @@ mod tests {
         assert_eq!(Site::parse(&toml_text, false).unwrap(), hall);
         let json_text = serde_json::to_string(&hall).unwrap();
         assert_eq!(Site::parse(&json_text, true).unwrap(), hall);
+    }
+
+    #[test]
+    fn the_three_node_example_is_the_hall_with_a_third_node() {
+        let text = include_str!("../../docs/examples/site-three-nodes.toml");
+        let mut site = Site::parse(text, false).unwrap();
+        let c = site.nodes.pop().unwrap();
+        assert_eq!(site, Site::hospital_hall());
+        assert_eq!((c.id.as_str(), c.x_m, c.y_m), ("node-c", 13.0, -4.6));
+        // the floor's extent: the side corridor's walls reach y = 9
+        assert_eq!(site.extent_m(), ([0.0, -5.0], [26.0, 9.0]));
     }
 
     #[test]

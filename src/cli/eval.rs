@@ -81,6 +81,11 @@ pub(crate) struct Scenes {
     /// over them and the JSON holds each seed's rows too.
     #[arg(long, value_delimiter = ',', default_value = "1", value_parser = parse_seed_span)]
     seed: Vec<std::ops::RangeInclusive<u64>>,
+    /// Site file (TOML, or JSON by extension; the format of `corridor sim
+    /// --site`): the floor plan and the nodes whose views are scored and
+    /// fused. Default: the built-in hospital hall with two nodes.
+    #[arg(long)]
+    site: Option<PathBuf>,
 }
 
 /// What every evaluation takes.
@@ -165,14 +170,15 @@ pub(crate) struct BagEvalArgs {
 pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
     match cmd {
         EvalCommand::Local(EvalArgs {
+            scenes,
             gate,
             json,
             quiet,
             bag,
             perception,
-            ..
         }) if !bag.node_config.is_empty() => {
             refuse_perception_with_bags(&perception)?;
+            refuse_site_with_bags(scenes.site.as_deref())?;
             let (nodes, labels) = bag_eval_inputs(&bag)?;
             anyhow::ensure!(
                 nodes.len() == 1,
@@ -204,6 +210,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                     scenario,
                     frames,
                     seed,
+                    site,
                 },
             gate,
             json,
@@ -214,7 +221,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             let seed = seed_list(&seed)?;
             let node = perception_settings(&perception)?;
             let scenarios = scenario_names(scenario);
-            let site = corridor_sim::site::Site::hospital_hall();
+            let (site, site_name) = eval_site(site)?;
             let per_seed = scenarios.len() * site.nodes.len();
             let runs = over_seeds(&seed, per_seed, quiet, |s, progress| {
                 corridor_sim::eval::eval_local(
@@ -231,7 +238,9 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             print_seeds_header(&seed);
             print!("{}", corridor_sim::eval::render_local_table(&rows));
             if let Some(path) = json {
-                write_json(&path, &seeded_json(&rows, &seed, &runs))?;
+                let mut v = seeded_json(&rows, &seed, &runs);
+                v["site"] = site_name.into();
+                write_json(&path, &v)?;
             }
         }
         EvalCommand::Segmentation(SegmentationArgs {
@@ -240,6 +249,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                     scenario,
                     frames,
                     seed,
+                    site,
                 },
             perception,
             json,
@@ -259,7 +269,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             }
             let node = perception_settings(&perception)?;
             let scenarios = scenario_names(scenario);
-            let site = corridor_sim::site::Site::hospital_hall();
+            let (site, site_name) = eval_site(site)?;
             let per_seed = scenarios.len() * site.nodes.len();
             let runs = over_seeds(&seed, per_seed, quiet, |s, progress| {
                 corridor_sim::eval_segmentation::eval_segmentation(
@@ -278,7 +288,9 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                 corridor_sim::eval_segmentation::render_segmentation_table(&rows)
             );
             if let Some(path) = json {
-                write_json(&path, &seeded_json(&rows, &seed, &runs))?;
+                let mut v = seeded_json(&rows, &seed, &runs);
+                v["site"] = site_name.into();
+                write_json(&path, &v)?;
             }
         }
         EvalCommand::Delay {
@@ -295,6 +307,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                             scenario,
                             frames,
                             seed,
+                            site,
                         },
                     gate,
                     perception,
@@ -325,6 +338,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             let fusion = fusion_settings(&fusion)?;
             if !bag.node_config.is_empty() {
                 refuse_perception_with_bags(&perception)?;
+                refuse_site_with_bags(site.as_deref())?;
                 let (nodes, labels) = bag_eval_inputs(&bag)?;
                 let eval = corridor_sim::eval_delay::DelayEval {
                     scenarios: Vec::new(),
@@ -369,7 +383,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
                 fusion,
                 node: perception_settings(&perception)?,
             };
-            let site = corridor_sim::site::Site::hospital_hall();
+            let (site, site_name) = eval_site(site)?;
             let per_seed = eval.scenarios.len() as u64;
             let bar = progress_bar(quiet, per_seed * seed.len() as u64, "scenarios x seeds")?;
             let mut runs = Vec::new();
@@ -394,6 +408,7 @@ pub(crate) fn run(cmd: EvalCommand) -> anyhow::Result<()> {
             write_delay_svg(svg.as_deref(), &rows)?;
             if let Some(path) = json {
                 let mut v = seeded_json(&rows, &seed, &seed_rows);
+                v["site"] = site_name.into();
                 v["comparisons"] = serde_json::to_value(&comparisons)?;
                 v["gate_m"] = gate.into();
                 v["bootstrap"] = serde_json::to_value(bootstrap)?;
@@ -744,6 +759,27 @@ pub(crate) fn refuse_perception_with_bags(args: &PerceptionArgs) -> anyhow::Resu
         args.settings.is_empty(),
         "--perception sets the simulated nodes; with --node-config set them in each node's \
          [perception] table"
+    );
+    Ok(())
+}
+
+/// The site the simulated scenes run on ([`crate::cli::sim::load_site`]),
+/// and its name for the JSON; a site file is named on standard output too.
+fn eval_site(file: Option<PathBuf>) -> anyhow::Result<(corridor_sim::site::Site, String)> {
+    let site = crate::cli::sim::load_site(file.as_deref())?;
+    let Some(file) = file else {
+        return Ok((site, "built-in hospital hall".into()));
+    };
+    let name = file.display().to_string();
+    println!("site {name}: {} node(s)", site.nodes.len());
+    Ok((site, name))
+}
+
+/// A recording's nodes and floor come from its `--node-config`s.
+fn refuse_site_with_bags(site: Option<&std::path::Path>) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        site.is_none(),
+        "--site is for the simulated scenes: a recording's nodes come from --node-config"
     );
     Ok(())
 }

@@ -94,22 +94,29 @@ pub(crate) struct ExportPcdArgs {
     out: PathBuf,
 }
 
+/// The site file at `path` (TOML, or JSON by extension), validated; the
+/// built-in hospital hall without one.
+pub(crate) fn load_site(
+    path: Option<&std::path::Path>,
+) -> anyhow::Result<corridor_sim::site::Site> {
+    use corridor_sim::site::Site;
+    let Some(path) = path else {
+        return Ok(Site::hospital_hall());
+    };
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let json = path.extension().is_some_and(|e| e == "json");
+    Site::parse(&text, json).with_context(|| format!("in {}", path.display()))
+}
+
 pub(crate) fn renderer(args: &SceneArgs) -> anyhow::Result<corridor_sim::render::Renderer> {
-    use corridor_sim::{render, scenario, site};
+    use corridor_sim::{render, scenario};
     anyhow::ensure!(
         args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 100.0,
         "--rate-hz must be in (0, 100], got {}",
         args.rate_hz
     );
-    let site = match &args.site {
-        None => site::Site::hospital_hall(),
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
-            let json = path.extension().is_some_and(|e| e == "json");
-            site::Site::parse(&text, json).with_context(|| format!("in {}", path.display()))?
-        }
-    };
+    let site = load_site(args.site.as_deref())?;
     let request = scenario::SceneRequest {
         scenario: args.scenario.clone(),
         people: args.people,
