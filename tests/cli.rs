@@ -6,8 +6,7 @@ use common::corridor;
 
 #[test]
 fn api_lists_every_service_of_the_contract() {
-    let out = corridor().arg("api").output().expect("runs");
-    assert!(out.status.success(), "{out:?}");
+    let out = common::succeeds(corridor().arg("api"));
     let text = String::from_utf8(out.stdout).expect("utf-8");
     for svc in corridor_proto::SERVICES {
         assert!(text.contains(svc), "{svc} missing from:\n{text}");
@@ -28,17 +27,16 @@ fn metrics_scores_csv_files_like_py_motmetrics() {
     let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/metrics");
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("m.json");
-    let out = corridor()
-        .arg("metrics")
-        .arg("--gt")
-        .arg(fixtures.join("crowd/gt.csv"))
-        .arg("--hyp")
-        .arg(fixtures.join("crowd/hyp.csv"))
-        .arg("--json")
-        .arg(&json)
-        .output()
-        .expect("runs");
-    assert!(out.status.success(), "{out:?}");
+    let out = common::succeeds(
+        corridor()
+            .arg("metrics")
+            .arg("--gt")
+            .arg(fixtures.join("crowd/gt.csv"))
+            .arg("--hyp")
+            .arg(fixtures.join("crowd/hyp.csv"))
+            .arg("--json")
+            .arg(&json),
+    );
     let text = String::from_utf8(out.stdout).unwrap();
     for label in [
         "precision",
@@ -461,21 +459,20 @@ fn assert_refused(args: &[&str], says: &str) {
 fn eval_delay(extra: &[&str]) -> (String, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("delay.json");
-    let out = corridor()
-        .args([
-            "eval",
-            "delay",
-            "--scenario",
-            "four-people",
-            "--delay-ms",
-            "150",
-        ])
-        .args(extra)
-        .args(["-q", "--json"])
-        .arg(&json)
-        .output()
-        .expect("runs");
-    assert!(out.status.success(), "{out:?}");
+    let out = common::succeeds(
+        corridor()
+            .args([
+                "eval",
+                "delay",
+                "--scenario",
+                "four-people",
+                "--delay-ms",
+                "150",
+            ])
+            .args(extra)
+            .args(["-q", "--json"])
+            .arg(&json),
+    );
     let v = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     (String::from_utf8_lossy(&out.stdout).into_owned(), v)
 }
@@ -552,14 +549,13 @@ fn eval_delay_prints_table_iii_and_writes_json_rows() {
     let file = dir.path().join("delay.json");
     std::fs::write(&file, v.to_string()).unwrap();
     let drawn = dir.path().join("differences.svg");
-    let out = corridor()
-        .args(["eval", "differences"])
-        .arg(&file)
-        .arg("--out")
-        .arg(&drawn)
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{out:?}");
+    common::succeeds(
+        corridor()
+            .args(["eval", "differences"])
+            .arg(&file)
+            .arg("--out")
+            .arg(&drawn),
+    );
     let picture = std::fs::read_to_string(&drawn).unwrap();
     assert_eq!(
         picture.matches(r#"class="interval""#).count(),
@@ -694,6 +690,28 @@ fn eval_delay_over_several_seeds_reports_their_mean() {
         assert!(low <= high, "{b}");
     }
     assert_ne!(frames, scenes, "resampling the seeds changes some interval");
+    // drawn, each file is named by its seeds, gate and resampling
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, svg) = (
+        dir.path().join("a.json"),
+        dir.path().join("b.json"),
+        dir.path().join("d.svg"),
+    );
+    std::fs::write(&a, v.to_string()).unwrap();
+    std::fs::write(&b, over.to_string()).unwrap();
+    common::succeeds(
+        corridor()
+            .args(["eval", "differences"])
+            .args([&a, &b])
+            .arg("--out")
+            .arg(&svg),
+    );
+    let picture = std::fs::read_to_string(&svg).unwrap();
+    assert!(picture.contains(">seeds 1–3, gate 0.5 m<"), "{picture}");
+    assert!(
+        picture.contains(">seeds 1–3, gate 0.5 m, seeds resampled<"),
+        "{picture}"
+    );
     for (args, says) in [
         (&["--seed", "3-1"][..], "the range 3-1 runs backwards"),
         (&["--seed", "1,2,1"], "names seed 1 twice"),
@@ -716,13 +734,12 @@ fn eval_delay_over_several_seeds_reports_their_mean() {
 fn eval_rows(what: &str, args: &[&str]) -> Vec<serde_json::Value> {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("rows.json");
-    let out = corridor()
-        .args(["eval", what, "-q", "--json"])
-        .arg(&json)
-        .args(args)
-        .output()
-        .expect("runs");
-    assert!(out.status.success(), "{out:?}");
+    common::succeeds(
+        corridor()
+            .args(["eval", what, "-q", "--json"])
+            .arg(&json)
+            .args(args),
+    );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     v["rows"].as_array().unwrap().clone()

@@ -275,7 +275,7 @@ fn differences(strata: &[Stratum], bootstrap: &Bootstrap, rng: &mut Rng) -> [Vec
 }
 
 /// Reads an interval (and whether every resample was zero) as a verdict.
-fn verdict(metric: Metric, low: f64, high: f64, all_zero: bool) -> Verdict {
+pub(crate) fn verdict(metric: Metric, low: f64, high: f64, all_zero: bool) -> Verdict {
     let (good, bad) = if metric.higher_is_better() {
         (low > 0.0, high < 0.0)
     } else {

@@ -643,22 +643,7 @@ mod tests {
         metric: crate::paired::Metric,
         (difference, ci_low, ci_high): (f64, f64, f64),
     ) -> crate::paired::Comparison {
-        use crate::paired::Verdict;
-        let verdict = if ci_low > 0.0 {
-            if metric.higher_is_better() {
-                Verdict::Better
-            } else {
-                Verdict::Worse
-            }
-        } else if ci_high < 0.0 {
-            if metric.higher_is_better() {
-                Verdict::Worse
-            } else {
-                Verdict::Better
-            }
-        } else {
-            Verdict::WithinNoise
-        };
+        let verdict = crate::paired::verdict(metric, ci_low, ci_high, false);
         crate::paired::Comparison {
             scenario: scenario.into(),
             delay_ms,

@@ -455,21 +455,13 @@ fn difference_set(path: &std::path::Path) -> anyhow::Result<corridor_sim::plot::
         .get("seeds")
         .and_then(|s| serde_json::from_value(s.clone()).ok())
         .unwrap_or_default();
-    let run = seeds.len() > 1 && seeds.windows(2).all(|w| w[1] == w[0] + 1);
-    let mut label = match (seeds.first(), seeds.last()) {
-        (Some(a), Some(b)) if run => format!("seeds {a}–{b}"),
-        (Some(_), _) => format!(
-            "seed{} {}",
-            if seeds.len() > 1 { "s" } else { "" },
-            seeds
-                .iter()
-                .map(u64::to_string)
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-        _ => path
+    let mut label = match seeds.len() {
+        0 => path
             .file_name()
             .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        1 => format!("seed {}", seeds[0]),
+        // ranges with an en dash, as a legend writes them
+        _ => format!("seeds {}", seeds_text(&seeds).replace('-', "–")),
     };
     if let Some(gate) = v.get("gate_m").and_then(serde_json::Value::as_f64) {
         label.push_str(&format!(", gate {gate} m"));
