@@ -642,6 +642,7 @@ fn eval_delay_takes_fusion_settings_and_refuses_bad_ones() {
         ),
         ("no_such_key=1", "no_such_key"),
         ("view_gate_m", "KEY=VALUE"),
+        ("captured_in_larger_groups=3", "expected a boolean"),
     ] {
         assert_refused(
             &["eval", "delay", "--frames", "5", "-q", "--fusion", bad],

@@ -197,6 +197,14 @@ pub struct FusionConfig {
     /// (shorter horizons a little better, longer ones worse in Avg. DE):
     /// BENCHMARKS, Table III, "Velocity memory".
     pub person_velocity_memory_s: Option<f64>,
+    /// Whether the as-captured rules of [`views_join`] (views held as one
+    /// object, views of beds or robots) also apply inside a connected
+    /// component of three or more views, where assignment otherwise judges
+    /// each pair at the fusion instant. Off by default: on the paper's
+    /// two-node scenes it costs a little precision, on a site where three
+    /// nodes overlap it gains a little (BENCHMARKS, Table III, "As captured
+    /// in a larger component").
+    pub captured_in_larger_groups: bool,
 }
 
 impl Default for FusionConfig {
@@ -226,6 +234,7 @@ impl Default for FusionConfig {
             min_existence_probability: 0.8,
             min_separation_m: 0.3,
             person_velocity_memory_s: None,
+            captured_in_larger_groups: false,
         }
     }
 }
@@ -1164,25 +1173,43 @@ fn mark_duplicates(
 /// predicted say that their velocities disagree, not that there are two
 /// ("Driven objects as captured"). A pair linked only as captured is joined
 /// where it is a component of its own; in a larger one, assignment judges it
-/// at the fusion instant.
+/// at the fusion instant, or with [`captured_cost`] where
+/// [`FusionConfig::captured_in_larger_groups`] is on.
 fn views_join(a: &Item, b: &Item, cfg: &FusionConfig) -> bool {
     if !compatible(a.class, b.class) {
         return false;
     }
-    let gate_m = cfg.view_gate_m(a.class, b.class);
-    // the cost on top of d², taken only for a pair within the bounds
-    let within = |pa: &Position, pb: &Position, cost: &dyn Fn() -> f64| {
-        gated_distance(pa, pb, gate_m, cfg).is_some_and(|d2| d2 + cost() <= cfg.gate_chi2)
-    };
-    let history = || history_cost(a.prior_id, b.prior_id);
-    within(
+    gated_distance(
         &Position::of(&a.state, &a.covariance),
         &Position::of(&b.state, &b.covariance),
-        &history,
-    ) || (a.held_id.is_some()
-        && a.held_id == b.held_id
-        && within(&a.captured, &b.captured, &|| -SAME_OBJECT_BONUS))
-        || (driven(a.class) && driven(b.class) && within(&a.captured, &b.captured, &history))
+        cfg.view_gate_m(a.class, b.class),
+        cfg,
+    )
+    .is_some_and(|d2| d2 + history_cost(a.prior_id, b.prior_id) <= cfg.gate_chi2)
+        || captured_cost(a, b, cfg).is_some()
+}
+
+/// The cost of joining two views of compatible classes as captured (the
+/// rules of [`views_join`] past the fusion instant's gates), the lower of
+/// the rules that apply, or `None` where none applies within the gates.
+fn captured_cost(a: &Item, b: &Item, cfg: &FusionConfig) -> Option<f64> {
+    let held = a.held_id.is_some() && a.held_id == b.held_id;
+    let both_driven = driven(a.class) && driven(b.class);
+    if !held && !both_driven {
+        return None;
+    }
+    let d2 = gated_distance(
+        &a.captured,
+        &b.captured,
+        cfg.view_gate_m(a.class, b.class),
+        cfg,
+    )?;
+    let cost = if held {
+        d2 - SAME_OBJECT_BONUS
+    } else {
+        d2 + history_cost(a.prior_id, b.prior_id)
+    };
+    (cost <= cfg.gate_chi2).then_some(cost)
 }
 
 /// Beds and robots: pushed or driven, predicted at constant velocity, gated
@@ -1244,6 +1271,7 @@ fn associate(
     }
     out.clear();
     out.reserve(n);
+    let mut seeds: Vec<usize> = Vec::new();
     for root in 0..n {
         let members = &by_root[start[root]..start[root + 1]];
         if members.is_empty() {
@@ -1267,6 +1295,9 @@ fn associate(
         // Items are in node order already (nodes were visited sorted). The
         // component's groups are `out[first..]`.
         let first = out.len();
+        // the item each of the component's groups began with (its view as
+        // captured stands for the group's: `captured_cost`)
+        seeds.clear();
         let mut k = 0;
         while k < members.len() {
             let node = items[members[k]].node;
@@ -1277,6 +1308,7 @@ fn associate(
             let batch = &members[k..end];
             if out.len() == first {
                 out.extend(batch.iter().map(|&i| Group::of(&items[i], sources)));
+                seeds.extend_from_slice(batch);
                 k = end;
                 continue;
             }
@@ -1293,9 +1325,14 @@ fn associate(
                     cfg.view_gate_m(g.class, o.class),
                     cfg,
                 )
-                .map_or(f64::INFINITY, |d2| {
-                    d2 + history_cost(g.prior_id, o.prior_id)
+                .map(|d2| d2 + history_cost(g.prior_id, o.prior_id))
+                .filter(|&cost| cost <= cfg.gate_chi2)
+                .or_else(|| {
+                    cfg.captured_in_larger_groups
+                        .then(|| captured_cost(&items[seeds[r]], o, cfg))
+                        .flatten()
                 })
+                .unwrap_or(f64::INFINITY)
             });
             let mut used = vec![false; batch.len()];
             for p in assignment::solve_or_miss(&costs, cfg.gate_chi2) {
@@ -1305,6 +1342,7 @@ fn associate(
             for (c, &i) in batch.iter().enumerate() {
                 if !used[c] {
                     out.push(Group::of(&items[i], sources));
+                    seeds.push(i);
                 }
             }
             k = end;
@@ -1636,27 +1674,42 @@ mod tests {
         // A bed pushed at 0.75 m/s along x; node 2's track of it sits 0.75 m
         // behind node 1's and lags at 0.1 m/s. Both lists are fused 200 ms
         // after their capture, with no history: as captured the views are
-        // within the gates, predicted they are 0.88 m apart, past them.
-        let objects = |class: TrackClass| {
+        // within the gates, predicted they are 0.88 m apart, past them. A
+        // third node that sees the bed as node 1 does makes the three views
+        // one component, which assignment splits, unless
+        // `captured_in_larger_groups` judges the lagging view as captured
+        // there too.
+        let objects = |class: TrackClass, nodes: u32, in_larger: bool| {
             let view = |id: u64, x: f64, speed: f64| {
                 let mut o = person(id, x, 0.0, speed, 0.15);
                 o.class = class;
                 o.covariance[4][4] = 0.0;
                 o
             };
-            let mut f = Fuser::new(FusionConfig::default());
+            let mut f = Fuser::new(FusionConfig {
+                captured_in_larger_groups: in_larger,
+                ..FusionConfig::default()
+            });
             f.offer(list(1, 0, vec![view(11, 5.0, 0.75)]));
             f.offer(list(2, 0, vec![view(21, 4.25, 0.1)]));
+            if nodes == 3 {
+                f.offer(list(3, 0, vec![view(31, 5.05, 0.75)]));
+            }
             f.fuse(200 * MS);
             f.world().len()
         };
-        assert_eq!(objects(TrackClass::Bed), 1, "a bed does not swerve");
-        assert_eq!(objects(TrackClass::Robot), 1);
-        assert_eq!(
-            objects(TrackClass::Person),
-            2,
-            "two walkers may part: the prediction decides"
-        );
+        for (nodes, in_larger) in [(2, false), (2, true), (3, true)] {
+            let objects = |class| objects(class, nodes, in_larger);
+            assert_eq!(objects(TrackClass::Bed), 1, "a bed does not swerve");
+            assert_eq!(objects(TrackClass::Robot), 1);
+            assert_eq!(
+                objects(TrackClass::Person),
+                2,
+                "two walkers may part: the prediction decides"
+            );
+        }
+        // by default assignment judges a component of three at the instant
+        assert_eq!(objects(TrackClass::Bed, 3, false), 2);
     }
 
     #[test]
