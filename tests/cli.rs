@@ -641,8 +641,15 @@ fn eval_delay_takes_fusion_settings_and_refuses_bad_ones() {
             "fusion.person_velocity_memory_s",
         ),
         ("no_such_key=1", "no_such_key"),
+        (
+            "person.gate=1",
+            "--fusion `person.gate=1`: unknown field `gate`",
+        ),
         ("view_gate_m", "KEY=VALUE"),
-        ("captured_in_larger_groups=3", "expected a boolean"),
+        (
+            "captured_in_larger_groups=3",
+            "--fusion `captured_in_larger_groups=3`: invalid type: integer `3`, expected a boolean",
+        ),
     ] {
         assert_refused(
             &["eval", "delay", "--frames", "5", "-q", "--fusion", bad],
@@ -855,6 +862,10 @@ fn evals_take_the_simulated_nodes_settings_and_refuse_bad_ones() {
         ("roi_learn_frames=3", "learns each node's ROI"),
         ("nosuch=1", "unknown field `nosuch`"),
         ("tracker.report_min_returns", "KEY=VALUE"),
+        (
+            "local.stack_merge_m=true",
+            "--perception `local.stack_merge_m=true`",
+        ),
         (
             "local.cluster={method=\"dbscan\",eps_m=0.5,min_pts=4}",
             "set the clustering",

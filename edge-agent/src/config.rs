@@ -671,6 +671,7 @@ impl EdgeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use corridor_perception::tracking::ClassModel;
 
     #[test]
     fn defaults_need_only_a_token() {
@@ -814,6 +815,53 @@ mod tests {
         assert!(
             e.to_string().contains("perception.local") && e.to_string().contains("stack_merge_m"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn a_misspelt_perception_key_is_refused_and_a_class_table_may_set_one_key() {
+        let node = "[node]\ntoken = \"node-a-secret\"\n";
+        for (table, says) in [
+            ("[perception.local]\nstack_merge = 0.1", "stack_merge"),
+            ("[perception.local.filter]\nmin_point = 3", "min_point"),
+            ("[perception.local.large]\nwidth = 1.0", "width"),
+            (
+                "[perception.local.cluster]\nmethod = \"dbscan\"\neps_m = 0.5\nmin_pts = 4\nleaf = 8",
+                "leaf",
+            ),
+            (
+                "[perception.local.cluster]\nmethod = \"scan-pattern\"\nmax_gap = 0.3",
+                "max_gap",
+            ),
+            (
+                "[perception.tracker]\nreport_min_return = 3",
+                "report_min_return",
+            ),
+            ("[perception.tracker.person]\naccel_sd = 2.0", "accel_sd"),
+        ] {
+            let Err(e) = EdgeConfig::parse(&format!("{node}{table}\n")) else {
+                panic!("{table} was accepted");
+            };
+            assert!(e.to_string().contains(says), "{table}: {e}");
+        }
+        let c = EdgeConfig::parse(&format!(
+            "{node}[perception.tracker.person]\naccel_sd_mps2 = 2.0\n[perception.tracker.bed]\nmax_misses = 4\n"
+        ))
+        .unwrap();
+        let (person, bed) = (c.perception.tracker.person, c.perception.tracker.bed);
+        assert_eq!(
+            person,
+            ClassModel {
+                accel_sd_mps2: 2.0,
+                ..ClassModel::person()
+            }
+        );
+        assert_eq!(
+            bed,
+            ClassModel {
+                max_misses: 4,
+                ..ClassModel::bed()
+            }
         );
     }
 }

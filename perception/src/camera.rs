@@ -5,6 +5,7 @@ use crate::geometry::{Iso3, Rot3, Vec3};
 
 /// Pinhole intrinsics (images rectified: no distortion).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Intrinsics {
     pub width_px: u32,
     pub height_px: u32,

@@ -45,6 +45,7 @@ pub const NOISE: i32 = -1;
 /// point; a border point reachable from several clusters joins the first.
 /// Labels equal `sklearn.cluster.DBSCAN(eps, min_samples).fit(X).labels_`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DbscanParams {
     pub eps_m: f64,
     pub min_pts: usize,
@@ -158,7 +159,7 @@ pub fn dbscan(points: &[Vec3], params: DbscanParams) -> Vec<i32> {
 
 /// Parameters of the scan-pattern clustering (the paper's Algorithm 1).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct ScanPatternParams {
     /// N_min of ε(s) = N_min · Δφ · s: consecutive returns of one ring stay in
     /// one segment while closer than N_min column widths at their range.

@@ -149,7 +149,9 @@ impl Compensation {
 pub struct FusionConfig {
     pub compensation: Compensation,
     /// Motion models for prediction (people; beds and robots).
+    #[serde(deserialize_with = "crate::tracking::person_table")]
     pub person: ClassModel,
+    #[serde(deserialize_with = "crate::tracking::bed_table")]
     pub bed: ClassModel,
     /// Association gate: squared Mahalanobis distance of two positions (χ²,
     /// 2 dof: 13.8 = 99.9 %) and a hard Euclidean bound, metres, for a

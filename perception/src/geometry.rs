@@ -374,6 +374,7 @@ impl Iso3 {
 
 /// A planar pose in the `map` frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Pose2 {
     pub x_m: f64,
     pub y_m: f64,

@@ -7,7 +7,7 @@ use crate::roi::Roi;
 
 /// Which clusters count as object candidates.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct CandidateFilter {
     /// Fewer returns: noise.
     pub min_points: usize,
@@ -52,7 +52,7 @@ impl CandidateFilter {
 
 /// Local perception settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LocalConfig {
     pub cluster: ClusterMethod,
     pub filter: CandidateFilter,
@@ -83,7 +83,7 @@ pub struct LocalConfig {
 /// Beds: low, long objects of known size, recognised by their returns and
 /// placed by their visible sides.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LargeObjectModel {
     /// A candidate at least this long and at most `max_height_m` tall is a bed.
     pub min_length_m: f64,

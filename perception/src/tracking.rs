@@ -26,8 +26,9 @@ pub enum TrackClass {
     Robot,
 }
 
-/// Motion model and gates of one class.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+/// Motion model and gates of one class (a config file's table is read over
+/// the class's defaults: [`person_table`], [`bed_table`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ClassModel {
     /// Turning allowed (CTRV); otherwise constant velocity, yaw rate 0.
     pub turns: bool,
@@ -83,11 +84,56 @@ impl ClassModel {
     }
 }
 
+/// A class's model as a config file's table (`[fusion.person]`,
+/// `[perception.tracker.bed]`): the keys it gives replace the class's
+/// defaults and the others keep them, so changing one noise does not mean
+/// spelling out the whole model.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ClassModelTable {
+    turns: Option<bool>,
+    accel_sd_mps2: Option<f64>,
+    yaw_accel_sd_radps2: Option<f64>,
+    position_sd_m: Option<f64>,
+    gate_chi2: Option<f64>,
+    gate_m: Option<f64>,
+    max_misses: Option<u32>,
+    max_speed_mps: Option<f64>,
+}
+
+impl ClassModelTable {
+    fn over(self, d: ClassModel) -> ClassModel {
+        ClassModel {
+            turns: self.turns.unwrap_or(d.turns),
+            accel_sd_mps2: self.accel_sd_mps2.unwrap_or(d.accel_sd_mps2),
+            yaw_accel_sd_radps2: self.yaw_accel_sd_radps2.unwrap_or(d.yaw_accel_sd_radps2),
+            position_sd_m: self.position_sd_m.unwrap_or(d.position_sd_m),
+            gate_chi2: self.gate_chi2.unwrap_or(d.gate_chi2),
+            gate_m: self.gate_m.unwrap_or(d.gate_m),
+            max_misses: self.max_misses.unwrap_or(d.max_misses),
+            max_speed_mps: self.max_speed_mps.unwrap_or(d.max_speed_mps),
+        }
+    }
+}
+
+/// Reads a person's [`ClassModelTable`] over [`ClassModel::person`]
+/// (`#[serde(deserialize_with)]`).
+pub fn person_table<'de, D: serde::Deserializer<'de>>(d: D) -> Result<ClassModel, D::Error> {
+    Ok(<ClassModelTable as serde::Deserialize>::deserialize(d)?.over(ClassModel::person()))
+}
+
+/// Reads a bed's [`ClassModelTable`] over [`ClassModel::bed`].
+pub fn bed_table<'de, D: serde::Deserializer<'de>>(d: D) -> Result<ClassModel, D::Error> {
+    Ok(<ClassModelTable as serde::Deserialize>::deserialize(d)?.over(ClassModel::bed()))
+}
+
 /// Tracker settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrackerConfig {
+    #[serde(deserialize_with = "person_table")]
     pub person: ClassModel,
+    #[serde(deserialize_with = "bed_table")]
     pub bed: ClassModel,
     /// Hits before a tentative track is confirmed.
     pub confirm_hits: u32,

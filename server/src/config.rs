@@ -18,6 +18,8 @@
 //! # person_velocity_memory_s = 3.0 # a person's velocity decorrelates over this when predicted (default: plain CTRV)
 //! # captured_in_larger_groups = true # judge views as captured in groups of 3+ views too (sites where 3+ nodes overlap)
 //! min_separation_m = 0.3           # a node's two tracks closer than this are one body: one is left out (0: off)
+//! # [fusion.person]                # a class's motion model (and [fusion.bed]): keys given replace its defaults
+//! # accel_sd_mps2 = 3.0
 //!
 //! [storage]
 //! retention_days = 7.0
@@ -545,6 +547,7 @@ fn check_id<'a>(
 #[allow(clippy::float_cmp)] // values that round-trip exactly
 mod tests {
     use super::*;
+    use corridor_perception::tracking::ClassModel;
 
     const EXAMPLE: &str = r#"
 [server]
@@ -677,6 +680,23 @@ polygon = [[0.0, 0.0], [1.0, 1.0]]
             w[2].starts_with("server.grpc_addr 0.0.0.0:50051 is reachable beyond this machine"),
             "{w:?}"
         );
+    }
+
+    #[test]
+    fn a_class_table_sets_only_the_keys_it_gives() {
+        let c = ServerConfig::parse("[fusion.person]\ngate_m = 0.8\n").unwrap();
+        assert_eq!(
+            (c.fusion.person, c.fusion.bed),
+            (
+                ClassModel {
+                    gate_m: 0.8,
+                    ..ClassModel::person()
+                },
+                ClassModel::bed()
+            )
+        );
+        let e = ServerConfig::parse("[fusion.bed]\ngate = 0.8\n").unwrap_err();
+        assert!(e.to_string().contains("unknown field `gate`"), "{e}");
     }
 
     #[test]

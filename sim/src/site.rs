@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 /// A vertical wall between two floor points.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Wall {
     pub from: [f64; 2],
     pub to: [f64; 2],
@@ -20,6 +21,7 @@ pub struct Wall {
 
 /// A round pillar.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Pillar {
     pub center: [f64; 2],
     pub radius_m: f64,
@@ -29,6 +31,7 @@ pub struct Pillar {
 
 /// An axis-aligned rectangle on the floor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Rect {
     pub min: [f64; 2],
     pub max: [f64; 2],
@@ -43,6 +46,7 @@ impl Rect {
 
 /// A camera on a node, placed relative to the node's LiDAR mount.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CameraConfig {
     pub id: String,
     /// Yaw relative to the node's heading (left positive).
@@ -58,6 +62,7 @@ pub struct CameraConfig {
 
 /// A sensor node: a LiDAR on a pole or ceiling mount, with cameras.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct NodeConfig {
     pub id: String,
     /// Floor position of the mount, `map` frame.
@@ -222,6 +227,7 @@ fn transform(t: &Iso3) -> v1::Transform3 {
 
 /// A floor plan with its sensor nodes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Site {
     #[serde(default = "default_level")]
     pub level_name: String,
@@ -518,6 +524,24 @@ mod tests {
         assert!(err.to_string().contains("must be 1..64"), "{err}");
         let err = Site::parse(&format!("{text}\nlidar = \"hdl64\""), false).unwrap_err();
         assert!(err.to_string().contains("unknown lidar `hdl64`"), "{err}");
+        // a misspelt key is named, not left to its default
+        for (typo, says) in [
+            ("mount_heigth_m = 3.0", "mount_heigth_m"),
+            (
+                "cameras = [{ id = \"c\", yaw_offset_rad = 0, pitch_rad = 0, fov = 1 }]",
+                "fov",
+            ),
+        ] {
+            let err = Site::parse(&format!("{text}\n{typo}"), false).unwrap_err();
+            assert!(err.to_string().contains(says), "{typo}: {err}");
+        }
+        for typo in [
+            "ceiling_height = 3.0\n",
+            "pillars = [{ center = [5, 5], radius = 0.3 }]\n",
+        ] {
+            let err = Site::parse(&format!("{typo}{text}"), false).unwrap_err();
+            assert!(err.to_string().contains("unknown field"), "{typo}: {err}");
+        }
         assert!(matches!(
             Site::parse("walls = 3", false),
             Err(SiteError::Parse { .. })

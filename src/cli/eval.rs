@@ -686,7 +686,17 @@ pub(crate) fn table_settings<T: serde::de::DeserializeOwned>(
         };
         table.push_str(&format!("{} = {}\n", key.trim(), value.trim()));
     }
-    toml::from_str(&table).map_err(|e| anyhow::anyhow!("{flag}: {}", e.message()))
+    toml::from_str(&table).map_err(|e| {
+        // The error's span points into `table`, one override a line: name
+        // the override it is in, as "invalid type" alone does not.
+        let at = e
+            .span()
+            .map(|span| table[..span.start].matches('\n').count());
+        match at.and_then(|line| overrides.get(line)) {
+            Some(o) => anyhow::anyhow!("{flag} `{}`: {}", o.trim(), e.message()),
+            None => anyhow::anyhow!("{flag}: {}", e.message()),
+        }
+    })
 }
 
 /// The default fusion settings with `--fusion KEY=VALUE` overrides, read as
