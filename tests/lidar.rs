@@ -308,17 +308,16 @@ async fn corridor_edge_replays_a_velodyne_capture() {
         ),
     );
     let out = tokio::task::spawn_blocking(move || {
-        common::corridor()
-            .args(["edge", "--config"])
-            .arg(config)
-            .env("RUST_LOG", "warn")
-            .output()
+        common::succeeds(
+            common::corridor()
+                .args(["edge", "--config"])
+                .arg(config)
+                .env("RUST_LOG", "warn"),
+        )
     })
     .await
-    .unwrap()
     .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
     assert!(
         stderr.contains(&format!("{N} frames, {N} lists sent")),
         "{stderr}"

@@ -2,6 +2,8 @@
 //! certificates made in the test (rcgen), a real server, a real edge agent,
 //! a robot's gRPC client and an HTTPS client (rustls) on loopback.
 
+mod common;
+
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::Ordering::Relaxed;
@@ -263,12 +265,7 @@ token = "{ROBOT_TOKEN}"
 
     // The same from `corridor watch` with --ca-pem.
     let watch = |args: Vec<std::ffi::OsString>| {
-        tokio::task::spawn_blocking(move || {
-            std::process::Command::new(env!("CARGO_BIN_EXE_corridor"))
-                .args(args)
-                .output()
-                .unwrap()
-        })
+        tokio::task::spawn_blocking(move || common::corridor().args(args).output().unwrap())
     };
     let os = |v: &[&str]| v.iter().map(std::ffi::OsString::from).collect::<Vec<_>>();
     let mut args = os(&[
@@ -282,12 +279,9 @@ token = "{ROBOT_TOKEN}"
         "--ca-pem",
     ]);
     args.push(ca.clone().into_os_string());
-    let out = watch(args).await.unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = tokio::task::spawn_blocking(move || common::succeeds(common::corridor().args(args)))
+        .await
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stdout).starts_with("now "));
     let out = watch(os(&["watch", "--server", &grpc, "--token", ROBOT_TOKEN]))
         .await
