@@ -64,7 +64,7 @@ pub fn parse_classes(s: &str) -> anyhow::Result<Vec<v1::ObjectClass>> {
 }
 
 /// One line per snapshot: time, cycle, objects (class#id position speed
-/// [distance]).
+/// \[distance\]).
 #[must_use]
 pub fn describe(s: &v1::WorldSnapshot, region: Option<(f64, f64, f64)>) -> String {
     let mut objects: Vec<&v1::TrackedObject> = s.objects.iter().collect();

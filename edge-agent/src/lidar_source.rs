@@ -118,7 +118,7 @@ fn capture_error(config: &LidarSource, message: String) -> SourceError {
 }
 
 /// Revolutions `probe_pcap` decodes for the rate (10 intervals).
-const PROBE_REVOLUTIONS: usize = 11;
+pub const PROBE_REVOLUTIONS: usize = 11;
 
 /// What `corridor edge --check` learns of a capture without replaying it.
 #[derive(Debug, Clone, PartialEq)]

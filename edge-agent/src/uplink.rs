@@ -101,7 +101,7 @@ pub enum UplinkError {
 }
 
 /// How long an agent whose input ended waits for the last acknowledgements.
-const FLUSH_WAIT: Duration = Duration::from_secs(3);
+pub const FLUSH_WAIT: Duration = Duration::from_secs(3);
 
 /// Unacknowledged lists, in sequence order. The uplink numbers the lists:
 /// consecutively, from 1 until the process's first Welcome, which renumbers

@@ -116,13 +116,13 @@ impl ClassModelTable {
     }
 }
 
-/// Reads a person's [`ClassModelTable`] over [`ClassModel::person`]
+/// Reads a person's table (the keys it gives) over [`ClassModel::person`]
 /// (`#[serde(deserialize_with)]`).
 pub fn person_table<'de, D: serde::Deserializer<'de>>(d: D) -> Result<ClassModel, D::Error> {
     Ok(<ClassModelTable as serde::Deserialize>::deserialize(d)?.over(ClassModel::person()))
 }
 
-/// Reads a bed's [`ClassModelTable`] over [`ClassModel::bed`].
+/// Reads a bed's table over [`ClassModel::bed`].
 pub fn bed_table<'de, D: serde::Deserializer<'de>>(d: D) -> Result<ClassModel, D::Error> {
     Ok(<ClassModelTable as serde::Deserialize>::deserialize(d)?.over(ClassModel::bed()))
 }

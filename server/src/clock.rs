@@ -35,7 +35,7 @@ impl ServerClockSteps {
 /// A difference between the wall clock's and the monotonic clock's advance
 /// over one fusion cycle taken for a step of the wall clock, ns (NTP slews
 /// at most 500 ppm: 50 µs over 100 ms).
-const SERVER_STEP_MIN_NS: i64 = 5_000_000;
+pub const SERVER_STEP_MIN_NS: i64 = 5_000_000;
 
 /// A wall-clock reading is paired with a monotonic one only if the two
 /// monotonic readings around it are this close, ns (a thread preempted
@@ -129,7 +129,7 @@ impl ClockSample {
 ///
 /// A node's clock can step (NTP setting it at boot, an operator, a reboot
 /// onto an unset clock): its samples then disagree with the estimate by more
-/// than their round trips and the clocks' drift allow ([`consistent`]), and
+/// than their round trips and the clocks' drift allow (`consistent`), and
 /// the min-delay filter alone would keep the old offset until the last
 /// sample from before the step left the window, half a minute at one probe a
 /// second, stamping every list by the step meanwhile (or refusing them as
