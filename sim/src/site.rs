@@ -495,6 +495,44 @@ mod tests {
     }
 
     #[test]
+    fn every_table_of_a_site_refuses_a_key_it_does_not_read() {
+        /// JSON pointers to every object in `v` (tables and arrays' tables).
+        fn objects(v: &serde_json::Value, at: String, out: &mut Vec<String>) {
+            match v {
+                serde_json::Value::Object(map) => {
+                    out.push(at.clone());
+                    for (k, child) in map {
+                        objects(child, format!("{at}/{k}"), out);
+                    }
+                }
+                serde_json::Value::Array(items) => {
+                    for (i, child) in items.iter().enumerate() {
+                        objects(child, format!("{at}/{i}"), out);
+                    }
+                }
+                _ => {}
+            }
+        }
+        let hall = serde_json::to_value(Site::hospital_hall()).unwrap();
+        let mut at = Vec::new();
+        objects(&hall, String::new(), &mut at);
+        // the site, 7 walls, 2 pillars, a walkable area, 2 nodes, their 4
+        // cameras and those cameras' intrinsics
+        assert_eq!(at.len(), 1 + 7 + 2 + 1 + 2 + 4 + 4, "{at:?}");
+        for pointer in &at {
+            let mut bad = hall.clone();
+            bad.pointer_mut(pointer)
+                .and_then(serde_json::Value::as_object_mut)
+                .unwrap()
+                .insert("misspelt_key".into(), 1.into());
+            let Err(e) = Site::parse(&bad.to_string(), true) else {
+                panic!("a key added at {pointer:?} was accepted");
+            };
+            assert!(e.to_string().contains("misspelt_key"), "{pointer}: {e}");
+        }
+    }
+
+    #[test]
     fn the_three_node_example_is_the_hall_with_a_third_node() {
         let text = include_str!("../../docs/examples/site-three-nodes.toml");
         let mut site = Site::parse(text, false).unwrap();
