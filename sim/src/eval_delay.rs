@@ -610,7 +610,8 @@ mod diagnose_ids {
     /// How often truths come close, and where the fused world's identity
     /// switches happen (by the nearest other truth in the second before),
     /// at `DIAG_DELAY_MS` (150) ± 8 ms for both methods; then each truth's runs of fused ids.
-    /// `DIAG_SCENARIO`, `DIAG_SEED`.
+    /// `DIAG_SCENARIO`, `DIAG_SEED`; `DIAG_IDS_BY_LIKELIHOOD` (set) turns
+    /// `FusionConfig::ids_by_likelihood` on.
     /// `cargo test -p corridor-sim --release fused_ids -- --ignored --nocapture`
     #[test]
     #[ignore = "diagnostic printout"]
@@ -653,6 +654,7 @@ mod diagnose_ids {
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
             let config = FusionConfig {
                 compensation,
+                ids_by_likelihood: std::env::var("DIAG_IDS_BY_LIKELIHOOD").is_ok(),
                 ..FusionConfig::default()
             };
             let mut runs: std::collections::BTreeMap<u64, Vec<(u64, usize, usize)>> =
@@ -722,8 +724,17 @@ mod diagnose_ids {
                     .min_by(|a, b| a.1.total_cmp(&b.1))
                     .unwrap_or((0, f64::NAN));
                 println!(
-                    "  fused {} at ({:.2}, {:.2}) v {:.2} from {:?}: {:.2} m from truth {}",
-                    o.id, o.state[0], o.state[1], o.state[3], o.sources, d.1, d.0
+                    "  fused {} {:?} at ({:.2}, {:.2}) v {:.2} yaw {:.2} sd {:.2} from {:?}: {:.2} m from truth {}",
+                    o.id,
+                    o.class,
+                    o.state[0],
+                    o.state[1],
+                    o.state[3],
+                    o.state[2],
+                    o.covariance[0][0].sqrt(),
+                    o.sources,
+                    d.1,
+                    d.0
                 );
             }
         }

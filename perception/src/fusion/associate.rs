@@ -53,6 +53,28 @@ pub(super) fn gated_distance(
     (d2 <= cfg.gate_chi2).then_some(d2)
 }
 
+/// How much vaguer two positions are together than two estimates at the
+/// covariance floor (`floor_sd_m` on each axis of each): ln(det S / det S₀)
+/// for S the sum of their position covariances, at least 0. Added to the
+/// squared Mahalanobis distance, it makes the cost of a pair its negative
+/// log-likelihood (up to a constant): a track that has coasted for a second,
+/// its covariance grown to a metre or more, sits "close" to everything in
+/// Mahalanobis terms ([`FusionConfig::ids_by_likelihood`]).
+pub(super) fn vagueness(a: &Position, b: &Position, floor_sd_m: f64) -> f64 {
+    let s = [
+        [a.cov[0][0] + b.cov[0][0], a.cov[0][1] + b.cov[0][1]],
+        [a.cov[1][0] + b.cov[1][0], a.cov[1][1] + b.cov[1][1]],
+    ];
+    let det = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+    let floor = 2.0 * floor_sd_m * floor_sd_m;
+    let ratio = det / (floor * floor);
+    if ratio.is_finite() && ratio > 1.0 {
+        ratio.ln()
+    } else {
+        0.0
+    }
+}
+
 /// What joining two nodes' views costs on top of their squared Mahalanobis
 /// distance, by the global ids their node tracks have been part of for at
 /// least [`ESTABLISHED_S`] ([`Item::prior_id`]): views of two different

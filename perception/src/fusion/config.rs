@@ -88,6 +88,18 @@ pub struct FusionConfig {
     /// nodes overlap it gains a little (BENCHMARKS, Table III, "As captured
     /// in a larger component").
     pub captured_in_larger_groups: bool,
+    /// Whether a fused person is matched to the recently seen global tracks
+    /// by likelihood rather than by Mahalanobis distance alone: the cost of
+    /// a pair gains ln(det S / det S₀), how much vaguer the two positions
+    /// are together than two at the covariance floor (`associate::vagueness`).
+    /// Without it a track that has coasted for a second, its covariance
+    /// grown to a metre along its way, is "near" everything and can take a
+    /// person from the track that followed them all along. Off by default:
+    /// it removes a tenth of the ID switches of both methods, but on
+    /// `nine-people` it also ends the flip-flops by which a person returned
+    /// to their old id, and delay-aware's IDF1 there falls a little
+    /// (BENCHMARKS, Table III, "A vague track's claim").
+    pub ids_by_likelihood: bool,
 }
 
 impl Default for FusionConfig {
@@ -118,6 +130,7 @@ impl Default for FusionConfig {
             min_separation_m: 0.3,
             person_velocity_memory_s: None,
             captured_in_larger_groups: false,
+            ids_by_likelihood: false,
         }
     }
 }

@@ -544,6 +544,11 @@ impl Fuser {
                 let Some(d2) = gated_distance(&at, x, cfg.gate_m(group.class, *class), &cfg) else {
                     return;
                 };
+                let vague = if cfg.ids_by_likelihood {
+                    vagueness(&at, x, cfg.min_sd_m(group.class))
+                } else {
+                    0.0
+                };
                 let id = track_ids[ti];
                 let votes = group
                     .sources
@@ -551,7 +556,7 @@ impl Fuser {
                     .filter(|s| self.by_source.get(s).is_some_and(|e| e.id == id))
                     .count();
                 let bonus = VOTE_BONUS * votes as f64 / group.sources.len().max(1) as f64;
-                edges.push((g, ti, d2 - bonus));
+                edges.push((g, ti, d2 + vague - bonus));
             });
         }
         let mut id_of: Vec<Option<u64>> = vec![None; groups.len()];

@@ -443,6 +443,68 @@ fn a_person_every_node_finds_again_keeps_the_id_of_the_track_left_behind() {
     assert!(ids.contains(&id) && ids.iter().any(|&i| i != id), "{ids:?}");
 }
 
+/// Seed 206's case (BENCHMARKS, "A vague track's claim"): a node's ghost
+/// track just ahead of a walker gets an id of its own, is dropped and
+/// coasts; the node then gives the ghost's local id to the walker. The
+/// walker's object has one vote for its own id and one for the ghost's, and
+/// the ghost's coasting track, its covariance grown along the way it went,
+/// is the nearer in Mahalanobis terms. Returns whether the walker kept
+/// their id.
+fn walker_keeps_id_when_a_ghosts_vague_track_claims_them(cfg: FusionConfig) -> bool {
+    let mut f = Fuser::new(cfg);
+    let x = |t_ms: i64| 0.8 * t_ms as f64 * 1e-3;
+    let mut walker = None;
+    for t_ms in (0..=1000).step_by(100) {
+        let t = t_ms * MS;
+        f.offer(list(1, t, vec![person(1, x(t_ms), 0.0, 0.8, 0.05)]));
+        f.offer(list(
+            2,
+            t,
+            vec![
+                person(3, x(t_ms), 0.0, 0.8, 0.05),
+                person(5, x(t_ms) + 0.35, 0.0, 0.8, 0.05),
+            ],
+        ));
+        f.fuse(t);
+        assert_eq!(f.world().len(), 2, "the walker and the ghost");
+        walker = f
+            .world()
+            .iter()
+            .find(|o| o.sources.contains(&(1, 1)))
+            .map(|o| o.id);
+    }
+    for t_ms in (1100..=1500).step_by(100) {
+        let t = t_ms * MS;
+        f.offer(list(1, t, vec![person(1, x(t_ms), 0.0, 0.8, 0.05)]));
+        f.offer(list(2, t, vec![person(3, x(t_ms), 0.0, 0.8, 0.05)]));
+        f.fuse(t);
+        assert_eq!(f.coasting.len(), 1, "the ghost's track coasts");
+    }
+    let t = 1600 * MS;
+    f.offer(list(1, t, vec![person(1, x(1600), 0.0, 0.8, 0.05)]));
+    f.offer(list(2, t, vec![person(5, x(1600) + 0.25, 0.0, 0.8, 0.05)]));
+    f.fuse(t);
+    assert_eq!(f.world().len(), 1, "{:?}", f.world());
+    Some(f.world()[0].id) == walker
+}
+
+#[test]
+fn a_coasting_tracks_grown_covariance_does_not_take_a_walker_from_their_own_track() {
+    let cfg = FusionConfig::default();
+    assert!(walker_keeps_id_when_a_ghosts_vague_track_claims_them(
+        FusionConfig {
+            ids_by_likelihood: true,
+            ..cfg
+        }
+    ));
+    assert!(!walker_keeps_id_when_a_ghosts_vague_track_claims_them(
+        FusionConfig {
+            ids_by_likelihood: false,
+            ..cfg
+        }
+    ));
+}
+
 #[test]
 fn a_global_track_coasts_through_a_gap_of_coast_s_and_not_longer() {
     // A walker at 1 m/s, unseen for 1.5 s (two empty cycles), is found
