@@ -27,6 +27,17 @@ impl Position {
     }
 }
 
+/// The covariance of the difference of two independent positions, and its
+/// determinant.
+fn summed_covariance(a: &Position, b: &Position) -> ([[f64; 2]; 2], f64) {
+    let (pa, pb) = (&a.cov, &b.cov);
+    let s = [
+        [pa[0][0] + pb[0][0], pa[0][1] + pb[0][1]],
+        [pa[1][0] + pb[1][0], pa[1][1] + pb[1][1]],
+    ];
+    (s, s[0][0] * s[1][1] - s[0][1] * s[1][0])
+}
+
 /// Squared Mahalanobis distance of two positions if inside the gates.
 pub(super) fn gated_distance(
     a: &Position,
@@ -34,17 +45,11 @@ pub(super) fn gated_distance(
     gate_m: f64,
     cfg: &FusionConfig,
 ) -> Option<f64> {
-    let (pa, pb) = (&a.cov, &b.cov);
-    let (a, b) = (&a.xy, &b.xy);
-    let r = [b[0] - a[0], b[1] - a[1]];
+    let r = [b.xy[0] - a.xy[0], b.xy[1] - a.xy[1]];
     if r[0] * r[0] + r[1] * r[1] > gate_m * gate_m {
         return None;
     }
-    let s = [
-        [pa[0][0] + pb[0][0], pa[0][1] + pb[0][1]],
-        [pa[1][0] + pb[1][0], pa[1][1] + pb[1][1]],
-    ];
-    let det = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+    let (s, det) = summed_covariance(a, b);
     if !(det.is_finite() && det > 1e-18) {
         return None;
     }
@@ -61,11 +66,7 @@ pub(super) fn gated_distance(
 /// its covariance grown to a metre or more, sits "close" to everything in
 /// Mahalanobis terms ([`FusionConfig::ids_by_likelihood`]).
 pub(super) fn vagueness(a: &Position, b: &Position, floor_sd_m: f64) -> f64 {
-    let s = [
-        [a.cov[0][0] + b.cov[0][0], a.cov[0][1] + b.cov[0][1]],
-        [a.cov[1][0] + b.cov[1][0], a.cov[1][1] + b.cov[1][1]],
-    ];
-    let det = s[0][0] * s[1][1] - s[0][1] * s[1][0];
+    let (_, det) = summed_covariance(a, b);
     let floor = 2.0 * floor_sd_m * floor_sd_m;
     let ratio = det / (floor * floor);
     if ratio.is_finite() && ratio > 1.0 {
