@@ -269,13 +269,13 @@ pub fn restamp(frame: &mut NodeFrame, capture_unix_ns: i64) {
 }
 
 fn load_site(path: &Path) -> Result<Site, SourceError> {
-    let err = |message: String| SourceError::Site {
+    Site::from_file(path).map_err(|e| SourceError::Site {
         path: path.display().to_string(),
-        message,
-    };
-    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-    let json = path.extension().is_some_and(|e| e == "json");
-    Site::parse(&text, json).map_err(|e| err(e.to_string()))
+        message: match e {
+            corridor_sim::site::SiteError::Read { message, .. } => message,
+            e => e.to_string(),
+        },
+    })
 }
 
 #[cfg(test)]

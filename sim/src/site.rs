@@ -254,6 +254,8 @@ pub enum SiteError {
         format: &'static str,
         message: String,
     },
+    #[error("reading {path}: {message}")]
+    Read { path: String, message: String },
     #[error("site: {0}")]
     Invalid(String),
 }
@@ -321,6 +323,19 @@ impl Site {
                 },
             ],
         }
+    }
+
+    /// Reads the site file at `path`: JSON if its extension is `json`, TOML
+    /// otherwise ([`Site::parse`]).
+    ///
+    /// # Errors
+    /// If the file cannot be read, or as [`Site::parse`].
+    pub fn from_file(path: &std::path::Path) -> Result<Self, SiteError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SiteError::Read {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::parse(&text, path.extension().is_some_and(|e| e == "json"))
     }
 
     /// Parses a site from TOML (or JSON when `json` is true) and validates it.

@@ -99,14 +99,14 @@ pub(crate) struct ExportPcdArgs {
 pub(crate) fn load_site(
     path: Option<&std::path::Path>,
 ) -> anyhow::Result<corridor_sim::site::Site> {
-    use corridor_sim::site::Site;
+    use corridor_sim::site::{Site, SiteError};
     let Some(path) = path else {
         return Ok(Site::hospital_hall());
     };
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let json = path.extension().is_some_and(|e| e == "json");
-    Site::parse(&text, json).with_context(|| format!("in {}", path.display()))
+    match Site::from_file(path) {
+        Err(e @ SiteError::Read { .. }) => Err(e.into()),
+        other => other.with_context(|| format!("in {}", path.display())),
+    }
 }
 
 pub(crate) fn renderer(args: &SceneArgs) -> anyhow::Result<corridor_sim::render::Renderer> {
