@@ -610,8 +610,9 @@ mod diagnose_ids {
     /// How often truths come close, and where the fused world's identity
     /// switches happen (by the nearest other truth in the second before),
     /// at `DIAG_DELAY_MS` (150) ± 8 ms for both methods; then each truth's runs of fused ids.
-    /// `DIAG_SCENARIO`, `DIAG_SEED`; `DIAG_IDS_BY_LIKELIHOOD` (set) turns
-    /// `FusionConfig::ids_by_likelihood` on.
+    /// `DIAG_SCENARIO`, `DIAG_SEED`; `DIAG_NO_IDS_BY_LIKELIHOOD` and
+    /// `DIAG_NO_VOTES_BY_AGE` (set) turn `FusionConfig::ids_by_likelihood`
+    /// and `FusionConfig::votes_by_age` off.
     /// `cargo test -p corridor-sim --release fused_ids -- --ignored --nocapture`
     #[test]
     #[ignore = "diagnostic printout"]
@@ -654,7 +655,8 @@ mod diagnose_ids {
         for compensation in [Compensation::Baseline, Compensation::DelayAware] {
             let config = FusionConfig {
                 compensation,
-                ids_by_likelihood: std::env::var("DIAG_IDS_BY_LIKELIHOOD").is_ok(),
+                ids_by_likelihood: std::env::var("DIAG_NO_IDS_BY_LIKELIHOOD").is_err(),
+                votes_by_age: std::env::var("DIAG_NO_VOTES_BY_AGE").is_err(),
                 ..FusionConfig::default()
             };
             let mut runs: std::collections::BTreeMap<u64, Vec<(u64, usize, usize)>> =

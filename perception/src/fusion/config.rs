@@ -94,12 +94,21 @@ pub struct FusionConfig {
     /// are together than two at the covariance floor (`associate::vagueness`).
     /// Without it a track that has coasted for a second, its covariance
     /// grown to a metre along its way, is "near" everything and can take a
-    /// person from the track that followed them all along. Off by default:
-    /// it removes a tenth of the ID switches of both methods, but on
-    /// `nine-people` it also ends the flip-flops by which a person returned
-    /// to their old id, and delay-aware's IDF1 there falls a little
-    /// (BENCHMARKS, Table III, "A vague track's claim").
+    /// person from the track that followed them all along (BENCHMARKS,
+    /// Table III, "A vague track's claim"). On by default, with
+    /// [`Self::votes_by_age`]: alone it also ended the flip-flops by which
+    /// a person returned to their old id after a duplicate's young id took
+    /// them; the two together remove a third of the ID switches of both
+    /// methods over 320 scenes ("A vote by age").
     pub ids_by_likelihood: bool,
+    /// Whether a node track's vote for a global id, when a fused person is
+    /// matched to the recently seen tracks, counts in proportion to how long
+    /// the track has been part of that id without a break, in full from
+    /// one second on (`associate::ESTABLISHED_S`): a duplicate track a node
+    /// started beside a walker a few frames ago, its own id still new, then
+    /// weighs less than the other node's track that has followed the walker
+    /// all along. On by default (BENCHMARKS, Table III, "A vote by age").
+    pub votes_by_age: bool,
 }
 
 impl Default for FusionConfig {
@@ -130,7 +139,8 @@ impl Default for FusionConfig {
             min_separation_m: 0.3,
             person_velocity_memory_s: None,
             captured_in_larger_groups: false,
-            ids_by_likelihood: false,
+            ids_by_likelihood: true,
+            votes_by_age: true,
         }
     }
 }

@@ -550,12 +550,19 @@ impl Fuser {
                     0.0
                 };
                 let id = track_ids[ti];
-                let votes = group
+                let votes: f64 = group
                     .sources
                     .iter()
-                    .filter(|s| self.by_source.get(s).is_some_and(|e| e.id == id))
-                    .count();
-                let bonus = VOTE_BONUS * votes as f64 / group.sources.len().max(1) as f64;
+                    .filter_map(|s| self.by_source.get(s).filter(|e| e.id == id))
+                    .map(|e| {
+                        if cfg.votes_by_age {
+                            ((t_ns - e.since_ns) as f64 * 1e-9 / ESTABLISHED_S).clamp(0.0, 1.0)
+                        } else {
+                            1.0
+                        }
+                    })
+                    .sum();
+                let bonus = VOTE_BONUS * votes / group.sources.len().max(1) as f64;
                 edges.push((g, ti, d2 + vague - bonus));
             });
         }

@@ -1018,3 +1018,62 @@ proptest::proptest! {
         }
     }
 }
+
+/// Seed 178's case (BENCHMARKS, "A vote by age"): node 2 starts a track
+/// beside a walker both nodes follow, which becomes an object with an id of
+/// its own; node 2's track on the walker is pulled ahead and ends, and its
+/// young track joins node 1's view of the walker. The walker's object has
+/// one vote for their own id (node 1's track, on it for two seconds) and one
+/// for the young one's (three frames), and the young one's global track lies
+/// a little nearer (0.23 m against 0.26: the walker's was pulled ahead).
+/// Returns whether the walker kept their id.
+fn walker_keeps_id_when_a_young_tracks_id_claims_them(cfg: FusionConfig) -> bool {
+    let mut f = Fuser::new(cfg);
+    let x = |t_ms: i64| 1.0 * t_ms as f64 * 1e-3;
+    let mut walker = None;
+    for t_ms in (0..=2000).step_by(100) {
+        let t = t_ms * MS;
+        let mut seen_by_2 = vec![person(11, x(t_ms), 0.0, 1.0, 0.05)];
+        if t_ms >= 1800 {
+            // pulled ahead, and a young track beside the walker
+            seen_by_2[0] = person(11, x(t_ms) + 0.3, 0.0, 2.5, 0.05);
+            seen_by_2.push(person(24, x(t_ms), 0.35, 1.0, 0.05));
+        }
+        f.offer(list(1, t, vec![person(8, x(t_ms), 0.0, 1.0, 0.05)]));
+        f.offer(list(2, t, seen_by_2));
+        f.fuse(t);
+        if t_ms < 1800 {
+            walker = f.world().first().map(|o| o.id);
+            assert_eq!(f.world().len(), 1);
+        } else {
+            assert_eq!(f.world().len(), 2, "the walker and the young track");
+        }
+    }
+    let t_ms = 2100;
+    f.offer(list(1, t_ms * MS, vec![person(8, x(t_ms), 0.0, 1.0, 0.05)]));
+    f.offer(list(
+        2,
+        t_ms * MS,
+        vec![person(24, x(t_ms), 0.25, 1.0, 0.05)],
+    ));
+    f.fuse(t_ms * MS);
+    assert_eq!(f.world().len(), 1, "{:?}", f.world());
+    Some(f.world()[0].id) == walker
+}
+
+#[test]
+fn a_young_tracks_id_does_not_take_a_walker_from_the_id_another_node_held_for_seconds() {
+    let cfg = FusionConfig::default();
+    assert!(walker_keeps_id_when_a_young_tracks_id_claims_them(
+        FusionConfig {
+            votes_by_age: true,
+            ..cfg
+        }
+    ));
+    assert!(!walker_keeps_id_when_a_young_tracks_id_claims_them(
+        FusionConfig {
+            votes_by_age: false,
+            ..cfg
+        }
+    ));
+}
