@@ -96,10 +96,11 @@ pub struct FusionConfig {
     /// grown to a metre along its way, is "near" everything and can take a
     /// person from the track that followed them all along (BENCHMARKS,
     /// Table III, "A vague track's claim"). On by default, with
-    /// [`Self::votes_by_age`]: alone it also ended the flip-flops by which
-    /// a person returned to their old id after a duplicate's young id took
-    /// them; the two together remove a third of the ID switches of both
-    /// methods over 320 scenes ("A vote by age").
+    /// [`Self::votes_by_age`]: alone, once a duplicate's young id had taken
+    /// a person it also kept the old, vague id from winning them back; the
+    /// vote by age keeps the young id from taking them, and the two together
+    /// remove a third of the ID switches of both methods over 320 scenes
+    /// ("A vote by age").
     pub ids_by_likelihood: bool,
     /// Whether a node track's vote for a global id, when a fused person is
     /// matched to the recently seen tracks, counts in proportion to how long
