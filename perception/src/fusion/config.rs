@@ -110,6 +110,16 @@ pub struct FusionConfig {
     /// weighs less than the other node's track that has followed the walker
     /// all along. On by default (BENCHMARKS, Table III, "A vote by age").
     pub votes_by_age: bool,
+    /// How fast the gate grows, metres per second unseen, within which a
+    /// person whose node tracks are all new (each node lost them and found
+    /// them again) takes back a global track left without a group: `gate_m`
+    /// plus this much for each second since the track was last seen, at
+    /// most the grid's reach (`gate_m` or `bed_gate_m`, the larger). A
+    /// walker who turned while unseen is found again farther from where
+    /// their track, coasting on the old velocity, has gone. 0: the gate is
+    /// `gate_m` however long the track coasted. 1.5 by default (BENCHMARKS,
+    /// Table III, "Found again after a turn").
+    pub reacquire_mps: f64,
 }
 
 impl Default for FusionConfig {
@@ -142,6 +152,9 @@ impl Default for FusionConfig {
             captured_in_larger_groups: false,
             ids_by_likelihood: true,
             votes_by_age: true,
+            // A walker turns back at up to 1.5 m/s (BENCHMARKS, Table III,
+            // "Found again after a turn").
+            reacquire_mps: 1.5,
         }
     }
 }
@@ -212,6 +225,12 @@ impl FusionConfig {
             problems.push(format!(
                 "fusion.min_separation_m must be a finite number >= 0 (0 keeps every object), not {}",
                 self.min_separation_m
+            ));
+        }
+        if !(self.reacquire_mps.is_finite() && self.reacquire_mps >= 0.0) {
+            problems.push(format!(
+                "fusion.reacquire_mps must be a finite number >= 0 (0 keeps the gate at gate_m), not {}",
+                self.reacquire_mps
             ));
         }
         if !(0.0..=1.0).contains(&self.min_existence_probability) {

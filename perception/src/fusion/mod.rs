@@ -529,7 +529,8 @@ impl Fuser {
             .unzip();
         let positions: Vec<(f64, f64)> =
             predicted.iter().map(|(_, x)| (x.xy[0], x.xy[1])).collect();
-        let grid = FloorGrid::new(&positions, cfg.gate_m.max(cfg.bed_gate_m));
+        let reach_m = cfg.gate_m.max(cfg.bed_gate_m);
+        let grid = FloorGrid::new(&positions, reach_m);
         let mut edges: Vec<(usize, usize, f64)> = Vec::with_capacity(groups.len() * 4);
         for (g, group) in groups.iter().enumerate() {
             if group.class == TrackClass::Bed {
@@ -604,7 +605,14 @@ impl Fuser {
         //    without a group, inside the Euclidean gate: that track's last
         //    velocity came from node tracks that were losing the person, so
         //    its prediction is worth less than its chi-squared gate says.
+        //    The gate grows with the time the track went unseen
+        //    (`reacquire_mps`): a walker may have turned meanwhile.
         let mut reacquire: Vec<(usize, usize, f64)> = Vec::new();
+        let world_ns = self.world_ns.unwrap_or(t_ns);
+        let last_seen_ns = |ti: usize| match ti.checked_sub(self.world.len()) {
+            None => world_ns,
+            Some(c) => self.coasting[c].last_seen_ns,
+        };
         for (g, group) in groups.iter().enumerate() {
             if id_of[g].is_some()
                 || group.class == TrackClass::Bed
@@ -620,9 +628,13 @@ impl Fuser {
                 {
                     return;
                 }
-                // a pair beyond the gate costs more than a miss: dropped
+                // the distance in gates (the track's grows with the time it
+                // went unseen), scaled to gate_m: a pair beyond its gate
+                // costs more than a miss, and is dropped
+                let unseen_s = (t_ns - last_seen_ns(ti)) as f64 * 1e-9;
+                let gate_m = (cfg.gate_m + cfg.reacquire_mps * unseen_s.max(0.0)).min(reach_m);
                 let d = (x.xy[0] - group.state[0]).hypot(x.xy[1] - group.state[1]);
-                reacquire.push((g, ti, d));
+                reacquire.push((g, ti, d * cfg.gate_m / gate_m));
             });
         }
         for p in
@@ -668,7 +680,6 @@ impl Fuser {
         let coast_ns = (cfg.coast_s * 1e9) as i64;
         let keeps =
             |id: u64, last_seen_ns: i64| !taken.contains(&id) && t_ns - last_seen_ns <= coast_ns;
-        let world_ns = self.world_ns.unwrap_or(t_ns);
         let mut still: Vec<GlobalTrack> = self
             .world
             .iter()

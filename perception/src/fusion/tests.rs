@@ -1077,3 +1077,64 @@ fn a_young_tracks_id_does_not_take_a_walker_from_the_id_another_node_held_for_se
         }
     ));
 }
+
+/// Seed 166's case (BENCHMARKS, "Found again after a turn"): a walker at
+/// 1.5 m/s turns back while no node sees them; their global track coasts on
+/// the old velocity, and the node's new track on them, 0.4 s later, lies
+/// 1.2 m from where the track has gone, beyond `gate_m`. Returns whether
+/// the walker got their id back, and the same for a new person 1.2 m from a
+/// track unseen for one cycle only.
+fn found_again_after_a_turn(cfg: FusionConfig) -> (bool, bool) {
+    let turned = {
+        let mut f = Fuser::new(cfg);
+        for t_ms in (0..=1000).step_by(100) {
+            let x = 1.5 * t_ms as f64 * 1e-3;
+            f.offer(list(1, t_ms * MS, vec![person(3, x, 0.0, 1.5, 0.05)]));
+            f.fuse(t_ms * MS);
+        }
+        let id = f.world()[0].id;
+        for t_ms in [1100, 1200, 1300] {
+            f.offer(list(1, t_ms * MS, vec![]));
+            f.fuse(t_ms * MS);
+        }
+        // back from x = 1.5 m at 1.5 m/s for 0.4 s; the track went on to 2.1
+        let mut back = person(9, 0.9, 0.0, 1.5, 0.05);
+        back.state[2] = std::f64::consts::PI;
+        f.offer(list(1, 1400 * MS, vec![back]));
+        f.fuse(1400 * MS);
+        assert_eq!(f.world().len(), 1);
+        f.world()[0].id == id
+    };
+    let stranger = {
+        let mut f = Fuser::new(cfg);
+        for t_ms in (0..=1000).step_by(100) {
+            f.offer(list(1, t_ms * MS, vec![person(3, 0.0, 0.0, 0.0, 0.05)]));
+            f.fuse(t_ms * MS);
+        }
+        let id = f.world()[0].id;
+        f.offer(list(1, 1100 * MS, vec![person(9, 1.2, 0.0, 0.0, 0.05)]));
+        f.fuse(1100 * MS);
+        assert_eq!(f.world().len(), 1);
+        f.world()[0].id == id
+    };
+    (turned, stranger)
+}
+
+#[test]
+fn a_walker_who_turned_unseen_gets_their_id_back_and_a_stranger_a_new_one() {
+    let cfg = FusionConfig::default();
+    assert_eq!(
+        found_again_after_a_turn(FusionConfig {
+            reacquire_mps: 1.5,
+            ..cfg
+        }),
+        (true, false)
+    );
+    assert_eq!(
+        found_again_after_a_turn(FusionConfig {
+            reacquire_mps: 0.0,
+            ..cfg
+        }),
+        (false, false)
+    );
+}
