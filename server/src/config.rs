@@ -19,7 +19,7 @@
 //! # captured_in_larger_groups = true # judge views as captured in groups of 3+ views too (sites where 3+ nodes overlap)
 //! # ids_by_likelihood = false      # people matched to global tracks by Mahalanobis distance alone (default: by likelihood)
 //! # votes_by_age = false           # every node track's vote for an id counts in full (default: by how long it held it, full at 1 s)
-//! reacquire_mps = 1.5              # a person found again takes back a track within gate_m + this x seconds unseen (0: gate_m)
+//! reacquire_mps = 1.5              # a person found again takes back a track within gate_m + this x seconds unseen, at most 1.5 m (0: gate_m)
 //! min_separation_m = 0.3           # a node's two tracks closer than this are one body: one is left out (0: off)
 //! # [fusion.person]                # a class's motion model (and [fusion.bed]): keys given replace its defaults
 //! # accel_sd_mps2 = 3.0

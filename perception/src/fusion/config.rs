@@ -152,7 +152,8 @@ impl Default for FusionConfig {
             captured_in_larger_groups: false,
             ids_by_likelihood: true,
             votes_by_age: true,
-            // A walker turns back at up to 1.5 m/s (BENCHMARKS, Table III,
+            // A brisk walk: how far a person unseen may have gone in a
+            // direction their coasting track did not (BENCHMARKS, Table III,
             // "Found again after a turn").
             reacquire_mps: 1.5,
         }
